@@ -1,0 +1,1 @@
+"""Deployment: Zenoh router, systemd integration, the one-command demo."""

@@ -1,0 +1,1 @@
+"""Runs on the robot: camera, perception runtime, safety, local control, drive, the edge node."""

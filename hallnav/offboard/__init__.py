@@ -1,0 +1,1 @@
+"""Runs off the robot: route planner, mission service, telemetry store, operator CLI."""

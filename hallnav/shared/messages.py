@@ -1,0 +1,428 @@
+"""The messages of the robot link and the mission service, with strict codecs.
+
+Robot-link messages travel as msgpack (``pack`` / ``unpack``); the same
+classes have a JSON form (``to_json`` / ``from_json``) for telemetry, logs and
+operators typing requests by hand. Every message carries ``v`` (schema
+version) and ``robot``. Decoding checks every field and raises ``DecodeError``
+whose ``field`` names the culprit, e.g.::
+
+    Prediction.hallway_conf: expected a number in 0..1, got 1.7
+
+Constructing a message in code runs the same checks, so a bug on the sending
+side is caught before anything leaves the process. This module is pure: no
+network, no numpy.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from dataclasses import dataclass, field
+from typing import Any, Callable, ClassVar
+
+import msgpack
+
+from hallnav.shared import keys
+
+SCHEMA_VERSION = 1
+MAX_PAYLOAD = 64 * 1024  # no hallnav message is near this; bigger is hostile or broken
+DRIVEABLE_COLUMNS = 64
+INT64_MAX = 2**63 - 1
+
+
+class DecodeError(ValueError):
+    """A payload is not a valid message; ``field`` names what is wrong."""
+
+    def __init__(self, message_type: str, field_name: str, problem: str):
+        self.message_type = message_type
+        self.field = field_name
+        self.problem = problem
+        super().__init__(f"{message_type}.{field_name}: {problem}" if field_name else f"{message_type}: {problem}")
+
+
+# --- field checks -----------------------------------------------------------
+# A check takes the raw value and returns the normalised one, or raises
+# ValueError with a "expected …, got …" text; the message class adds the name.
+
+Check = Callable[[Any], Any]
+
+
+def _got(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def Int(lo: int = 0, hi: int = INT64_MAX) -> Check:
+    def check(value: Any) -> int:
+        if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+            raise ValueError(f"expected an integer in {lo}..{hi}, got {_got(value)}")
+        return value
+    return check
+
+
+def Float(lo: float = -math.inf, hi: float = math.inf) -> Check:
+    def check(value: Any) -> float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
+                or not lo <= value <= hi:
+            rng = f" in {lo:g}..{hi:g}" if math.isfinite(lo) or math.isfinite(hi) else ""
+            raise ValueError(f"expected a number{rng}, got {_got(value)}")
+        return float(value)
+    return check
+
+
+def Str(max_len: int = 200, choices: tuple[str, ...] | None = None) -> Check:
+    def check(value: Any) -> str:
+        if not isinstance(value, str):
+            raise ValueError(f"expected a string, got {_got(value)}")
+        if choices is not None and value not in choices:
+            raise ValueError(f"expected one of {'|'.join(choices)}, got {_got(value)}")
+        if len(value) > max_len:
+            raise ValueError(f"expected at most {max_len} characters, got {len(value)}")
+        return value
+    return check
+
+
+def Robot() -> Check:
+    def check(value: Any) -> str:
+        try:
+            return keys.check_robot(value)
+        except ValueError as exc:
+            raise ValueError(str(exc)) from None
+    return check
+
+
+def Bool() -> Check:
+    def check(value: Any) -> bool:
+        if not isinstance(value, bool):
+            raise ValueError(f"expected true or false, got {_got(value)}")
+        return value
+    return check
+
+
+def Bytes(length: int) -> Check:
+    def check(value: Any) -> bytes:
+        if isinstance(value, list) and all(isinstance(b, int) and not isinstance(b, bool) and 0 <= b <= 255 for b in value):
+            value = bytes(value)  # the JSON form writes bytes as a list of 0..255
+        if not isinstance(value, (bytes, bytearray)) or len(value) != length:
+            raise ValueError(f"expected {length} bytes, got {_got(value)}")
+        return bytes(value)
+    return check
+
+
+def Optional(inner: Check) -> Check:
+    def check(value: Any) -> Any:
+        return None if value is None else inner(value)
+    return check
+
+
+def Pair(inner: Check) -> Check:
+    def check(value: Any) -> tuple:
+        if not isinstance(value, (list, tuple)) or len(value) != 2:
+            raise ValueError(f"expected a pair [x, y], got {_got(value)}")
+        return (inner(value[0]), inner(value[1]))
+    return check
+
+
+def ListOf(inner: Check, max_len: int) -> Check:
+    def check(value: Any) -> tuple:
+        if not isinstance(value, (list, tuple)):
+            raise ValueError(f"expected a list, got {_got(value)}")
+        if len(value) > max_len:
+            raise ValueError(f"expected at most {max_len} items, got {len(value)}")
+        out = []
+        for i, item in enumerate(value):
+            try:
+                out.append(inner(item))
+            except ValueError as exc:
+                raise ValueError(f"item {i}: {exc}") from None
+        return tuple(out)
+    return check
+
+
+def Nested(cls: type["Message"]) -> Check:
+    def check(value: Any) -> "Message":
+        if isinstance(value, cls):
+            return value
+        if not isinstance(value, dict):
+            raise ValueError(f"expected a {cls.__name__} mapping, got {_got(value)}")
+        try:
+            return cls.from_dict(value, nested=True)
+        except DecodeError as exc:
+            raise ValueError(f"{exc.field}: {exc.problem}") from None
+    return check
+
+
+def checked(check: Check, **kwargs: Any) -> Any:
+    """A dataclass field with its check."""
+    return field(metadata={"check": check}, **kwargs)
+
+
+# --- the message base -------------------------------------------------------
+
+
+class Message:
+    """Base of every message: validation, msgpack and JSON codecs.
+
+    Subclasses are frozen dataclasses whose fields carry a ``check``.
+    ``PACK_AS_ARRAY`` packs the fields positionally (no names on the wire),
+    which keeps the per-frame ``Prediction`` small.
+    """
+
+    PACK_AS_ARRAY: ClassVar[bool] = False
+    HAS_ROBOT: ClassVar[bool] = True
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            try:
+                value = f.metadata["check"](getattr(self, f.name))
+            except ValueError as exc:
+                raise DecodeError(type(self).__name__, f.name, str(exc)) from None
+            object.__setattr__(self, f.name, value)
+
+    # dict form -----------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"v": SCHEMA_VERSION} if self.HAS_ROBOT else {}
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, Message):
+                value = value.to_dict()
+            elif isinstance(value, tuple):
+                value = [item.to_dict() if isinstance(item, Message) else item for item in value]
+            out[f.name] = value
+        return out
+
+    @classmethod
+    def from_dict(cls, data: Any, nested: bool = False) -> "Message":
+        name = cls.__name__
+        if not isinstance(data, dict):
+            raise DecodeError(name, "", f"expected a mapping, got {_got(data)}")
+        data = dict(data)
+        if cls.HAS_ROBOT and not nested:
+            if "v" not in data:
+                raise DecodeError(name, "v", "missing")
+            if data.pop("v") != SCHEMA_VERSION:
+                raise DecodeError(name, "v", f"unsupported schema version (this build speaks v{SCHEMA_VERSION})")
+        kwargs = {}
+        for f in dataclasses.fields(cls):
+            if f.name in data:
+                kwargs[f.name] = data.pop(f.name)
+            elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+                raise DecodeError(name, f.name, "missing")
+        if data:
+            raise DecodeError(name, sorted(map(str, data))[0], "unknown field")
+        return cls(**kwargs)
+
+    # msgpack ---------------------------------------------------------------
+    def pack(self) -> bytes:
+        if self.PACK_AS_ARRAY:
+            values = [SCHEMA_VERSION] + [getattr(self, f.name) for f in dataclasses.fields(self)]
+            return msgpack.packb(values, use_bin_type=True, use_single_float=True)
+        return msgpack.packb(self.to_dict(), use_bin_type=True)
+
+    @classmethod
+    def unpack(cls, payload: bytes | bytearray | memoryview) -> "Message":
+        name = cls.__name__
+        payload = bytes(payload)
+        if len(payload) > MAX_PAYLOAD:
+            raise DecodeError(name, "", f"payload of {len(payload)} bytes exceeds {MAX_PAYLOAD}")
+        try:
+            data = msgpack.unpackb(payload, raw=False, strict_map_key=True,
+                                   max_bin_len=MAX_PAYLOAD, max_str_len=MAX_PAYLOAD,
+                                   max_array_len=4096, max_map_len=256)
+        except Exception as exc:  # msgpack raises many types for garbage
+            raise DecodeError(name, "", f"not msgpack ({type(exc).__name__})") from None
+        if cls.PACK_AS_ARRAY:
+            fields = dataclasses.fields(cls)
+            if not isinstance(data, list) or len(data) != len(fields) + 1:
+                raise DecodeError(name, "", f"expected an array of {len(fields) + 1} values, got {_got(data)}")
+            data = {"v": data[0], **{f.name: value for f, value in zip(fields, data[1:])}}
+        return cls.from_dict(data)
+
+    # JSON --------------------------------------------------------------------
+    def to_json(self) -> str:
+        def default(value: Any) -> Any:
+            if isinstance(value, bytes):
+                return list(value)
+            raise TypeError(f"cannot encode {type(value).__name__}")
+        return json.dumps(self.to_dict(), default=default, separators=(",", ":"))
+
+    @classmethod
+    def from_json(cls, payload: str | bytes) -> "Message":
+        name = cls.__name__
+        if len(payload) > MAX_PAYLOAD:
+            raise DecodeError(name, "", f"payload of {len(payload)} bytes exceeds {MAX_PAYLOAD}")
+        try:
+            data = json.loads(payload)
+        except (ValueError, UnicodeDecodeError) as exc:
+            raise DecodeError(name, "", f"not JSON ({exc.__class__.__name__})") from None
+        return cls.from_dict(data)
+
+    @classmethod
+    def decode(cls, payload: bytes | bytearray | memoryview) -> "Message":
+        """msgpack, or JSON when the payload is a JSON object (hand-typed requests)."""
+        payload = bytes(payload)
+        if payload[:1] == b"{":
+            return cls.from_json(payload)
+        return cls.unpack(payload)
+
+    def replace(self, **changes: Any) -> "Message":
+        return dataclasses.replace(self, **changes)
+
+
+# --- the messages ------------------------------------------------------------
+
+MODES = ("idle", "following", "turning", "stopped", "estop", "teleop")
+SAFETY_STATES = ("ok", "slow", "stop", "estop")
+EVENT_KINDS = ("safety_stop", "safety_clear", "estop", "intersection", "turn_start", "turn_done",
+               "arrived", "off_route", "fault", "link_lost", "link_restored",
+               "mission_started", "paused", "resumed", "canceled", "collision")
+STEP_TURNS = ("straight", "left", "right", "back", "none")
+COMMAND_KINDS = ("route", "pause", "resume", "cancel", "stop", "estop", "reset", "teleop")
+MISSION_OPS = ("goto", "cancel", "pause", "resume", "stop", "estop", "reset",
+               "close_hallway", "open_hallway", "status")
+REPLY_CODES = ("ok", "bad_request", "unknown_destination", "no_route", "robot_offline",
+               "refused", "timeout", "unknown_robot")
+HASH = Str(16)
+
+
+@dataclass(frozen=True)
+class Prediction(Message):
+    """Per-frame network output (edge → any), ≤ 160 bytes packed."""
+
+    PACK_AS_ARRAY: ClassVar[bool] = True
+    robot: str = checked(Robot())
+    seq: int = checked(Int())
+    t_capture_ns: int = checked(Int())
+    hallway: int = checked(Int(0, 63))  # raw argmax directed ID
+    hallway_conf: float = checked(Float(0.0, 1.0))
+    hallway_filtered: int | None = checked(Optional(Int(1, 63)))  # mode of the last confident outputs
+    driveable: bytes = checked(Bytes(DRIVEABLE_COLUMNS))  # per column: driveable fraction of height x 255
+    intersection: float = checked(Float(0.0, 1.0))
+    goal: tuple[float, float] = checked(Pair(Float(0.0, 1.0)))  # normalised image x, y
+    infer_ms: float = checked(Float(0.0, 1e6))
+    model: str = checked(HASH)
+    map: str = checked(HASH)
+
+    @staticmethod
+    def encode_driveable(fractions: Any) -> bytes:
+        """64 fractions of image height (0..1) as 64 bytes."""
+        return bytes(min(255, max(0, int(round(float(f) * 255.0)))) for f in fractions)
+
+    def driveable_fractions(self) -> list[float]:
+        return [b / 255.0 for b in self.driveable]
+
+
+@dataclass(frozen=True)
+class EdgeStatus(Message):
+    """The edge's state (edge → any), 5 Hz and on change."""
+
+    robot: str = checked(Robot())
+    t_ns: int = checked(Int())
+    mode: str = checked(Str(16, MODES))
+    safety: str = checked(Str(16, SAFETY_STATES))
+    safety_reason: str = checked(Str(200))
+    v_cmd: float = checked(Float(-10.0, 10.0))
+    w_cmd: float = checked(Float(-20.0, 20.0))
+    mission: str | None = checked(Optional(Str(64)))
+    route_step: int | None = checked(Optional(Int(0, 1024)))
+    hallway: int | None = checked(Optional(Int(1, 63)))  # filtered localisation
+    frame_hz: float = checked(Float(0.0, 1e4))
+    infer_ms: float = checked(Float(0.0, 1e6))
+    e2e_ms: float = checked(Float(0.0, 1e6))
+    drops: int = checked(Int())
+    map: str = checked(HASH)
+    model: str = checked(HASH)
+    odometry_m: float = checked(Float(0.0, 1e9), default=0.0)
+
+
+@dataclass(frozen=True)
+class Event(Message):
+    """Something happened on the edge (edge → any), reliable."""
+
+    robot: str = checked(Robot())
+    t_ns: int = checked(Int())
+    kind: str = checked(Str(32, EVENT_KINDS))
+    detail: str = checked(Str(500), default="")
+    mission: str | None = checked(Optional(Str(64)), default=None)
+    hallway: int | None = checked(Optional(Int(0, 63)), default=None)
+    seq: int = checked(Int(), default=0)
+
+
+@dataclass(frozen=True)
+class RouteStep(Message):
+    """Drive along ``hallway``; at its end take ``turn``; the last step stops at ``stop_at``."""
+
+    HAS_ROBOT: ClassVar[bool] = False
+    hallway: int = checked(Int(1, 63))
+    turn: str = checked(Str(16, STEP_TURNS))
+    stop_at: float | None = checked(Optional(Float(0.0, 1.0)), default=None)  # None: at the hallway's end
+
+
+@dataclass(frozen=True)
+class Command(Message):
+    """An order for the edge (query on ``edge/cmd``); answered with an ``Ack``."""
+
+    robot: str = checked(Robot())
+    kind: str = checked(Str(16, COMMAND_KINDS))
+    id: str = checked(Str(64), default="")
+    mission: str | None = checked(Optional(Str(64)), default=None)
+    steps: tuple[RouteStep, ...] = checked(ListOf(Nested(RouteStep), 64), default=())
+    map: str | None = checked(Optional(HASH), default=None)  # map hash the route was planned on
+    teleop_v: float = checked(Float(-10.0, 10.0), default=0.0)  # m/s
+    teleop_w: float = checked(Float(-20.0, 20.0), default=0.0)  # rad/s
+    deadman: bool = checked(Bool(), default=False)
+    t_ns: int = checked(Int(), default=0)
+    sender: str = checked(Str(64), default="")
+
+
+@dataclass(frozen=True)
+class Ack(Message):
+    """The edge's answer to a ``Command``."""
+
+    robot: str = checked(Robot())
+    id: str = checked(Str(64))
+    accepted: bool = checked(Bool())
+    reason: str = checked(Str(300), default="")
+    mode: str = checked(Str(16, MODES), default="idle")
+
+
+@dataclass(frozen=True)
+class MissionRequest(Message):
+    """An operator's request to the mission service (msgpack or JSON)."""
+
+    robot: str = checked(Robot())
+    op: str = checked(Str(16, MISSION_OPS))
+    dest: str | None = checked(Optional(Str(64)), default=None)  # hallway ID or place name
+    hallway: int | None = checked(Optional(Int(1, 63)), default=None)  # close/open
+    id: str = checked(Str(64), default="")
+    sender: str = checked(Str(64), default="")
+
+
+@dataclass(frozen=True)
+class MissionReply(Message):
+    """The mission service's answer; ``code`` says why when not ``ok``."""
+
+    robot: str = checked(Robot())
+    ok: bool = checked(Bool())
+    code: str = checked(Str(32, REPLY_CODES))
+    reason: str = checked(Str(300), default="")
+    mission: str | None = checked(Optional(Str(64)), default=None)
+    state: str | None = checked(Optional(Str(32)), default=None)
+    steps: tuple[RouteStep, ...] = checked(ListOf(Nested(RouteStep), 64), default=())
+    detail: str = checked(Str(4000), default="")  # e.g. JSON of a status summary
+
+
+@dataclass(frozen=True)
+class CmdVel(Message):
+    """Velocity command for a real base (edge → ``drive/cmd_vel``); SI units."""
+
+    robot: str = checked(Robot())
+    t_ns: int = checked(Int())
+    seq: int = checked(Int())
+    linear: float = checked(Float(-10.0, 10.0))  # m/s, forward +
+    angular: float = checked(Float(-20.0, 20.0))  # rad/s, CCW (left) +
+
+
+ALL_MESSAGES: tuple[type[Message], ...] = (Prediction, EdgeStatus, Event, Command, Ack,
+                                           MissionRequest, MissionReply, CmdVel)

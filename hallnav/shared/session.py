@@ -1,0 +1,110 @@
+"""The one place in shared/ that imports zenoh: open a configured session.
+
+Usage::
+
+    from hallnav.shared.session import SessionConfig, open_session
+    cfg = SessionConfig(mode="peer", connect=["tcp/127.0.0.1:7447"])
+    with open_session(cfg) as session:
+        ...
+
+``SessionConfig`` is also the ``zenoh:`` section of every service config
+(edge.yaml, offboard.yaml). A ``config_file`` (a Zenoh JSON5 config, e.g.
+deploy/zenoh/edge.json5) is loaded first; the other fields override it, so a
+test can reuse a deploy config on a free port.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import zenoh
+
+MODES = ("peer", "client", "router")
+
+
+@dataclass
+class SessionConfig:
+    mode: str = "peer"
+    listen: list[str] = field(default_factory=list)
+    connect: list[str] = field(default_factory=list)
+    multicast_scouting: bool = False
+    config_file: str | None = None
+    user: str | None = None
+    password: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ValueError(f"mode: expected one of {', '.join(MODES)}, got {self.mode!r}")
+        for endpoint in [*self.listen, *self.connect]:
+            if "/" not in endpoint:
+                raise ValueError(f"endpoint {endpoint!r} is not a Zenoh locator like tcp/127.0.0.1:7447")
+        if (self.user is None) != (self.password is None):
+            raise ValueError("user: user and password must be given together")
+        if self.config_file is not None and not Path(self.config_file).is_file():
+            raise ValueError(f"config_file: no such Zenoh config file {self.config_file!r}")
+
+    @classmethod
+    def loopback(cls, port: int, listen: bool = False, **kwargs) -> "SessionConfig":
+        """A session on 127.0.0.1:port that listens there, or connects there."""
+        endpoint = f"tcp/127.0.0.1:{port}"
+        if listen:
+            return cls(listen=[endpoint], **kwargs)
+        return cls(connect=[endpoint], **kwargs)
+
+    def to_zenoh(self) -> zenoh.Config:
+        config = zenoh.Config.from_file(self.config_file) if self.config_file else zenoh.Config()
+        config.insert_json5("mode", json.dumps(self.mode))
+        if self.listen or not self.config_file:
+            config.insert_json5("listen/endpoints", json.dumps(self.listen))
+        if self.connect or not self.config_file:
+            config.insert_json5("connect/endpoints", json.dumps(self.connect))
+        config.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast_scouting))
+        if self.user is not None:
+            config.insert_json5("transport/auth/usrpwd/user", json.dumps(self.user))
+            config.insert_json5("transport/auth/usrpwd/password", json.dumps(self.password))
+        return config
+
+
+def open_session(cfg: SessionConfig) -> zenoh.Session:
+    """Open a Zenoh session; raises RuntimeError with the endpoints on failure."""
+    try:
+        return zenoh.open(cfg.to_zenoh())
+    except zenoh.ZError as exc:
+        where = ", ".join(cfg.connect or cfg.listen) or "default endpoints"
+        raise RuntimeError(f"cannot open Zenoh session ({cfg.mode}, {where}): {exc}") from None
+
+
+def payload_bytes(sample_or_query) -> bytes:
+    """The payload of a sample, query or reply as bytes (b'' when it has none)."""
+    payload = getattr(sample_or_query, "payload", None)
+    return b"" if payload is None else payload.to_bytes()
+
+
+JSON = zenoh.Encoding.APPLICATION_JSON
+BYTES = zenoh.Encoding.APPLICATION_OCTET_STREAM
+
+
+def declare_publisher(session: zenoh.Session, key: str, profile: str) -> zenoh.Publisher:
+    """A publisher with the QoS that DESIGN.md's key table gives ``profile``.
+
+    - ``latest``: per-frame data (predictions): best effort, congestion DROP,
+      express — a late frame is worth nothing, a blocked camera loop is dangerous.
+    - ``reliable``: status and telemetry: reliable, DROP under congestion.
+    - ``event``: events: reliable, congestion BLOCK — an event is never dropped.
+    """
+    if profile == "latest":
+        return session.declare_publisher(key, congestion_control=zenoh.CongestionControl.DROP,
+                                         express=True, reliability=zenoh.Reliability.BEST_EFFORT)
+    if profile == "reliable":
+        return session.declare_publisher(key, congestion_control=zenoh.CongestionControl.DROP,
+                                         reliability=zenoh.Reliability.RELIABLE)
+    if profile == "event":
+        return session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK,
+                                         reliability=zenoh.Reliability.RELIABLE,
+                                         priority=zenoh.Priority.INTERACTIVE_HIGH)
+    if profile == "json":
+        return session.declare_publisher(key, encoding=JSON, congestion_control=zenoh.CongestionControl.DROP,
+                                         reliability=zenoh.Reliability.RELIABLE)
+    raise ValueError(f"unknown publisher profile {profile!r}: expected latest, reliable, event or json")

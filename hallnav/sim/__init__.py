@@ -1,0 +1,1 @@
+"""The simulated world: geometry from a map, renderer, pedestrians, robot body, labelled datasets."""

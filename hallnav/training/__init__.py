@@ -1,0 +1,1 @@
+"""The perception network: model, datasets, training, evaluation, active learning, export."""

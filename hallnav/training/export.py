@@ -1,0 +1,106 @@
+"""Export a checkpoint to ONNX (what the edge's fast runtime and TensorRT load).
+
+Usage:
+    hallnav export --model models/default.pt --out /tmp/default.onnx
+    hallnav export --model models/default.pt --out /tmp/default-int8.onnx --int8
+
+The graph takes uint8 (1,360,640,3) RGB and returns the four outputs already
+activated (softmax, sigmoid), so every runtime sees identical numbers; the
+checkpoint's metadata travels inside the file (ONNX metadata_props, key
+``hallnav``) so an .onnx loads on a robot without torch. Weights are exported
+in fp32 even from an fp16 checkpoint: CPU runtimes are fastest in fp32, and
+TensorRT picks its own precision (``--fp16``) at engine build time.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from hallnav.training.model import INPUT_SIZE, RUNTIME_OUTPUTS
+
+META_KEY = "hallnav"
+OPSET = 17
+
+
+def _atomic_target(out: Path) -> Path:
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent)
+    os.close(fd)
+    return Path(tmp)
+
+
+def export_onnx(net, meta: dict, out: str | Path) -> Path:
+    """Trace ``RuntimeWrapper(net)`` at 640x360 and write ``out`` atomically."""
+    import onnx
+    import torch
+
+    from hallnav.training.model import RuntimeWrapper
+
+    out = Path(out)
+    wrapper = RuntimeWrapper(net.float().eval()).eval()
+    w, h = INPUT_SIZE
+    dummy = torch.zeros(1, h, w, 3, dtype=torch.uint8)
+    tmp = _atomic_target(out)
+    try:
+        with torch.no_grad():
+            torch.onnx.export(wrapper, (dummy,), str(tmp), input_names=["rgb"],
+                              output_names=list(RUNTIME_OUTPUTS), opset_version=OPSET,
+                              do_constant_folding=True, dynamo=False)
+        model = onnx.load(str(tmp))
+        entry = model.metadata_props.add()
+        entry.key, entry.value = META_KEY, json.dumps(meta, sort_keys=True)
+        onnx.checker.check_model(model)
+        onnx.save(model, str(tmp))
+        os.replace(tmp, out)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return out
+
+
+def quantize_int8(fp32_path: str | Path, out: str | Path, calibration: list[np.ndarray]) -> Path:
+    """Static INT8 quantisation (QDQ, per-channel) calibrated on real frames.
+
+    Static rather than dynamic: dynamic quantisation leaves convolutions in fp32,
+    and convolutions are all the time. Activations are calibrated on
+    ``calibration`` (uint8 RGB frames from the training set).
+    """
+    import onnx
+    from onnxruntime.quantization import (CalibrationDataReader, QuantFormat, QuantType,
+                                          quantize_static)
+    from onnxruntime.quantization.shape_inference import quant_pre_process
+
+    class _Frames(CalibrationDataReader):
+        def __init__(self):
+            self._it = iter(calibration)
+
+        def get_next(self):
+            frame = next(self._it, None)
+            return None if frame is None else {"rgb": frame[None]}
+
+    out = Path(out)
+    pre = _atomic_target(out)
+    tmp = _atomic_target(out)
+    try:
+        quant_pre_process(str(fp32_path), str(pre), skip_symbolic_shape=True)
+        quantize_static(str(pre), str(tmp), _Frames(), quant_format=QuantFormat.QDQ,
+                        per_channel=True, activation_type=QuantType.QUInt8,
+                        weight_type=QuantType.QInt8)
+        src = onnx.load(str(fp32_path))
+        model = onnx.load(str(tmp))
+        for prop in src.metadata_props:
+            if prop.key == META_KEY:
+                meta = json.loads(prop.value)
+                meta["precision"] = "int8"
+                entry = model.metadata_props.add()
+                entry.key, entry.value = META_KEY, json.dumps(meta, sort_keys=True)
+        onnx.save(model, str(tmp))
+        os.replace(tmp, out)
+    finally:
+        pre.unlink(missing_ok=True)
+        tmp.unlink(missing_ok=True)
+    return out
