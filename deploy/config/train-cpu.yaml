@@ -1,0 +1,37 @@
+# CPU training configuration for the shipped model (2 cores, < 60 min from a fresh dataset).
+#
+#   hallnav dataset generate --map deploy/maps/default.yaml --n 3000 --seed 1 --out data/train
+#   hallnav train --data data/train --config deploy/config/train-cpu.yaml --map deploy/maps/default.yaml \
+#       --run runs/cpu --out models/default.pt --fp16
+#
+# Paper A's schedule with one CPU concession: in phase 2 only the last stage
+# (block 15) and the head convolution of each backbone are unfrozen. The frozen
+# stages 1-6 are the same ImageNet layers in both backbones, so their output is
+# computed once per image and augmented copy (ONNX Runtime) and cached; training
+# then runs only the unfrozen tail. On a GPU use train_from_block: 0 (the paper).
+seed: 0
+device: auto
+threads: 2
+val_fraction: 0.1
+batch_size: 32
+lr: 0.003                 # paper A
+weight_decay: 0.01
+backbone_lr_scale: 0.3    # the unfrozen ImageNet layers move slower than the fresh heads
+head_epochs: 40           # phase 1 on cached pooled features (seconds per epoch)
+head_restart_epochs: 10
+finetune_steps: 1500      # phase 2: 375 steps per task; cosine cycles 100+200+400+800 (ends at a trough)
+restart_steps: 100
+train_from_block: 15
+copies_photo: 1           # brightness/noise copy (all tasks)
+copies_geo: 2             # + geometric distortion (localisation and goal only)
+checkpoint_every: 100
+eval_every: 250
+time_budget_min: 45       # phase 2 stops here whatever the step (the hour includes caching)
+augment:
+  brightness: 0.35
+  offset: 20
+  noise_sigma: 8
+  rotate_deg: 4
+  scale: 0.08
+  shift: 0.05
+  perspective: 0.04

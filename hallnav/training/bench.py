@@ -1,0 +1,148 @@
+"""Inference benchmark: ms per 640x360 frame, torch eager vs the fast runtime, one run.
+
+Usage:
+    hallnav bench inference                       # models/default.pt, all cores
+    hallnav bench inference --threads 2 --runs 30 --int8
+
+Prints the medians side by side, the network's FLOPs (counted from the traced
+graph: 2·MACs of every convolution and linear layer), and this machine's
+measured matrix-multiply rate (fp32 GFLOP/s, numpy and torch, 1024² SGEMM), so
+that "achieved GFLOP/s" can be read against the hardware's practical limit.
+Depthwise convolutions do few FLOPs per byte, so a CNN like this never gets
+near the SGEMM rate; the gap says how much is memory-bound.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def count_flops(net, size=(640, 360)) -> int:
+    """FLOPs (2 per multiply-add) of convs and linears for one frame, via forward hooks."""
+    import torch
+
+    total = 0
+
+    def conv_hook(m, inp, out):
+        nonlocal total
+        k = m.kernel_size[0] * m.kernel_size[1] * (m.in_channels // m.groups)
+        total += 2 * out.numel() * k
+
+    def lin_hook(m, inp, out):
+        nonlocal total
+        total += 2 * out.numel() * m.in_features
+
+    hooks = []
+    for m in net.modules():
+        if isinstance(m, torch.nn.Conv2d):
+            hooks.append(m.register_forward_hook(conv_hook))
+        elif isinstance(m, torch.nn.Linear):
+            hooks.append(m.register_forward_hook(lin_hook))
+    with torch.inference_mode():
+        net.eval()(torch.zeros(1, 3, size[1], size[0]))
+    for h in hooks:
+        h.remove()
+    return total
+
+
+def matmul_gflops(threads: int, n: int = 1024, reps: int = 10) -> dict[str, float]:
+    import torch
+
+    a = np.random.default_rng(0).standard_normal((n, n), dtype=np.float32)
+    b = np.random.default_rng(1).standard_normal((n, n), dtype=np.float32)
+    out = {}
+    a @ b
+    t = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        a @ b
+        t.append(time.perf_counter() - t0)
+    out["numpy"] = 2 * n ** 3 / min(t) / 1e9
+    ta, tb = torch.from_numpy(a), torch.from_numpy(b)
+    prev = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    ta @ tb
+    t = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        ta @ tb
+        t.append(time.perf_counter() - t0)
+    torch.set_num_threads(prev)
+    out["torch"] = 2 * n ** 3 / min(t) / 1e9
+    return out
+
+
+def _time(fn, frame, runs: int, warmup: int = 3) -> list[float]:
+    for _ in range(warmup):
+        fn(frame)
+    ms = []
+    for _ in range(runs):
+        t0 = time.perf_counter()
+        fn(frame)
+        ms.append((time.perf_counter() - t0) * 1000)
+    return ms
+
+
+def run_bench(model_path: str | Path, threads: int | None, runs: int, int8: bool,
+              calib_dir: str | None = None) -> dict:
+    import torch
+
+    from hallnav.edge.inference import PerceptionModel, read_checkpoint
+    from hallnav.training.export import export_onnx, quantize_int8
+
+    threads = threads or os.cpu_count() or 1
+    torch.set_num_threads(threads)
+    frame = np.random.default_rng(0).integers(0, 256, (360, 640, 3), dtype=np.uint8)
+    eager = PerceptionModel.load(model_path, backend="torch", threads=threads)
+    fast = PerceptionModel.load(model_path, backend="onnxruntime", threads=threads)
+    res = {"model": str(model_path), "model_hash": eager.meta.get("model_hash"), "threads": threads,
+           "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
+           "torch": torch.__version__}
+    timings = {"torch eager": _time(eager.infer, frame, runs), "onnxruntime": _time(fast.infer, frame, runs)}
+    if int8:
+        from hallnav.edge.inference import _torch_net
+
+        ckpt = read_checkpoint(model_path)
+        with tempfile.TemporaryDirectory() as tmp:
+            fp32 = export_onnx(_torch_net(ckpt), ckpt["meta"], Path(tmp) / "fp32.onnx")
+            calib = _calibration_frames(calib_dir, frame)
+            q = quantize_int8(fp32, Path(tmp) / "int8.onnx", calib)
+            qmodel = PerceptionModel.load(q, threads=threads)
+            timings["onnxruntime int8"] = _time(qmodel.infer, frame, runs)
+    res["ms"] = {k: statistics.median(v) for k, v in timings.items()}
+    from hallnav.edge.inference import _torch_net as tn
+
+    res["gflop_per_frame"] = count_flops(tn(read_checkpoint(model_path))) / 1e9
+    res["matmul_gflops"] = matmul_gflops(threads)
+    return res
+
+
+def _calibration_frames(calib_dir: str | None, fallback: np.ndarray, n: int = 32) -> list[np.ndarray]:
+    if calib_dir is None:
+        return [fallback]
+    from hallnav.training.data import open_dataset
+
+    data = open_dataset(calib_dir)
+    idx = np.linspace(0, len(data) - 1, min(n, len(data))).astype(int)
+    return [data.load_image(int(i)) for i in idx]
+
+
+def format_bench(res: dict) -> str:
+    lines = [f"inference, 640x360 RGB, batch 1, {res['threads']} threads on {res['machine']}",
+             f"model {res['model']} ({res['model_hash']}), {res['gflop_per_frame']:.2f} GFLOP per frame"]
+    base = res["ms"]["torch eager"]
+    for name, ms in res["ms"].items():
+        rate = res["gflop_per_frame"] / (ms / 1000)
+        lines.append(f"  {name:<18} {ms:8.1f} ms median  {1000 / ms:6.1f} Hz  {base / ms:5.2f}x  "
+                     f"{rate:6.1f} GFLOP/s achieved")
+    mm = res["matmul_gflops"]
+    lines.append(f"  matmul 1024² fp32: numpy {mm['numpy']:.0f} GFLOP/s, torch {mm['torch']:.0f} GFLOP/s "
+                 f"(the practical dense-math ceiling here)")
+    return "\n".join(lines)

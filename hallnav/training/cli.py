@@ -1,0 +1,186 @@
+"""Commands of the training package: train, eval, export, dataset select, bench inference.
+
+Usage:
+    hallnav train --data data/train --config deploy/config/train-cpu.yaml --run runs/cpu --out models/default.pt --fp16
+    hallnav eval --model models/default.pt --data data/test
+    hallnav export --model models/default.pt --out /tmp/default.onnx
+    hallnav dataset select --models m0.pt m1.pt m2.pt m3.pt --data data/pool --k 200 --out sel.json
+    hallnav bench inference --threads 2
+
+Nothing heavy is imported here; torch and friends load inside the handlers.
+"""
+
+from __future__ import annotations
+
+import json
+from contextlib import contextmanager
+from pathlib import Path
+
+from hallnav.shared.errors import CommandError
+
+DEFAULT_MODEL = Path(__file__).resolve().parents[2] / "models" / "default.pt"
+
+
+@contextmanager
+def _user_errors():
+    """Turn the package's one-line errors into CommandError (exit code 1 or 2)."""
+    from hallnav.edge.inference import ModelError
+    from hallnav.training.data import DatasetError
+
+    errors: tuple[type[Exception], ...] = (ModelError, DatasetError)
+    try:
+        from hallnav.shared.mapfile import MapError
+
+        errors += (MapError,)
+    except ImportError:
+        pass
+    try:
+        yield
+    except errors as exc:
+        raise CommandError(str(exc), 2) from None
+    except ValueError as exc:
+        from hallnav.training.train import TrainError
+
+        if isinstance(exc, TrainError):
+            raise CommandError(str(exc), 2) from None
+        raise
+
+
+def _train(args) -> int:
+    with _user_errors():
+        from hallnav.training.train import load_config, train
+
+        cfg = load_config(args.config)
+        if args.seed is not None:
+            import dataclasses
+
+            cfg = dataclasses.replace(cfg, seed=args.seed)
+        meta = train(args.data, cfg, args.run, out=args.out, resume=args.resume, map_path=args.map,
+                     half=args.fp16)
+    print(f"model {meta['model_hash']} written to {args.run}/model.pt" + (f" and {args.out}" if args.out else ""))
+    return 0
+
+
+def _eval(args) -> int:
+    with _user_errors():
+        from hallnav.training.evaluate import evaluate, format_report, write_json
+
+        result = evaluate(args.model, args.data, backend=args.backend)
+        print(format_report(result))
+        if args.json:
+            write_json(result, args.json)
+    return 0
+
+
+def _export(args) -> int:
+    with _user_errors():
+        from hallnav.edge.inference import _torch_net, read_checkpoint
+        from hallnav.training.export import export_onnx, quantize_int8
+
+        ckpt = read_checkpoint(args.model)
+        out = Path(args.out)
+        if args.int8:
+            from hallnav.training.bench import _calibration_frames
+
+            if args.calib is None:
+                raise CommandError("--int8 needs --calib DIR (a dataset to calibrate activations on)", 2)
+            tmp = out.with_name(f".{out.stem}.fp32.onnx")
+            export_onnx(_torch_net(ckpt), ckpt["meta"], tmp)
+            try:
+                quantize_int8(tmp, out, _calibration_frames(args.calib, None, n=args.calib_frames))
+            finally:
+                tmp.unlink(missing_ok=True)
+        else:
+            export_onnx(_torch_net(ckpt), ckpt["meta"], out)
+        if not args.no_check:
+            from hallnav.training.export_check import parity
+
+            worst = parity(args.model, out)
+            print(f"parity vs torch: max abs difference {json.dumps(worst)}")
+    print(f"{out} written")
+    return 0
+
+
+def _select(args) -> int:
+    with _user_errors():
+        from hallnav.training.select import select, write_selection
+
+        result = select(args.models, args.data, args.k, include_labelled=args.all)
+        write_selection(result, args.out)
+    top = result["selected"][:5]
+    print(f"{len(result['selected'])} of {result['candidates']} frames selected → {args.out}; top: "
+          + ", ".join(f"{s['image']} ({s['score']:.2f})" for s in top))
+    return 0
+
+
+def _bench(args) -> int:
+    with _user_errors():
+        from hallnav.training.bench import format_bench, run_bench
+
+        res = run_bench(args.model, args.threads, args.runs, args.int8, args.calib)
+        print(format_bench(res))
+        if args.json:
+            Path(args.json).write_text(json.dumps(res, indent=1))
+    return 0
+
+
+def register(groups) -> None:
+    import argparse
+
+    raw = {"formatter_class": argparse.RawDescriptionHelpFormatter}
+    p = groups["root"].add_parser("train", help="train the perception network (paper A §4.3)",
+                                  description=_doc("train"), **raw)
+    p.add_argument("--data", required=True, help="dataset folder (manifest.json + labels.jsonl)")
+    p.add_argument("--config", help="training config YAML (e.g. deploy/config/train-cpu.yaml)")
+    p.add_argument("--run", required=True, help="run folder: checkpoints, cache, history, curve.png")
+    p.add_argument("--out", help="also write the final model here (e.g. models/default.pt)")
+    p.add_argument("--fp16", action="store_true", help="store --out weights in fp16 (half the size)")
+    p.add_argument("--map", help="map file; checked against the dataset's map hash")
+    p.add_argument("--seed", type=int, help="override the config's seed (active learning: 4 seeds)")
+    p.add_argument("--resume", action="store_true", help="continue the run in --run after an interruption")
+    p.set_defaults(func=_train)
+
+    p = groups["root"].add_parser("eval", help="test errors of a model on a dataset (paper A Table 1)",
+                                  description=_doc("evaluate"), **raw)
+    p.add_argument("--model", default=str(DEFAULT_MODEL), help="model file (.pt or .onnx)")
+    p.add_argument("--data", required=True, help="test dataset folder")
+    p.add_argument("--backend", default="auto", choices=("auto", "onnxruntime", "torch"))
+    p.add_argument("--json", help="also write the full result as JSON")
+    p.set_defaults(func=_eval)
+
+    p = groups["root"].add_parser("export", help="export a model to ONNX (fp32 or INT8) with a parity check",
+                                  description=_doc("export"), **raw)
+    p.add_argument("--model", default=str(DEFAULT_MODEL))
+    p.add_argument("--out", required=True, help="the .onnx file to write")
+    p.add_argument("--int8", action="store_true", help="static INT8 quantisation (needs --calib)")
+    p.add_argument("--calib", help="dataset whose frames calibrate INT8 activations")
+    p.add_argument("--calib-frames", type=int, default=64)
+    p.add_argument("--no-check", action="store_true", help="skip the torch-vs-ONNX parity check")
+    p.set_defaults(func=_export)
+
+    p = groups["dataset"].add_parser("select", help="active learning: frames where 4 models disagree",
+                                     description=_doc("select"), **raw)
+    p.add_argument("--models", nargs="+", required=True, help="models trained from different seeds")
+    p.add_argument("--data", required=True, help="pool dataset (frames to choose from)")
+    p.add_argument("--k", type=int, required=True, help="how many frames to pick")
+    p.add_argument("--out", required=True, help="JSON file with the selected frames and their scores")
+    p.add_argument("--all", action="store_true", help="rank labelled frames too")
+    p.set_defaults(func=_select)
+
+    p = groups["bench"].add_parser("inference", help="ms per frame: torch eager vs fast runtime, FLOPs, matmul",
+                                   description=_doc("bench"), **raw)
+    p.add_argument("--model", default=str(DEFAULT_MODEL))
+    p.add_argument("--threads", type=int, help="threads for both runtimes (default: all cores)")
+    p.add_argument("--runs", type=int, default=20)
+    p.add_argument("--int8", action="store_true", help="also time a static-INT8 ONNX model")
+    p.add_argument("--calib", help="dataset to calibrate INT8 on (default: one random frame)")
+    p.add_argument("--json", help="also write the figures as JSON")
+    p.set_defaults(func=_bench)
+
+
+def _doc(module: str) -> str:
+    """A command module's docstring, read without importing it (so --help stays instant)."""
+    import ast
+
+    path = Path(__file__).with_name(f"{module}.py")
+    return ast.get_docstring(ast.parse(path.read_text())) or ""

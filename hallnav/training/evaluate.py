@@ -1,0 +1,69 @@
+"""Test a model on a dataset: paper A's four Table 1 errors and a per-hallway summary.
+
+Usage:
+    hallnav eval --model models/default.pt --data data/test
+    hallnav eval --model models/default.pt --data data/test --json out/eval.json
+
+The model runs through the edge runtime (hallnav.edge.inference), so what is
+measured is what the robot runs. A model for another map than the dataset's
+is refused.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from hallnav.edge.inference import PerceptionModel
+from hallnav.training.data import Dataset, open_dataset
+from hallnav.training.metrics import counts, format_errors, hallway_confusion, task_errors
+from hallnav.training.progress import Progress
+
+
+def predict_dataset(model: PerceptionModel, data: Dataset, batch: int = 8,
+                    label: str = "evaluating") -> tuple[np.ndarray, ...]:
+    """All four outputs for every frame of ``data``, in dataset order."""
+    outs: list[list[np.ndarray]] = [[], [], [], []]
+    with Progress(len(data), label) as bar:
+        for s in range(0, len(data), batch):
+            idx = range(s, min(s + batch, len(data)))
+            frames = np.stack([data.load_image(i) for i in idx])
+            for acc, o in zip(outs, model.infer_batch(frames)):
+                acc.append(np.asarray(o).reshape(len(idx), -1))
+            bar.update(len(idx))
+    probs, drive, inter, goal = (np.concatenate(o) for o in outs)
+    return probs, drive, inter.reshape(-1), goal
+
+
+def evaluate(model_path: str | Path, data_dir: str | Path, backend: str = "auto") -> dict:
+    data = open_dataset(data_dir)
+    model = PerceptionModel.load(model_path, backend=backend, expect_map_hash=data.map_hash)
+    probs, drive, inter, goal = predict_dataset(model, data)
+    errors = task_errors(probs, drive, inter, goal, data.labels)
+    return {"model": str(model_path), "model_hash": model.meta.get("model_hash"), "backend": model.backend,
+            "data": str(data_dir), "data_seed": data.manifest.get("seed"), "frames": len(data),
+            "counts": counts(data.labels), "errors": errors,
+            "per_hallway": hallway_confusion(probs, data.labels)}
+
+
+def format_report(result: dict) -> str:
+    lines = [f"model {result['model']} ({result['model_hash']}, {result['backend']}) on "
+             f"{result['data']} (seed {result['data_seed']}, {result['frames']} frames)",
+             format_errors(result["errors"], result["counts"]), "", "per hallway (localisation):"]
+    for row in result["per_hallway"]:
+        conf = ", ".join(f"{k}×{v}" for k, v in list(row["confused_with"].items())[:3]) or "-"
+        acc = 100 * (1 - row["errors"] / row["frames"])
+        lines.append(f"  hallway {row['hallway']:>2}: {row['frames']:>4} frames, {acc:5.1f}% right, "
+                     f"mistaken for {conf}")
+    return "\n".join(lines)
+
+
+def write_json(result: dict, path: str | Path) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.partial")
+    tmp.write_text(json.dumps(result, indent=1))
+    os.replace(tmp, path)

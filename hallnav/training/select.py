@@ -1,0 +1,90 @@
+"""Active learning (paper A §4.3): pick the frames four differently seeded models disagree on.
+
+Usage:
+    hallnav dataset select --models runs/s0/model.pt runs/s1/model.pt runs/s2/model.pt runs/s3/model.pt \\
+        --data data/pool --k 200 --out data/pool/select.json
+
+Each frame's score is the variance across the models of their outputs, per task
+(hallway probabilities, driveable boundary, intersection probability, goal),
+each divided by that task's median over the pool so the four units are
+comparable, then summed. The K highest-scoring frames are the ones to label.
+By default only frames with no label at all are candidates (``--all`` to rank
+every frame).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from hallnav.edge.inference import ModelError, PerceptionModel
+from hallnav.training.data import open_dataset
+from hallnav.training.evaluate import predict_dataset
+
+TASKS = ("hallway", "driveable", "intersection", "goal")
+
+
+def disagreement(outputs: list[tuple[np.ndarray, ...]]) -> dict[str, np.ndarray]:
+    """Per-frame variance across models for each task (mean over that task's output dimensions)."""
+    per_task = {}
+    for k, task in enumerate(TASKS):
+        stack = np.stack([np.asarray(o[k], np.float64).reshape(len(o[k]), -1) for o in outputs])  # (M,N,D)
+        per_task[task] = stack.var(axis=0).mean(axis=1)
+    return per_task
+
+
+def score(per_task: dict[str, np.ndarray]) -> np.ndarray:
+    total = np.zeros_like(next(iter(per_task.values())))
+    for v in per_task.values():
+        med = float(np.median(v))
+        total += v / (med if med > 0 else (float(v.mean()) or 1.0))
+    return total
+
+
+def select(model_paths: list[str], data_dir: str | Path, k: int, include_labelled: bool = False) -> dict:
+    if len(model_paths) < 2:
+        raise ModelError(f"active learning needs at least 2 models (paper A uses 4), got {len(model_paths)}")
+    data = open_dataset(data_dir)
+    models = [PerceptionModel.load(p, expect_map_hash=data.map_hash) for p in model_paths]
+    hashes = [m.meta.get("model_hash") for m in models]
+    if len(set(hashes)) < len(hashes):
+        raise ModelError(f"the models must differ (train them from different seeds); hashes {hashes}")
+    labelled = np.zeros(len(data), bool)
+    for m in data.labels.mask.values():
+        labelled |= m
+    candidates = np.arange(len(data)) if include_labelled else np.flatnonzero(~labelled)
+    if len(candidates) == 0:
+        raise ModelError(f"{data_dir}: every frame is already labelled; pass --all to rank them anyway")
+    sub = _Subset(data, candidates)
+    outputs = [predict_dataset(m, sub, label=f"model {i + 1}/{len(models)}") for i, m in enumerate(models)]
+    per_task = disagreement(outputs)
+    s = score(per_task)
+    order = np.argsort(-s)[:k]
+    return {"data": str(data_dir), "models": [str(p) for p in model_paths], "model_hashes": hashes,
+            "candidates": int(len(candidates)), "k": int(min(k, len(candidates))),
+            "selected": [{"index": int(candidates[i]), "image": data.images[candidates[i]], "score": float(s[i]),
+                          "variance": {t: float(per_task[t][i]) for t in TASKS}} for i in order]}
+
+
+class _Subset:
+    """The frames of a dataset at ``idx``, with the same load_image interface."""
+
+    def __init__(self, data, idx):
+        self.data, self.idx = data, idx
+
+    def __len__(self):
+        return len(self.idx)
+
+    def load_image(self, i):
+        return self.data.load_image(int(self.idx[i]))
+
+
+def write_selection(result: dict, out: str | Path) -> None:
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.name}.partial")
+    tmp.write_text(json.dumps(result, indent=1))
+    os.replace(tmp, out)

@@ -1,0 +1,614 @@
+"""Train paper A's network on a hallnav dataset (paper A §4.3).
+
+Usage:
+    hallnav train --data data/train --config deploy/config/train-cpu.yaml --run runs/cpu --out models/default.pt
+    hallnav train --data data/train --config deploy/config/train-cpu.yaml --run runs/cpu --resume
+
+Schedule, as in the paper: (1) the heads are trained with both backbones frozen;
+(2) the backbones are unfrozen and the heads are trained round-robin — each
+step picks the next task, updates that head and its backbone only, the others
+stay frozen. AdamW, lr 3e-3, cosine decay with warm restarts. Augmentation:
+brightness/noise for every task; geometric distortion for localisation and goal
+(the goal label moves with the image). A frame unlabelled for a task (null) is
+simply never drawn for that task's steps.
+
+``train_from_block`` selects how much of each backbone is unfrozen in phase 2.
+0 is the paper (everything; use it on a GPU). The CPU configuration unfreezes
+only the last stage and the head convolution (blocks 15– of 16): the frozen
+early stages are identical ImageNet layers in both backbones, so their output
+is computed once per image and per augmented copy and cached (``run/cache``),
+and training only runs the unfrozen tail. That is an honest approximation of
+the paper's full fine-tuning, made to fit 2 CPU cores in under an hour.
+
+The run folder holds ``last.pt`` (everything needed to resume: weights,
+optimiser, scheduler, step, random state; written atomically every
+``checkpoint_every`` steps), the feature cache, ``history.jsonl``,
+``curve.png`` and the final ``model.pt``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import time
+import warnings
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+import yaml
+
+from hallnav.edge.inference import FORMAT as MODEL_FORMAT, weights_hash
+from hallnav.training.data import AugmentConfig, Dataset, geometric, open_dataset, photometric
+from hallnav.training.metrics import counts, format_errors, task_errors
+from hallnav.training.model import INPUT_SIZE, TASKS, HallNet, build_model
+from hallnav.training.progress import Progress
+
+NUM_BLOCKS = 16
+
+
+class TrainError(ValueError):
+    """A training configuration or run folder that cannot be used; one line."""
+
+
+@dataclass
+class TrainConfig:
+    """Everything that decides a training run; stored in the checkpoint."""
+
+    arch: str = "hallnet-lite0"
+    seed: int = 0
+    device: str = "auto"                 # auto | cpu | cuda
+    threads: int = 2
+    val_fraction: float = 0.1
+    batch_size: int = 32
+    lr: float = 3e-3                     # paper A
+    weight_decay: float = 0.01
+    backbone_lr_scale: float = 1.0       # 1.0 = one lr for all, as in the paper
+    head_epochs: int = 30                # phase 1, on frozen features
+    head_restart_epochs: int = 10        # cosine restart period of phase 1
+    finetune_steps: int = 1200           # phase 2, round-robin steps (one task each)
+    restart_steps: int = 400             # phase 2 first cosine period; doubles (T_mult=2)
+    train_from_block: int = 0            # 0 = whole backbone unfrozen (paper); 15 = CPU config
+    copies_photo: int = 1                # cached brightness/noise copies per image
+    copies_geo: int = 1                  # cached copies with geometric distortion too
+    workers: int = 0                     # DataLoader workers in full (uncached) mode
+    checkpoint_every: int = 100
+    eval_every: int = 200
+    time_budget_min: float | None = None  # stop phase 2 early past this wall time
+    augment: AugmentConfig = field(default_factory=AugmentConfig)
+
+    def __post_init__(self):
+        if isinstance(self.augment, dict):
+            self.augment = AugmentConfig(**self.augment)
+        if not 0 <= self.train_from_block <= NUM_BLOCKS:
+            raise TrainError(f"train_from_block is {self.train_from_block}, expected 0..{NUM_BLOCKS}")
+        if self.device not in ("auto", "cpu", "cuda"):
+            raise TrainError(f"device is {self.device!r}, expected auto, cpu or cuda")
+        for name in ("batch_size", "finetune_steps", "restart_steps", "threads", "head_restart_epochs"):
+            if getattr(self, name) < 1 and not (name == "finetune_steps" and getattr(self, name) == 0):
+                raise TrainError(f"{name} is {getattr(self, name)}, expected a positive number")
+        if not 0 <= self.val_fraction < 1:
+            raise TrainError(f"val_fraction is {self.val_fraction}, expected 0 <= f < 1")
+        if self.copies_photo + self.copies_geo < 1:
+            raise TrainError("copies_photo + copies_geo must be at least 1")
+
+    @property
+    def cached(self) -> bool:
+        return self.train_from_block > 0
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def load_config(path: str | Path | None) -> TrainConfig:
+    """YAML → TrainConfig; an unknown key is an error naming it."""
+    if path is None:
+        return TrainConfig()
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except OSError as exc:
+        raise TrainError(f"{path}: cannot read config ({exc.strerror})") from None
+    except yaml.YAMLError as exc:
+        raise TrainError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
+    if not isinstance(data, dict):
+        raise TrainError(f"{path}: expected a mapping of training settings")
+    known = {f.name for f in dataclasses.fields(TrainConfig)}
+    for key in data:
+        if key not in known:
+            raise TrainError(f"{path}: unknown setting {key!r} (known: {', '.join(sorted(known))})")
+    aug = data.get("augment")
+    if aug is not None:
+        aknown = {f.name for f in dataclasses.fields(AugmentConfig)}
+        for key in aug:
+            if key not in aknown:
+                raise TrainError(f"{path}: unknown setting augment.{key} (known: {', '.join(sorted(aknown))})")
+    try:
+        return TrainConfig(**data)
+    except TypeError as exc:
+        raise TrainError(f"{path}: {exc}") from None
+
+
+# ---------------------------------------------------------------- files
+
+def atomic_torch_save(obj, path: Path) -> None:
+    tmp = path.with_name(f".{path.name}.partial")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+def save_model(net: HallNet, meta: dict, path: str | Path, half: bool = False) -> dict:
+    """Write a hallnav model file (weights + metadata) atomically; returns the metadata."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    state = {k: (v.half() if half and v.is_floating_point() else v).detach().cpu().clone()
+             for k, v in net.state_dict().items()}
+    meta = dict(meta, model_hash=weights_hash(state), precision="fp16" if half else "fp32")
+    atomic_torch_save({"format": MODEL_FORMAT, "version": 1, "arch": meta["arch"],
+                       "state_dict": state, "meta": meta}, path)
+    return meta
+
+
+def _atomic_write_text(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.partial")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+# ---------------------------------------------------------------- network pieces
+
+def _tail(backbone, x: torch.Tensor, start: int) -> torch.Tensor:
+    """Blocks ``start``.. plus head conv → pooled features (the trainable part)."""
+    return backbone.head_features(backbone.run_blocks(x, start))
+
+
+def _trunk(backbone, images: torch.Tensor, stop: int) -> torch.Tensor:
+    return backbone.run_blocks(backbone.stem(images), 0, stop)
+
+
+class _TrunkWrapper(torch.nn.Module):
+    """The frozen early stages, uint8 NHWC in (what the feature cache stores)."""
+
+    def __init__(self, backbone, stop: int):
+        super().__init__()
+        self.backbone, self.stop = backbone, stop
+
+    def forward(self, rgb: torch.Tensor) -> torch.Tensor:
+        return _trunk(self.backbone, rgb.permute(0, 3, 1, 2).float() / 255.0, self.stop)
+
+
+def _trainable_params(backbone, start: int) -> list[torch.nn.Parameter]:
+    mods = list(backbone._blocks[start:]) + [backbone._conv_head, backbone._bn1]
+    if start == 0:
+        mods += [backbone._conv_stem, backbone._bn0]
+    return [p for m in mods for p in m.parameters()]
+
+
+def _set_modes(net: HallNet, start: int, train: bool) -> None:
+    """Frozen layers always run in eval mode (BatchNorm keeps its ImageNet statistics)."""
+    net.eval()
+    if not train:
+        return
+    for bb in (net.backbone_a, net.backbone_b):
+        for m in list(bb._blocks[start:]) + [bb._conv_head, bb._bn1]:
+            m.train()
+        if start == 0:
+            bb._conv_stem.train()
+            bb._bn0.train()
+    for head in net.heads().values():
+        head.train()
+
+
+def task_loss(task: str, net: HallNet, fa: torch.Tensor | None, fb: torch.Tensor | None,
+              y: dict[str, torch.Tensor]) -> torch.Tensor:
+    if task == "hallway":
+        return F.cross_entropy(net.hallway_head(fa), y["hallway"])
+    if task == "driveable":
+        return F.l1_loss(torch.sigmoid(net.driveable_head(fb)), y["driveable"])
+    if task == "intersection":
+        return F.binary_cross_entropy_with_logits(net.intersection_head(fa).squeeze(1), y["intersection"])
+    return F.l1_loss(net.goal_head(fa), y["goal"])
+
+
+def _outputs(net: HallNet, fa: torch.Tensor, fb: torch.Tensor) -> tuple[np.ndarray, ...]:
+    o = net.forward_head(fa, fb)
+    return (torch.softmax(o.hallway_logits, 1).cpu().numpy(), torch.sigmoid(o.driveable_logits).cpu().numpy(),
+            torch.sigmoid(o.intersection_logit).cpu().numpy(), o.goal.cpu().numpy())
+
+
+# ---------------------------------------------------------------- the trainer
+
+class Trainer:
+    def __init__(self, data: Dataset, cfg: TrainConfig, run: Path, map_info: dict):
+        self.data, self.cfg, self.run, self.map_info = data, cfg, run, map_info
+        self.device = torch.device("cuda" if cfg.device in ("auto", "cuda") and torch.cuda.is_available() else "cpu")
+        if cfg.device == "cuda" and self.device.type != "cuda":
+            raise TrainError("device: cuda requested but no CUDA device is available")
+        torch.set_num_threads(cfg.threads)
+        rng = np.random.default_rng(cfg.seed)
+        order = rng.permutation(len(data))
+        n_val = int(round(cfg.val_fraction * len(data)))
+        self.val_idx, self.train_idx = np.sort(order[:n_val]), np.sort(order[n_val:])
+        torch.manual_seed(cfg.seed)
+        self.net = build_model(cfg.arch, pretrained=True).to(self.device)
+        self.rng = np.random.default_rng(cfg.seed + 1)
+        self.history_path = run / "history.jsonl"
+        self.state = {"phase": 1, "step": 0, "epoch": 0, "elapsed_s": 0.0}
+        self.opt = self.sched = None
+        self.start = cfg.train_from_block
+
+    # -- features for the cached (CPU) mode and for phase 1 --------------------------
+
+    def _cache_key(self) -> dict:
+        c = self.cfg
+        return {"dataset": str(self.data.root.resolve()), "count": len(self.data),
+                "seed": self.data.manifest.get("seed"), "map_hash": self.data.map_hash,
+                "train_from_block": c.train_from_block, "copies_photo": c.copies_photo,
+                "copies_geo": c.copies_geo, "augment": dataclasses.asdict(c.augment), "split_seed": c.seed,
+                "val_fraction": c.val_fraction}
+
+    def build_cache(self) -> None:
+        """Frozen-trunk outputs of every training copy and every val frame (once, on disk)."""
+        cache = self.run / "cache"
+        meta_path = cache / "cache.json"
+        stop = self.cfg.train_from_block
+        if meta_path.is_file() and json.loads(meta_path.read_text()).get("key") == self._cache_key():
+            self.cache = {k: torch.from_numpy(np.load(cache / f"{k}.npy")) for k in ("train", "val")}
+            self.copy_image = np.load(cache / "copy_image.npy")
+            self.copy_geo = np.load(cache / "copy_geo.npy")
+            self.copy_goal = np.load(cache / "copy_goal.npy")
+            return
+        cache.mkdir(parents=True, exist_ok=True)
+        copies = [(False, j) for j in range(self.cfg.copies_photo)] + [(True, j) for j in range(self.cfg.copies_geo)]
+        jobs = [(int(i), geo) for i in self.train_idx for geo, _ in copies]
+        self.copy_image = np.array([i for i, _ in jobs], np.int64)
+        self.copy_geo = np.array([g for _, g in jobs], bool)
+        self.copy_goal = self.data.labels.goal[self.copy_image].copy()
+        out = {"train": [], "val": []}
+        trunk = self._trunk_runner(stop)
+        batch = 8
+        total = len(jobs) + len(self.val_idx)
+        with Progress(total, "caching frozen features") as bar, torch.inference_mode():
+            for name, items in (("train", jobs), ("val", [(int(i), None) for i in self.val_idx])):
+                for s in range(0, len(items), batch):
+                    imgs = []
+                    for k, (i, geo) in enumerate(items[s:s + batch]):
+                        img = self.data.load_image(i)
+                        if geo is not None:
+                            if geo:
+                                has_goal = self.data.labels.mask["goal"][i]
+                                img, g = geometric(img, self.data.labels.goal[i] if has_goal else None,
+                                                   self.cfg.augment, self.rng)
+                                if g is not None:
+                                    self.copy_goal[s + k] = g
+                            img = photometric(img, self.cfg.augment, self.rng)
+                        imgs.append(img)
+                    out[name].append(trunk(np.stack(imgs)))
+                    bar.update(len(imgs))
+        self.cache = {k: torch.cat(v) if v else torch.zeros(0) for k, v in out.items()}
+        for k, v in self.cache.items():
+            _atomic_npy(cache / f"{k}.npy", v.numpy())
+        _atomic_npy(cache / "copy_image.npy", self.copy_image)
+        _atomic_npy(cache / "copy_geo.npy", self.copy_geo)
+        _atomic_npy(cache / "copy_goal.npy", self.copy_goal)
+        _atomic_write_text(meta_path, json.dumps({"key": self._cache_key()}))
+
+    def _trunk_runner(self, stop: int):
+        """uint8 NHWC batch → fp16 trunk features. On CPU the frozen trunk runs in
+        ONNX Runtime (about 10x faster than eager torch here); on CUDA in torch."""
+        bb = self.net.backbone_a.eval()
+        if self.device.type == "cpu":
+            try:
+                import onnxruntime as ort
+            except ImportError:
+                ort = None
+            if ort is not None:
+                path = self.run / "cache" / "trunk.onnx"
+                w, h = INPUT_SIZE
+                with torch.no_grad(), warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    torch.onnx.export(_TrunkWrapper(bb, stop), (torch.zeros(1, h, w, 3, dtype=torch.uint8),),
+                                      str(path), input_names=["rgb"], output_names=["trunk"],
+                                      dynamic_axes={"rgb": {0: "n"}, "trunk": {0: "n"}}, opset_version=17,
+                                      dynamo=False)
+                opts = ort.SessionOptions()
+                opts.intra_op_num_threads = self.cfg.threads
+                session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+                return lambda batch: torch.from_numpy(session.run(None, {"rgb": batch})[0]).half()
+
+        def run(batch: np.ndarray) -> torch.Tensor:
+            with torch.inference_mode():
+                return _TrunkWrapper(bb, stop)(torch.from_numpy(batch).to(self.device)).half().cpu()
+
+        return run
+
+    def _image_batch(self, idx: np.ndarray, task: str | None) -> tuple[torch.Tensor, np.ndarray]:
+        """Full (uncached) mode: load and augment frames; returns images and their goal labels."""
+        imgs, goals = [], self.data.labels.goal[idx].copy()
+        for k, i in enumerate(idx):
+            img = self.data.load_image(int(i))
+            if task is not None:
+                if task in ("hallway", "goal"):
+                    img, g = geometric(img, goals[k] if self.data.labels.mask["goal"][i] else None,
+                                       self.cfg.augment, self.rng)
+                    if g is not None:
+                        goals[k] = g
+                img = photometric(img, self.cfg.augment, self.rng)
+            imgs.append(img)
+        x = torch.from_numpy(np.stack(imgs)).to(self.device).permute(0, 3, 1, 2).float() / 255
+        return x, goals
+
+    def _features(self, rows: np.ndarray, split: str, which: str, grad: bool) -> torch.Tensor:
+        """Pooled features of backbone ``which`` ('a'/'b') for cache rows (cached mode)."""
+        bb = self.net.backbone_a if which == "a" else self.net.backbone_b
+        x = self.cache[split][torch.from_numpy(rows)].to(self.device).float()
+        with torch.set_grad_enabled(grad):
+            return _tail(bb, x, self.start)
+
+    def pooled_all(self, split: str) -> tuple[torch.Tensor, torch.Tensor]:
+        """Frozen pooled features of a whole split, batched, no grad (phase 1 and validation)."""
+        _set_modes(self.net, self.start, train=False)
+        fa, fb = [], []
+        n = len(self.cache[split]) if self.cfg.cached else len(self.train_idx if split == "train" else self.val_idx)
+        with torch.inference_mode():
+            for s in range(0, n, 32):
+                rows = np.arange(s, min(s + 32, n))
+                if self.cfg.cached:
+                    fa.append(self._features(rows, split, "a", False))
+                    fb.append(self._features(rows, split, "b", False))
+                else:
+                    idx = (self.train_idx if split == "train" else self.val_idx)[rows]
+                    x, _ = self._image_batch(idx, None)
+                    a, b = self.net.forward_features(x)
+                    fa.append(a)
+                    fb.append(b)
+        if not fa:
+            return torch.zeros(0, 1280), torch.zeros(0, 1280)
+        return torch.cat(fa), torch.cat(fb)
+
+    def _labels_for(self, rows: np.ndarray, split: str, goals: np.ndarray | None = None) -> dict:
+        lab = self.data.labels
+        if split == "train" and self.cfg.cached:
+            img = self.copy_image[rows]
+            goal = self.copy_goal[rows]
+        else:
+            img = rows
+            goal = lab.goal[rows] if goals is None else goals
+        return {"hallway": torch.from_numpy(lab.hallway[img]).to(self.device),
+                "driveable": torch.from_numpy(lab.driveable[img]).to(self.device),
+                "intersection": torch.from_numpy(lab.intersection[img]).to(self.device),
+                "goal": torch.from_numpy(goal).to(self.device)}
+
+    def _task_rows(self, task: str) -> np.ndarray:
+        """Rows a task may draw: labelled for it; distorted copies only for hallway/goal."""
+        lab = self.data.labels
+        if self.cfg.cached:
+            ok = lab.mask[task][self.copy_image]
+            if task in ("driveable", "intersection") and (~self.copy_geo).any():
+                ok &= ~self.copy_geo
+            return np.flatnonzero(ok)
+        return self.train_idx[lab.mask[task][self.train_idx]]
+
+    # -- validation ---------------------------------------------------------------
+
+    def validate(self) -> dict:
+        if len(self.val_idx) == 0:
+            return {}
+        fa, fb = self.pooled_all("val")
+        with torch.inference_mode():
+            outs = _outputs(self.net, fa, fb)
+        return task_errors(*outs, self.data.labels.subset(self.val_idx))
+
+    # -- phases -------------------------------------------------------------------
+
+    def phase1(self) -> None:
+        """Heads only, backbones frozen: train on the frozen pooled features of every copy."""
+        cfg = self.cfg
+        fa, fb = self.pooled_all("train")
+        rows_all = np.arange(len(fa))
+        params = [p for h in self.net.heads().values() for p in h.parameters()]
+        opt = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
+        sched = torch.optim.lr_scheduler.CosineAnnealingWarmRestarts(opt, T_0=cfg.head_restart_epochs)
+        lab_rows = {t: self._task_rows(t) if cfg.cached else np.flatnonzero(self.data.labels.mask[t][self.train_idx])
+                    for t in TASKS}
+        for h in self.net.heads().values():
+            h.train()
+        steps_per_epoch = max(1, math.ceil(len(rows_all) / cfg.batch_size))
+        with Progress(cfg.head_epochs * steps_per_epoch, "phase 1: heads, frozen backbones") as bar:
+            for epoch in range(cfg.head_epochs):
+                for it in range(steps_per_epoch):
+                    opt.zero_grad(set_to_none=True)
+                    total = 0.0
+                    losses = {}
+                    for task in TASKS:
+                        rows = lab_rows[task]
+                        if len(rows) == 0:
+                            continue
+                        pick = rows[self.rng.integers(0, len(rows), min(cfg.batch_size, len(rows)))]
+                        y = self._labels_for(pick if cfg.cached else self.train_idx[pick], "train")
+                        loss = task_loss(task, self.net, fa[pick], fb[pick], y)
+                        losses[task] = float(loss.detach())
+                        total = total + loss
+                    total.backward()
+                    opt.step()
+                    sched.step(epoch + (it + 1) / steps_per_epoch)
+                    bar.update(1, " ".join(f"{t[:4]}={v:.3f}" for t, v in losses.items()))
+                self._log({"phase": 1, "epoch": epoch + 1, "loss": losses})
+        self.state.update(phase=2, step=0)
+        self._log({"phase": 1, "val": self.validate()})
+        self.checkpoint()
+
+    def _make_opt(self) -> None:
+        cfg = self.cfg
+        bb = _trainable_params(self.net.backbone_a, self.start) + _trainable_params(self.net.backbone_b, self.start)
+        heads = [p for h in self.net.heads().values() for p in h.parameters()]
+        self.opt = torch.optim.AdamW([{"params": bb, "lr": cfg.lr * cfg.backbone_lr_scale},
+                                      {"params": heads, "lr": cfg.lr}], weight_decay=cfg.weight_decay)
+        self.sched = torch.optim.lr_scheduler.CosineAnnealingWarmRestarts(self.opt, T_0=cfg.restart_steps, T_mult=2)
+
+    def phase2(self, t_start: float) -> None:
+        """Backbones unfrozen; one task per step in turn (its head + its backbone)."""
+        cfg = self.cfg
+        if self.opt is None:
+            self._make_opt()
+        rows = {t: self._task_rows(t) for t in TASKS}
+        order = [t for t in TASKS if len(rows[t])]
+        if not order:
+            raise TrainError(f"{self.data.root}: no labelled frames for any task")
+        budget = None if cfg.time_budget_min is None else cfg.time_budget_min * 60
+        recent: dict[str, list[float]] = {t: [] for t in order}
+        bar = Progress(cfg.finetune_steps, "phase 2: round-robin fine-tuning")
+        bar.done = self.state["step"]
+        while self.state["step"] < cfg.finetune_steps:
+            step = self.state["step"]
+            task = order[step % len(order)]
+            _set_modes(self.net, self.start, train=True)
+            pool = rows[task]
+            pick = pool[self.rng.integers(0, len(pool), min(cfg.batch_size, len(pool)))]
+            self.opt.zero_grad(set_to_none=True)
+            which = "b" if task == "driveable" else "a"
+            if cfg.cached:
+                f = self._features(pick, "train", which, grad=True)
+                y = self._labels_for(pick, "train")
+            else:
+                x, goals = self._image_batch(pick, task)
+                bb = self.net.backbone_b if which == "b" else self.net.backbone_a
+                f = bb.forward_features(x)
+                y = self._labels_for(pick, "full", goals)
+            loss = task_loss(task, self.net, f if which == "a" else None, f if which == "b" else None, y)
+            loss.backward()
+            self.opt.step()
+            self.sched.step(step + 1)
+            self.state["step"] = step + 1
+            recent[task] = (recent[task] + [float(loss)])[-20:]
+            bar.update(1, " ".join(f"{t[:4]}={np.mean(v):.3f}" for t, v in recent.items() if v))
+            if (step + 1) % 20 == 0:
+                self._log({"phase": 2, "step": step + 1, "lr": self.sched.get_last_lr()[-1],
+                           "loss": {t: float(np.mean(v)) for t, v in recent.items() if v}})
+            if (step + 1) % cfg.eval_every == 0 or step + 1 == cfg.finetune_steps:
+                self._log({"phase": 2, "step": step + 1, "val": self.validate()})
+            if (step + 1) % cfg.checkpoint_every == 0:
+                self.checkpoint(t_start)
+            if budget is not None and self.state["elapsed_s"] + time.monotonic() - t_start > budget:
+                bar.stream.write(f"\ntime budget of {cfg.time_budget_min} min reached at step {step + 1}\n")
+                self._log({"phase": 2, "step": step + 1, "stopped": "time budget",
+                           "val": self.validate()})
+                break
+        bar.close()
+
+    # -- bookkeeping --------------------------------------------------------------
+
+    def _log(self, entry: dict) -> None:
+        entry = dict(entry, t=round(time.time(), 1))
+        with self.history_path.open("a") as f:
+            f.write(json.dumps(entry) + "\n")
+
+    def checkpoint(self, t_start: float | None = None) -> None:
+        state = dict(self.state)
+        if t_start is not None:
+            state["elapsed_s"] = self.state["elapsed_s"] + time.monotonic() - t_start
+        atomic_torch_save({"config": self.cfg.to_dict(), "state": state, "model": self.net.state_dict(),
+                           "opt": self.opt.state_dict() if self.opt else None,
+                           "sched": self.sched.state_dict() if self.sched else None,
+                           "rng": self.rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
+                           "split": {"val": self.val_idx.tolist()}}, self.run / "last.pt")
+
+    def resume(self) -> None:
+        path = self.run / "last.pt"
+        try:
+            ck = torch.load(path, map_location=self.device, weights_only=False)
+        except FileNotFoundError:
+            raise TrainError(f"{path}: nothing to resume (no checkpoint in this run folder)") from None
+        except Exception as exc:
+            raise TrainError(f"{path}: unreadable checkpoint ({type(exc).__name__}); start a new run") from None
+        # The time budget only says when to stop, so a resumed run may change it.
+        same = {k: v for k, v in ck["config"].items() if k != "time_budget_min"}
+        if same != {k: v for k, v in self.cfg.to_dict().items() if k != "time_budget_min"}:
+            raise TrainError(f"{path}: run was started with another configuration; use a new --run folder")
+        if ck["split"]["val"] != self.val_idx.tolist():
+            raise TrainError(f"{path}: run was started on another dataset; use a new --run folder")
+        self.net.load_state_dict(ck["model"])
+        self.state = ck["state"]
+        if ck["opt"] is not None:
+            self._make_opt()
+            self.opt.load_state_dict(ck["opt"])
+            self.sched.load_state_dict(ck["sched"])
+        self.rng.bit_generator.state = ck["rng"]
+        torch.set_rng_state(ck["torch_rng"])
+
+    def fit(self, resume: bool) -> dict:
+        t0 = time.monotonic()
+        if resume:
+            self.resume()
+        if self.cfg.cached:
+            self.build_cache()
+        if self.state["phase"] == 1:
+            self.phase1()
+        if self.cfg.finetune_steps:
+            self.phase2(t0)
+        self.state["elapsed_s"] += time.monotonic() - t0
+        self.checkpoint()
+        return self.validate()
+
+    def metadata(self, metrics: dict) -> dict:
+        w, h = INPUT_SIZE
+        m = self.data.manifest
+        return {"arch": self.cfg.arch, "map": self.map_info["map"], "map_hash": self.map_info["map_hash"],
+                "hallway_ids": self.map_info["hallway_ids"], "input_size": [w, h],
+                "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+                "train_config": self.cfg.to_dict(),
+                "dataset": {"path": str(self.data.root), "seed": m.get("seed"), "count": len(self.data),
+                            "train": len(self.train_idx), "val": len(self.val_idx)},
+                "metrics": {"val": metrics, "val_counts": counts(self.data.labels.subset(self.val_idx))},
+                "train_seconds": round(self.state["elapsed_s"], 1), "device": self.device.type,
+                "torch": torch.__version__}
+
+
+def _atomic_npy(path: Path, arr: np.ndarray) -> None:
+    tmp = path.with_name(f".{path.name}.partial.npy")
+    np.save(tmp, arr)
+    os.replace(tmp, path)
+
+
+def map_info_for(data: Dataset, map_path: str | Path | None) -> dict:
+    """Map name, hash and directed-ID table for the checkpoint; the map must match the dataset."""
+    manifest = data.manifest
+    if map_path is not None:
+        from hallnav.shared.mapfile import load_map
+
+        m = load_map(map_path)
+        if data.map_hash and data.map_hash != m.hash:
+            raise TrainError(f"{data.root}: dataset was made for map hash {data.map_hash}, "
+                             f"but {map_path} has hash {m.hash}")
+        return {"map": m.name, "map_hash": m.hash, "hallway_ids": sorted(m.directed)}
+    if not manifest.get("map_hash"):
+        raise TrainError(f"{data.root}: manifest has no map_hash; pass --map FILE")
+    ids = sorted(set(data.labels.hallway[data.labels.mask["hallway"]].tolist()))
+    return {"map": manifest.get("map"), "map_hash": manifest["map_hash"], "hallway_ids": ids}
+
+
+def train(data_dir: str | Path, cfg: TrainConfig, run: str | Path, out: str | Path | None = None,
+          resume: bool = False, map_path: str | Path | None = None, half: bool = False) -> dict:
+    """Run (or resume) a training run; writes run/model.pt and, if given, ``out``. Returns the metadata."""
+    data = open_dataset(data_dir)
+    map_info = map_info_for(data, map_path)
+    run = Path(run)
+    if not resume and (run / "last.pt").exists():
+        raise TrainError(f"{run}: run folder already has a checkpoint; pass --resume or choose a new --run")
+    run.mkdir(parents=True, exist_ok=True)
+    trainer = Trainer(data, cfg, run, map_info)
+    metrics = trainer.fit(resume)
+    meta = trainer.metadata(metrics)
+    meta = save_model(trainer.net, meta, run / "model.pt")
+    if out is not None:
+        meta = save_model(trainer.net, meta, out, half=half)
+    from hallnav.training.curve import plot_history
+
+    plot_history(trainer.history_path, run / "curve.png")
+    print(format_errors(metrics, meta["metrics"]["val_counts"]))
+    return meta
