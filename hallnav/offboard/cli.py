@@ -1,0 +1,261 @@
+"""Commands of the offboard side: the mission service, routes, operator commands, bench.
+
+Usage::
+
+    hallnav offboard --config deploy/config/offboard.yaml
+    hallnav route deploy/maps/default.yaml 1 library
+    hallnav goto r1 library --connect tcp/127.0.0.1:7447
+    hallnav estop r1 --zenoh-config deploy/zenoh/operator.json5
+    hallnav watch
+    hallnav bench offboard --robots 50 --hz 20 --seconds 10
+
+Heavy imports (zenoh) happen inside the handlers, so ``hallnav --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from hallnav.shared.errors import CommandError
+
+from hallnav.offboard.operator import EXIT_TABLE
+
+
+def _link_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("connection")
+    g.add_argument("--connect", metavar="ENDPOINT", default=None,
+                   help="Zenoh router or peer to connect to (default tcp/127.0.0.1:7447, "
+                        "or the endpoints of --zenoh-config)")
+    g.add_argument("--zenoh-config", metavar="FILE", default=None,
+                   help="Zenoh JSON5 session config, e.g. deploy/zenoh/operator.json5")
+    g.add_argument("--user", default=None, help="Zenoh user name (router access control)")
+    g.add_argument("--password", default=None, help="Zenoh password (with --user)")
+    g.add_argument("--timeout", type=float, default=5.0, metavar="S",
+                   help="seconds to wait for the service or the robot (default 5)")
+
+
+def _link(args: argparse.Namespace):
+    from hallnav.offboard.operator import Link
+    if args.timeout <= 0:
+        raise CommandError(f"--timeout must be > 0 s, got {args.timeout}", 2)
+    return Link(args.connect, args.zenoh_config, args.user, args.password, args.timeout)
+
+
+def _operator_command(root, name: str, help_: str, description: str, robot: bool = True,
+                      extra: tuple[tuple[str, dict], ...] = ()) -> argparse.ArgumentParser:
+    p = root.add_parser(name, help=help_, description=description, epilog=EXIT_TABLE,
+                        formatter_class=argparse.RawDescriptionHelpFormatter)
+    if robot:
+        p.add_argument("robot", metavar="ROBOT", help="robot name, e.g. r1")
+    for flag, kwargs in extra:
+        p.add_argument(flag, **kwargs)
+    _link_options(p)
+    return p
+
+
+# --- handlers ------------------------------------------------------------------
+
+
+def _cmd_offboard(args: argparse.Namespace) -> int:
+    import logging
+
+    from hallnav.offboard.config import load
+    from hallnav.offboard.service import run_service
+    from hallnav.shared.config import ConfigError
+    from hallnav.shared.mapfile import MapError
+
+    logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    try:
+        cfg = load(args.config)
+        if args.db:
+            cfg.db = args.db
+        return run_service(cfg)
+    except (ConfigError, MapError) as exc:
+        raise CommandError(str(exc), 2) from None
+    except RuntimeError as exc:
+        raise CommandError(str(exc), 1) from None
+
+
+def _cmd_route(args: argparse.Namespace) -> int:
+    from hallnav.offboard import planner
+    from hallnav.shared.mapfile import MapError, load_map
+
+    try:
+        m = load_map(args.map)
+    except MapError as exc:
+        raise CommandError(str(exc), 2) from None
+    try:
+        plan = planner.plan_route(m, args.start, args.dest, args.closed or ())
+    except planner.UnknownDestination as exc:
+        raise CommandError(str(exc), 3) from None
+    except planner.UnknownStart as exc:
+        raise CommandError(str(exc), 2) from None
+    except planner.NoRoute as exc:
+        raise CommandError(str(exc), 5) from None
+    print(planner.format_plan(m, plan))
+    return 0
+
+
+def _mission(op: str, what: str):
+    def handler(args: argparse.Namespace) -> int:
+        from hallnav.offboard.operator import Operator, print_reply
+        with Operator(_link(args)) as operator:
+            reply = operator.request(args.robot, op, dest=getattr(args, "dest", None))
+            print_reply(reply, what)
+        return 0
+    return handler
+
+
+def _cmd_estop(args: argparse.Namespace) -> int:
+    from hallnav.offboard.operator import Operator
+    with Operator(_link(args)) as operator:
+        # The edge first: it is what stops the robot, and it needs no offboard.
+        try:
+            operator.edge_command(args.robot, "estop")
+        finally:
+            try:
+                operator.request(args.robot, "estop", timeout=min(args.timeout, 2.0))
+            except CommandError as exc:
+                print(f"hallnav estop: note: mission service: {exc}", file=sys.stderr)
+        print(f"{args.robot}: emergency stop acknowledged by the edge (latched until 'hallnav reset {args.robot}')")
+    return 0
+
+
+def _cmd_hallway(op: str):
+    def handler(args: argparse.Namespace) -> int:
+        from hallnav.offboard.operator import FLEET_ROBOT, Operator
+        with Operator(_link(args)) as operator:
+            reply = operator.request(FLEET_ROBOT, op, hallway=args.hallway)
+            print(f"{reply.reason} {reply.detail}".strip())
+        return 0
+    return handler
+
+
+def _cmd_status(args: argparse.Namespace) -> int:
+    import json
+
+    from hallnav.offboard.operator import Operator, summary_lines
+    with Operator(_link(args)) as operator:
+        values = operator.telemetry(args.robot)
+    if args.json:
+        for (robot, kind), value in sorted(values.items()):
+            print(json.dumps({"robot": robot, "kind": kind, "value": value}))
+    else:
+        for line in summary_lines(values) or ["no robots"]:
+            print(line)
+    return 0
+
+
+def _cmd_watch(args: argparse.Namespace) -> int:
+    from hallnav.offboard.operator import Operator, watch
+    if args.count is not None and args.count < 1:
+        raise CommandError(f"--count must be >= 1, got {args.count}", 2)
+    with Operator(_link(args)) as operator:
+        return watch(operator, args.robot, args.once, args.count)
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from hallnav.offboard.bench import run_bench
+    return run_bench(args)
+
+
+def _hallway_id(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a directed hallway ID 1..63, got {text!r}") from None
+    if not 1 <= value <= 63:
+        raise argparse.ArgumentTypeError(f"expected a directed hallway ID 1..63, got {value}")
+    return value
+
+
+def register(groups: dict) -> None:
+    root = groups["root"]
+
+    p = root.add_parser(
+        "offboard", help="run the mission service (plans, dispatches, tracks, telemetry)",
+        description=("Run the mission service: answers hallnav/<r>/mission/request, plans routes on the map, "
+                     "dispatches them to the robots' edges, tracks progress, replans, publishes JSON telemetry "
+                     "and logs missions, events and operator commands to SQLite. Stops on SIGTERM/SIGINT.\n\n"
+                     "example: hallnav offboard --config deploy/config/offboard.yaml --db /tmp/offboard.db"),
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--config", required=True, metavar="FILE", help="offboard YAML config (deploy/config/offboard.yaml)")
+    p.add_argument("--db", default=None, metavar="FILE", help="SQLite file (overrides the config's db)")
+    p.add_argument("--log-level", default="info", choices=("debug", "info", "warning", "error"))
+    p.set_defaults(func=_cmd_offboard)
+
+    p = root.add_parser(
+        "route", help="print the shortest route between two hallways of a map",
+        description=("Plan a route offline and print it: one line per step with the turn at its end, and the "
+                     "total length (the current hallway counts in full).\n\n"
+                     "example: hallnav route deploy/maps/default.yaml 1 library --closed 25\n\n"
+                     "exit status: 0 ok, 2 bad map or start hallway, 3 unknown destination, 5 no route"),
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("map", metavar="MAP", help="map YAML file")
+    p.add_argument("start", metavar="FROM", type=_hallway_id, help="directed hallway ID the robot is in")
+    p.add_argument("dest", metavar="TO", help="directed hallway ID or place name")
+    p.add_argument("--closed", type=_hallway_id, nargs="*", metavar="ID", help="closed hallways (either ID)")
+    p.set_defaults(func=_cmd_route)
+
+    dest_arg = (("dest", {"metavar": "DEST", "help": "directed hallway ID or place name of the map"}),)
+    for name, op, help_, what in (
+            ("goto", "goto", "send a robot to a hallway or place", "dispatched"),
+            ("cancel", "cancel", "cancel a robot's mission", "mission canceled"),
+            ("pause", "pause", "pause a robot's mission (it stops, keeps the destination)", "paused"),
+            ("resume", "resume", "resume a paused mission", "resumed"),
+            ("stop", "stop", "stop the robot (mission paused; resume continues)", "stopped"),
+            ("reset", "reset", "clear a latched emergency stop on the edge", "reset")):
+        p = _operator_command(root, name, help_,
+                              f"{help_[0].upper()}{help_[1:]}, through the mission service.\n\n"
+                              f"example: hallnav {name} r1{' library' if name == 'goto' else ''}",
+                              extra=dest_arg if name == "goto" else ())
+        p.set_defaults(func=_mission(op, what))
+
+    p = _operator_command(root, "estop", "emergency stop, straight to the robot's edge (and the service)",
+                          "Emergency stop: sent straight to the edge's cmd queryable, so it works while the "
+                          "mission service is down, and to the mission service (the mission fails). Exit 0 "
+                          "when the edge acknowledged; the stop latches until 'hallnav reset ROBOT'.\n\n"
+                          "example: hallnav estop r1")
+    p.set_defaults(func=_cmd_estop)
+
+    for name, op in (("close-hallway", "close_hallway"), ("open-hallway", "open_hallway")):
+        p = _operator_command(root, name, f"{name.split('-')[0]} a hallway (both directions) for planning",
+                              f"{name.split('-')[0].capitalize()} a physical hallway (give either directed ID). "
+                              "Closing replans every mission whose remaining route uses it.\n\n"
+                              f"example: hallnav {name} 25", robot=False,
+                              extra=(("hallway", {"metavar": "ID", "type": _hallway_id,
+                                                  "help": "directed hallway ID"}),))
+        p.set_defaults(func=_cmd_hallway(op))
+
+    p = _operator_command(root, "status", "latest telemetry of one robot or all",
+                          "Print the mission service's latest telemetry (pose, mission, safety, health), one "
+                          "line per robot, or JSON with --json.\n\nexample: hallnav status r1", robot=False,
+                          extra=(("robot", {"metavar": "ROBOT", "nargs": "?", "help": "robot name (default: all)"}),
+                                 ("--json", {"action": "store_true", "help": "print JSON lines"})))
+    p.set_defaults(func=_cmd_status)
+
+    p = _operator_command(root, "watch", "live view of the telemetry (refreshes in place)",
+                          "Live view of hallnav/<r>/telemetry/*: one line per robot, redrawn in place on a "
+                          "terminal. --once prints one snapshot; --count N prints N samples as JSON lines "
+                          "(for scripts).\n\nexample: hallnav watch r1 --count 4", robot=False,
+                          extra=(("robot", {"metavar": "ROBOT", "nargs": "?", "help": "robot name (default: all)"}),
+                                 ("--once", {"action": "store_true", "help": "print one snapshot and exit"}),
+                                 ("--count", {"type": int, "metavar": "N", "help": "exit after N samples"})))
+    p.set_defaults(func=_cmd_watch)
+
+    p = groups["bench"].add_parser(
+        "offboard", help="mission service under N simulated robots",
+        description=("Start a mission service in a subprocess and N simulated robots (real Zenoh sessions on "
+                     "loopback, in this process) publishing predictions at --hz and status at 5 Hz; report "
+                     "messages/s handled, drops (published vs counted by the service), the service's CPU "
+                     "(cores, from /proc) and prediction latency p50/p99 (capture to handling).\n\n"
+                     "example: hallnav bench offboard --robots 50 --hz 20 --seconds 10"),
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--robots", type=int, default=50)
+    p.add_argument("--hz", type=float, default=20.0)
+    p.add_argument("--seconds", type=float, default=10.0)
+    p.add_argument("--sessions", type=int, default=None,
+                   help="Zenoh sessions for the robots (default: one per robot)")
+    p.add_argument("--map", default=None, help="map file (default: deploy/maps/default.yaml)")
+    p.set_defaults(func=_cmd_bench)

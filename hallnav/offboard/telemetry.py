@@ -1,0 +1,168 @@
+"""The JSON telemetry the mission service publishes for dashboards (pure).
+
+Each class is one key's schema (docs/telemetry.md has the same table):
+
+    hallnav/<r>/telemetry/pose     PoseTelemetry
+    hallnav/<r>/telemetry/mission  MissionTelemetry
+    hallnav/<r>/telemetry/safety   SafetyTelemetry
+    hallnav/<r>/telemetry/health   HealthTelemetry
+    hallnav/fleet/telemetry        FleetTelemetry (one FleetEntry per robot)
+
+They use the shared message machinery, so a dashboard written in Python can
+decode them strictly with ``PoseTelemetry.from_json(payload)``; any other
+client just reads the JSON (encoding ``application/json``). Times ``t`` are
+Unix seconds (float) of the moment the service produced the value.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+from hallnav.shared.messages import (
+    MODES,
+    SAFETY_STATES,
+    SCHEMA_VERSION,
+    Bool,
+    Float,
+    Int,
+    ListOf,
+    Message,
+    Nested,
+    Optional,
+    Pair,
+    Robot,
+    RouteStep,
+    Str,
+    checked,
+)
+
+MISSION_STATES = ("idle", "planned", "dispatched", "underway", "paused", "arrived", "canceled", "failed")
+ACTIVE_STATES = ("planned", "dispatched", "underway", "paused")
+LINK_STATES = ("up", "down")
+UNKNOWN = "unknown"
+
+
+def Counts(max_len: int = 64) -> Any:
+    """A mapping of short names to non-negative counts (e.g. decode errors per key)."""
+    def check(value: Any) -> dict:
+        if not isinstance(value, dict) or len(value) > max_len:
+            raise ValueError(f"expected a mapping of at most {max_len} name: count pairs, got {value!r:.40}")
+        for k, v in value.items():
+            if not isinstance(k, str) or isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                raise ValueError(f"expected name: count, got {k!r}: {v!r}")
+        return dict(value)
+    return check
+
+
+@dataclass(frozen=True)
+class PoseTelemetry(Message):
+    """Where the robot is, topologically: its hallway and what the network sees."""
+
+    robot: str = checked(Robot())
+    t: float = checked(Float(0.0))
+    hallway: int | None = checked(Optional(Int(1, 63)))  # filtered localisation
+    hallway_raw: int | None = checked(Optional(Int(0, 63)))  # last raw argmax
+    hallway_conf: float = checked(Float(0.0, 1.0))
+    intersection: float = checked(Float(0.0, 1.0))  # probability
+    goal: tuple[float, float] | None = checked(Optional(Pair(Float(0.0, 1.0))))  # normalised image x, y
+    seq: int = checked(Int())  # sequence number of the last prediction
+    age_s: float | None = checked(Optional(Float(0.0)))  # seconds since that prediction was handled
+
+
+@dataclass(frozen=True)
+class MissionTelemetry(Message):
+    """The robot's current (or last) mission."""
+
+    robot: str = checked(Robot())
+    t: float = checked(Float(0.0))
+    id: str | None = checked(Optional(Str(64)))
+    state: str = checked(Str(16, MISSION_STATES))
+    dest: str | None = checked(Optional(Str(64)))  # as the operator gave it
+    dest_hallway: int | None = checked(Optional(Int(1, 63)))
+    steps: tuple[RouteStep, ...] = checked(ListOf(Nested(RouteStep), 64))
+    step: int | None = checked(Optional(Int(0, 1024)))  # index into steps
+    replans: int = checked(Int())
+    reason: str = checked(Str(300))  # why it is paused / failed / canceled
+
+
+@dataclass(frozen=True)
+class EventSummary(Message):
+    """One recent edge event, as safety telemetry lists it."""
+
+    HAS_ROBOT: ClassVar[bool] = False
+    t: float = checked(Float(0.0))  # Unix seconds of the edge's t_ns
+    kind: str = checked(Str(32))
+    detail: str = checked(Str(500))
+    hallway: int | None = checked(Optional(Int(0, 63)))
+
+
+@dataclass(frozen=True)
+class SafetyTelemetry(Message):
+    """The edge's safety state as its status reports it, and the last events."""
+
+    robot: str = checked(Robot())
+    t: float = checked(Float(0.0))
+    state: str = checked(Str(16, (*SAFETY_STATES, UNKNOWN)))
+    reason: str = checked(Str(200))
+    mode: str = checked(Str(16, (*MODES, UNKNOWN)))
+    last_events: tuple[EventSummary, ...] = checked(ListOf(Nested(EventSummary), 10))
+
+
+@dataclass(frozen=True)
+class HealthTelemetry(Message):
+    """How well the robot and its link work, and what the service counted."""
+
+    robot: str = checked(Robot())
+    t: float = checked(Float(0.0))
+    frame_hz: float = checked(Float(0.0))  # from the edge's status
+    infer_ms: float = checked(Float(0.0))
+    e2e_ms: float = checked(Float(0.0))
+    edge_drops: int = checked(Int())  # frames the edge reports dropping
+    predictions: int = checked(Int())  # predictions the service handled
+    seq_gaps: int = checked(Int())  # predictions missing by sequence number
+    events: int = checked(Int())  # events persisted and handled
+    decode_errors: int = checked(Int())  # all bad payloads for this robot
+    decode_errors_by_key: dict = checked(Counts())  # per key kind: prediction, status, event, request
+    latency_p50_ms: float | None = checked(Optional(Float(0.0)))  # t_capture_ns -> handled in the service
+    latency_p99_ms: float | None = checked(Optional(Float(0.0)))
+    link: str = checked(Str(8, LINK_STATES))  # up: an edge status arrived within the link timeout
+    link_changes: int = checked(Int())  # up/down transitions seen
+    edge_alive: bool = checked(Bool())  # the edge's liveliness token is present
+    map_match: bool | None = checked(Optional(Bool()))  # the edge's map hash equals the service's
+
+
+@dataclass(frozen=True)
+class FleetEntry(Message):
+    """One robot in the fleet line."""
+
+    HAS_ROBOT: ClassVar[bool] = False
+    robot: str = checked(Robot())
+    alive: bool = checked(Bool())
+    link: str = checked(Str(8, LINK_STATES))
+    mode: str = checked(Str(16, (*MODES, UNKNOWN)))
+    safety: str = checked(Str(16, (*SAFETY_STATES, UNKNOWN)))
+    hallway: int | None = checked(Optional(Int(1, 63)))
+    mission: str | None = checked(Optional(Str(64)))
+    state: str = checked(Str(16, MISSION_STATES))
+    dest: str | None = checked(Optional(Str(64)))
+    step: int | None = checked(Optional(Int(0, 1024)))
+
+
+@dataclass(frozen=True)
+class FleetTelemetry(Message):
+    """Every robot the service knows, one entry each (``hallnav/fleet/telemetry``)."""
+
+    HAS_ROBOT: ClassVar[bool] = False
+    v: int = checked(Int(SCHEMA_VERSION, SCHEMA_VERSION))
+    t: float = checked(Float(0.0))
+    map: str = checked(Str(16))  # hash of the map the service plans on
+    robots: tuple[FleetEntry, ...] = checked(ListOf(Nested(FleetEntry), 4096))
+
+
+TELEMETRY_CLASSES: dict[str, type[Message]] = {
+    "pose": PoseTelemetry,
+    "mission": MissionTelemetry,
+    "safety": SafetyTelemetry,
+    "health": HealthTelemetry,
+}
