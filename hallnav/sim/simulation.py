@@ -1,0 +1,78 @@
+"""One simulated robot in one world: the object the edge's sim camera/drive and the demo use.
+
+    sim = Simulation(load_map(default_map_path()), seed=3, pedestrians=10, start=(1, 0.1))
+    frame = sim.camera_frame()          # what the camera sees now, labelled
+    result = sim.step(0.8, 0.0, 0.05)   # advance crowd and body by 50 ms (lockstep)
+    sim.ground_truth()                  # PoseInfo of the body
+
+The caller owns time: ``step(dt)`` advances everything by ``dt``, so a test or a
+closed-loop run is reproducible for a given seed, whatever the wall clock does.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from hallnav.shared.camera import CameraModel
+from hallnav.shared.mapfile import Map, load_map
+from hallnav.sim.actors import Crowd
+from hallnav.sim.body import BodyConfig, RobotBody, StepResult
+from hallnav.sim.render import Frame, Lighting, Renderer
+from hallnav.sim.world import PoseInfo, World, WorldError
+
+
+class Simulation:
+    """World + crowd + robot body + renderer, stepped together."""
+
+    def __init__(self, map: Map | str | Path, seed: int = 0, pedestrians: int = 8, lighting: Lighting | str | None = None,
+                 start: tuple[int, float] | None = None, camera: CameraModel = CameraModel(),
+                 body: BodyConfig = BodyConfig(), furniture: int = 6, world: World | None = None):
+        m = map if isinstance(map, Map) else load_map(map)
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+            raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+        self.rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0xC0DE]))
+        self.world = world if world is not None else World.from_map(m, seed)
+        if lighting == "random":
+            lighting = Lighting.random(self.rng)
+        elif lighting is not None and not isinstance(lighting, Lighting):
+            raise ValueError(f"lighting must be a Lighting, 'random' or None, got {lighting!r}")
+        self.lighting = lighting or Lighting()
+        hid, frac = start if start is not None else (min(m.directed), 0.2)
+        if hid not in m.directed:
+            raise WorldError(f"start hallway {hid} is not in map {m.name!r} (hallways {min(m.directed)}..{max(m.directed)})")
+        pose = self.world.pose_at(hid, frac)
+        self.body = RobotBody(self.world, pose, body)
+        self.crowd = Crowd(self.world, self.rng, n=0, furniture=furniture)
+        self._keep_clear(pose)
+        for _ in range(int(pedestrians)):
+            ped = self.crowd.spawn_random(walking=bool(self.rng.random() > 0.3))
+            if ped is not None and np.hypot(ped.xy[0] - pose[0], ped.xy[1] - pose[1]) < body.radius_m + ped.radius + 1.0:
+                self.crowd.pedestrians.remove(ped)
+        self.renderer = Renderer(self.world, camera, front_m=body.radius_m)
+        self.time = 0.0
+        self.frame_index = 0
+
+    def _keep_clear(self, pose) -> None:
+        """No furniture on top of, or right in front of, the start pose."""
+        r = self.body.config.radius_m + 1.0
+        self.crowd.static = [o for o in self.crowd.static if np.hypot(o.xy[0] - pose[0], o.xy[1] - pose[1]) > r + o.radius]
+
+    def step(self, v_cmd: float, w_cmd: float, dt: float) -> StepResult:
+        """Advance crowd and body by ``dt`` seconds under the command (v m/s, w rad/s)."""
+        avoid = [((self.body.pose[0], self.body.pose[1]), self.body.config.radius_m + 0.1)]
+        self.crowd.step(dt, avoid=avoid)
+        result = self.body.step(v_cmd, w_cmd, dt, self.crowd.obstacles())
+        self.time += dt
+        return result
+
+    def camera_frame(self, with_semantic: bool = True) -> Frame:
+        """Render the camera at the current pose with the current actors and lighting."""
+        frame_rng = np.random.default_rng(np.random.SeedSequence([self.world.seed, self.frame_index]))
+        self.frame_index += 1
+        return self.renderer.render(self.body.pose, self.crowd.obstacles(), self.lighting, frame_rng,
+                                    with_semantic=with_semantic)
+
+    def ground_truth(self) -> PoseInfo:
+        return self.world.locate(self.body.pose, front_m=self.body.config.radius_m)
