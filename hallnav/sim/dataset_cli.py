@@ -1,0 +1,182 @@
+"""`hallnav dataset generate | check | show | import-labelme`: make, validate and look at datasets.
+
+Usage:
+    hallnav dataset generate --map deploy/maps/default.yaml --n 6000 --seed 1 --out data/sim --workers 2
+    hallnav dataset check data/sim
+    hallnav dataset show data/sim --index 12 -o frame12.png
+    hallnav dataset show data/sim --index 12 --birdseye -o frame12.png
+    hallnav dataset import-labelme --map deploy/maps/default.yaml --out data/real labelme/*.json
+
+The format (DIR/images/*.jpg, DIR/labels.jsonl, DIR/manifest.json) is described
+in hallnav/shared/dataset.py and the README. Every command exits non-zero with
+one line naming the bad file, record or field.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from hallnav.shared.errors import CommandError
+
+
+def register(groups: dict) -> None:
+    """Add generate, check, show and import-labelme to ``hallnav dataset``."""
+    sub = groups["dataset"]
+    fmt = argparse.RawDescriptionHelpFormatter
+
+    p = sub.add_parser(
+        "generate", help="render a labelled dataset in the simulator (paper A's collection)",
+        formatter_class=fmt,
+        description=(
+            "Render N labelled frames: poses along every directed hallway (uniform arclength,\n"
+            "lateral offset within the walkway, heading within +-30 degrees of the axis), a share\n"
+            "near the intersection markers, with and without pedestrians, random lighting.\n"
+            "Hallways are balanced; the same --seed gives the same bytes whatever --workers.\n\n"
+            "example:\n  hallnav dataset generate --map deploy/maps/default.yaml --n 6000 --seed 1 --out data/sim"))
+    p.add_argument("--map", type=Path, default=None, help="map file (default: deploy/maps/default.yaml)")
+    p.add_argument("--n", type=int, required=True, help="number of frames")
+    p.add_argument("--seed", type=int, default=0, help="random seed of world and poses (default 0)")
+    p.add_argument("--out", type=Path, required=True, help="dataset folder to create (written as OUT.partial first)")
+    p.add_argument("--pedestrians-share", type=float, default=0.5, metavar="F",
+                   help="share of frames with pedestrians/furniture, 0..1 (default 0.5)")
+    p.add_argument("--approach-share", type=float, default=0.35, metavar="F",
+                   help="share of frames near an intersection marker, 0..1 (default 0.35)")
+    p.add_argument("--workers", type=int, default=1, metavar="K", help="render processes (default 1)")
+    p.add_argument("--overwrite", action="store_true", help="replace OUT if it exists")
+    p.set_defaults(func=cmd_generate)
+
+    p = sub.add_parser(
+        "check", help="validate a dataset and summarise its labels", formatter_class=fmt,
+        description=("Validate every record, the manifest tallies and (unless --no-images) every image;\n"
+                     "print label counts, intersection classes and a per-hallway table. Exits 1 with\n"
+                     "one line naming the bad record or field.\n\nexample:\n  hallnav dataset check data/sim"))
+    p.add_argument("dir", type=Path, help="dataset folder")
+    p.add_argument("--no-images", action="store_true", help="skip decoding the images (only check they exist)")
+    p.set_defaults(func=cmd_check)
+
+    p = sub.add_parser(
+        "show", help="draw one frame with its labels (paper A Fig. 3/5)", formatter_class=fmt,
+        description=("Draw frame K with its labels: driveable boundary (yellow), goal (magenta dot),\n"
+                     "hallway ID and intersection flag (magenta text); --birdseye adds the boundary\n"
+                     "projected onto the floor in the robot frame.\n\n"
+                     "example:\n  hallnav dataset show data/sim --index 12 --birdseye -o frame12.png"))
+    p.add_argument("dir", type=Path, help="dataset folder")
+    p.add_argument("--index", type=int, default=0, metavar="K", help="frame index (default 0)")
+    p.add_argument("--birdseye", action="store_true", help="add a bird's-eye panel of the projected boundary")
+    p.add_argument("-o", "--output", type=Path, required=True, help="image to write (.png or .jpg)")
+    p.set_defaults(func=cmd_show)
+
+    p = sub.add_parser(
+        "import-labelme", help="convert LabelMe annotations of real images into a dataset",
+        formatter_class=fmt,
+        description=(
+            "Convert LabelMe JSON files: a polygon labelled 'driveable' (or 'free') becomes the 64\n"
+            "column boundaries, a point labelled 'goal' the goal; the hallway from flags or a label\n"
+            "'hallway:ID', the intersection from the flag 'intersection' (or 'no_intersection').\n"
+            "Images are resized to 640x360. See hallnav/training/labelme.py for the exact rules.\n\n"
+            "example:\n  hallnav dataset import-labelme --map deploy/maps/default.yaml --out data/real labelme/"))
+    p.add_argument("--map", type=Path, default=None, help="map file the hallway IDs refer to (default map)")
+    p.add_argument("--out", type=Path, required=True, help="dataset folder to create")
+    p.add_argument("--overwrite", action="store_true", help="replace OUT if it exists")
+    p.add_argument("inputs", nargs="+", type=Path, metavar="FILE_OR_FOLDER", help="LabelMe .json files or folders")
+    p.set_defaults(func=cmd_import_labelme)
+
+
+def _map_path(path: Path | None) -> Path:
+    from hallnav.shared.mapfile import MapError, default_map_path, load_map
+
+    try:
+        path = path if path is not None else default_map_path()
+        load_map(path)
+    except MapError as exc:
+        raise CommandError(str(exc)) from None
+    return path
+
+
+def cmd_generate(args: argparse.Namespace) -> int:
+    from hallnav.shared.dataset import DatasetError
+
+    if args.n < 1:
+        raise CommandError(f"--n must be >= 1, got {args.n}", 2)
+    if not 0.0 <= args.pedestrians_share <= 1.0:
+        raise CommandError(f"--pedestrians-share must be in 0..1, got {args.pedestrians_share}", 2)
+    if not 0.0 <= args.approach_share <= 1.0:
+        raise CommandError(f"--approach-share must be in 0..1, got {args.approach_share}", 2)
+    if args.workers < 1:
+        raise CommandError(f"--workers must be >= 1, got {args.workers}", 2)
+    if args.out.exists() and not args.overwrite:
+        raise CommandError(f"{args.out}: already exists (remove it or pass --overwrite)")
+    map_path = _map_path(args.map)
+    from hallnav.sim.collect import generate
+
+    try:
+        out, rate = generate(map_path, args.out, args.n, args.seed, args.pedestrians_share,
+                             args.approach_share, args.workers, args.overwrite)
+    except DatasetError as exc:
+        raise CommandError(str(exc)) from None
+    print(f"wrote {args.n} frames to {out} ({rate:.1f} frames/s with {args.workers} worker(s))")
+    return 0
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    from hallnav.shared.dataset import DatasetError, check_dataset, format_summary
+
+    try:
+        summary = check_dataset(args.dir, images=not args.no_images)
+    except DatasetError as exc:
+        raise CommandError(f"invalid dataset: {exc}") from None
+    print(format_summary(summary))
+    print(f"ok: {args.dir} is a valid dataset")
+    return 0
+
+
+def cmd_show(args: argparse.Namespace) -> int:
+    from hallnav.shared.atomic import write_image
+    from hallnav.shared.dataset import DatasetError, read_dataset
+    from hallnav.sim.figures import draw_record
+
+    if args.output.suffix.lower() not in (".png", ".jpg", ".jpeg"):
+        raise CommandError(f"-o {args.output}: expected a .png or .jpg file name", 2)
+    try:
+        ds = read_dataset(args.dir)
+        if not 0 <= args.index < len(ds):
+            raise CommandError(f"--index {args.index} out of range: {args.dir} has frames 0..{len(ds) - 1}", 2)
+        img = draw_record(ds.load_image(args.index), ds.records[args.index], ds.camera, birdseye=args.birdseye)
+    except DatasetError as exc:
+        raise CommandError(str(exc)) from None
+    import cv2
+
+    write_image(args.output, cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
+    print(f"wrote {args.output}")
+    return 0
+
+
+def cmd_import_labelme(args: argparse.Namespace) -> int:
+    from hallnav.shared.dataset import DatasetError
+    from hallnav.training.labelme import LabelmeError, import_labelme
+
+    map_path = _map_path(args.map)
+    try:
+        out, n = import_labelme(args.inputs, args.out, map_path, overwrite=args.overwrite)
+    except (LabelmeError, DatasetError) as exc:
+        raise CommandError(str(exc)) from None
+    print(f"imported {n} frames into {out}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run these commands without the ``hallnav`` dispatcher (``python -m hallnav.sim.dataset_cli``)."""
+    parser = argparse.ArgumentParser(prog="hallnav dataset", description="Labelled datasets in hallnav's format.")
+    register({"dataset": parser.add_subparsers(dest="dataset", metavar="ACTION", required=True)})
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except CommandError as exc:
+        print(f"hallnav dataset: {exc}", file=sys.stderr)
+        return exc.code
+
+
+if __name__ == "__main__":
+    sys.exit(main())
