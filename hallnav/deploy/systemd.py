@@ -60,9 +60,10 @@ def notify(state: str) -> bool:
             _warned = True
         return False
     try:
-        with socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM | socket.SOCK_CLOEXEC) as sock:
-            sock.connect(address)
-            sock.sendall(state.encode("utf-8"))
+        # Non-blocking: a datagram socket whose reader lags blocks the sender
+        # once its queue is full, and the edge loop must never wait on systemd.
+        with socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM | socket.SOCK_CLOEXEC | socket.SOCK_NONBLOCK) as sock:
+            sock.sendto(state.encode("utf-8"), address)
     except OSError as exc:
         if not _warned:
             log.warning("cannot notify systemd at %r: %s", os.environ.get("NOTIFY_SOCKET"), exc)

@@ -1,0 +1,63 @@
+"""Deployment commands: ``hallnav router`` (and, later, ``hallnav demo``).
+
+Usage:
+    hallnav router --config /etc/hallnav/zenoh/router.json5
+    hallnav router --listen tcp/127.0.0.1:7447 --check
+
+Handlers import zenoh lazily so that ``hallnav --help`` stays instant.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+
+
+def register(groups: dict) -> None:
+    """Add the deployment commands to the ``hallnav`` parser."""
+    _add_router(groups["root"])
+
+
+def _setup_logging() -> None:
+    if not logging.getLogger().handlers:
+        logging.basicConfig(level=logging.INFO, stream=sys.stderr,
+                            format="%(levelname)s %(name)s: %(message)s")
+
+
+# ---- hallnav router ----------------------------------------------------------
+
+def _add_router(root) -> None:
+    from hallnav.deploy import router
+
+    p = root.add_parser(
+        "router",
+        help="run the deployment's Zenoh router (logins + access control)",
+        description=router.__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--config", default=str(router.DEFAULT_CONFIG), metavar="PATH",
+                   help="router JSON5 config (default: %(default)s)")
+    p.add_argument("--listen", action="append", metavar="ENDPOINT",
+                   help="listen endpoint, e.g. tcp/0.0.0.0:7447; repeat for several; "
+                        "replaces the config's listen.endpoints")
+    p.add_argument("--check", action="store_true",
+                   help="validate the config and credentials file, print the plan, exit")
+    p.set_defaults(func=_router)
+
+
+def _router(args: argparse.Namespace) -> int:
+    from hallnav.deploy import router, systemd
+
+    _setup_logging()
+    if args.check:
+        _config, plan = router.load_router_config(args.config, args.listen)
+        print(f"{plan.config_path}: ok; {plan.summary()}")
+        if plan.demo_users:
+            print(f"warning: demo passwords in use for {', '.join(plan.demo_users)}", file=sys.stderr)
+        return 0
+    import zenoh
+
+    zenoh.init_log_from_env_or("warn")
+    stop = systemd.install_stop_handlers()
+    return router.run_router(args.config, args.listen, stop)
