@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import json
 import queue
+import subprocess
+import sys
 import time
 
 import pytest
@@ -17,7 +19,7 @@ import pytest
 from hallnav.shared import keys
 from hallnav.shared.session import SessionConfig, open_session, payload_bytes
 
-from conftest import role_config, start_router, stop_router
+from deploy_helpers import ZENOH_DIR, role_config, start_router, stop_router
 
 SETTLE_S = 0.4  # after a positive control arrived: time for a denied one to have arrived too
 
@@ -248,11 +250,6 @@ def test_router_stops_cleanly_on_sigterm():
 
 
 def test_second_router_on_a_busy_port_fails_with_one_line(router):
-    import subprocess
-    import sys
-
-    from conftest import ZENOH_DIR
-
     result = subprocess.run(
         [sys.executable, "-m", "hallnav.cli", "router", "--config", str(ZENOH_DIR / "router.json5"),
          "--listen", router.endpoint],

@@ -11,7 +11,7 @@ from hallnav.cli import main
 from hallnav.deploy import router
 from hallnav.shared.errors import CommandError
 
-from conftest import ROLES, ZENOH_DIR
+from deploy_helpers import ROLES, ZENOH_DIR
 
 
 @pytest.fixture

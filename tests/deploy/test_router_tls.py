@@ -11,7 +11,7 @@ import pytest
 from hallnav.deploy import router
 from hallnav.shared.session import open_session
 
-from conftest import REPO, free_port, role_config
+from deploy_helpers import REPO, free_port, role_config
 
 pytestmark = pytest.mark.skipif(shutil.which("openssl") is None, reason="openssl not installed")
 

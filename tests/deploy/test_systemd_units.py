@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import REPO
+from deploy_helpers import REPO
 
 INSTALL = REPO / "deploy" / "install.sh"
 UNITS = ("hallnav-router.service", "hallnav-edge.service", "hallnav-offboard.service")
