@@ -134,7 +134,7 @@ class PerceptionModel:
             meta, runner = _open_onnx(path, threads)
         elif backend == "onnxruntime":
             onnx_path, meta = _cached_onnx(path)
-            meta, runner = _open_onnx(onnx_path, threads)
+            _, runner = _open_onnx(onnx_path, threads)
         else:
             meta, runner = _open_torch(read_checkpoint(path), threads)
         _check_meta(path, meta, expect_map_hash)
@@ -204,10 +204,12 @@ def _cached_onnx(path: Path) -> tuple[Path, dict]:
     target = cache_dir() / f"{meta['model_hash']}.onnx"
     if target.is_file():
         try:
-            _open_onnx(target, 1)
-            return target, meta
+            cached_meta, _ = _open_onnx(target, 1)
         except ModelError:
-            target.unlink(missing_ok=True)
+            cached_meta = None
+        if cached_meta == json.loads(json.dumps(meta)):
+            return target, meta
+        target.unlink(missing_ok=True)   # damaged, or same weights with other metadata: re-export
     from hallnav.training.export import export_onnx
 
     export_onnx(_torch_net(ckpt), meta, target)

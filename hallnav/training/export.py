@@ -17,6 +17,7 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -47,9 +48,11 @@ def export_onnx(net, meta: dict, out: str | Path) -> Path:
     dummy = torch.zeros(1, h, w, 3, dtype=torch.uint8)
     tmp = _atomic_target(out)
     try:
-        with torch.no_grad():
+        with torch.no_grad(), warnings.catch_warnings():
+            warnings.simplefilter("ignore")   # tracer notes about the static SAME-padding arithmetic
             torch.onnx.export(wrapper, (dummy,), str(tmp), input_names=["rgb"],
                               output_names=list(RUNTIME_OUTPUTS), opset_version=OPSET,
+                              dynamic_axes={n: {0: "batch"} for n in ("rgb", *RUNTIME_OUTPUTS)},
                               do_constant_folding=True, dynamo=False)
         model = onnx.load(str(tmp))
         entry = model.metadata_props.add()

@@ -485,7 +485,7 @@ class Trainer:
             self.opt.step()
             self.sched.step(step + 1)
             self.state["step"] = step + 1
-            recent[task] = (recent[task] + [float(loss)])[-20:]
+            recent[task] = (recent[task] + [float(loss.detach())])[-20:]
             bar.update(1, " ".join(f"{t[:4]}={np.mean(v):.3f}" for t, v in recent.items() if v))
             if (step + 1) % 20 == 0:
                 self._log({"phase": 2, "step": step + 1, "lr": self.sched.get_last_lr()[-1],
@@ -566,7 +566,7 @@ class Trainer:
                             "train": len(self.train_idx), "val": len(self.val_idx)},
                 "metrics": {"val": metrics, "val_counts": counts(self.data.labels.subset(self.val_idx))},
                 "train_seconds": round(self.state["elapsed_s"], 1), "device": self.device.type,
-                "torch": torch.__version__}
+                "torch": str(torch.__version__)}
 
 
 def _atomic_npy(path: Path, arr: np.ndarray) -> None:

@@ -1,0 +1,189 @@
+"""Training on a toy dataset: schedule, masks, checkpoints, resume, augmentation, eval."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from hallnav.edge.inference import PerceptionModel
+from hallnav.training.data import AugmentConfig, DatasetError, geometric, open_dataset, photometric
+from hallnav.training.train import TrainConfig, TrainError, load_config, train
+
+TINY = TrainConfig(seed=0, threads=2, val_fraction=0.25, batch_size=8, head_epochs=2, head_restart_epochs=2,
+                   finetune_steps=8, restart_steps=4, train_from_block=15, copies_photo=1, copies_geo=1,
+                   checkpoint_every=2, eval_every=4)
+
+
+def test_masks_follow_null_labels(toy_data):
+    d = open_dataset(toy_data)
+    rows = [json.loads(line) for line in (toy_data / "labels.jsonl").read_text().splitlines()]
+    for task in ("hallway", "driveable", "intersection", "goal"):
+        assert d.labels.mask[task].tolist() == [r[task] is not None for r in rows]
+        assert 0 < d.labels.mask[task].sum() < len(rows)
+
+
+def test_incomplete_or_bad_dataset_is_refused(tmp_path, toy_data):
+    with pytest.raises(DatasetError, match="no manifest.json"):
+        open_dataset(tmp_path)
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    (bad / "manifest.json").write_text(json.dumps({"format": "hallnav-dataset", "version": 1}))
+    (bad / "labels.jsonl").write_text(json.dumps({"image": "a.jpg", "hallway": 99}) + "\n")
+    with pytest.raises(DatasetError, match=r"labels.jsonl:1: field 'hallway' is 99, expected a directed hallway ID"):
+        open_dataset(bad)
+    (bad / "labels.jsonl").write_text(json.dumps({"image": "a.jpg", "driveable": [0.5] * 10}) + "\n")
+    with pytest.raises(DatasetError, match="'driveable'.*expected 64 floats"):
+        open_dataset(bad)
+    (bad / "labels.jsonl").write_text(json.dumps({"image": "a.jpg"}) + "\n")
+    with pytest.raises(DatasetError, match="a.jpg: missing or unreadable image"):
+        open_dataset(bad).load_image(0)
+    cv2.imwrite(str(bad / "a.jpg"), np.zeros((100, 200, 3), np.uint8))
+    with pytest.raises(DatasetError, match="image is 200x100, expected 640x360"):
+        open_dataset(bad).load_image(0)
+
+
+def test_geometric_distortion_moves_the_goal_with_the_image():
+    rng = np.random.default_rng(0)
+    cfg = AugmentConfig(rotate_deg=8, scale=0.15, shift=0.1, perspective=0.05)
+    for _ in range(5):
+        img = np.zeros((360, 640, 3), np.uint8)
+        goal = np.array([rng.uniform(0.3, 0.7), rng.uniform(0.3, 0.7)], np.float32)
+        cv2.circle(img, (int(round(goal[0] * 640)), int(round(goal[1] * 360))), 4, (255, 255, 255), -1)
+        out, moved = geometric(img, goal, cfg, rng)
+        ys, xs = np.nonzero(out[..., 0] > 128)
+        assert abs(xs.mean() - moved[0] * 640) < 1.5 and abs(ys.mean() - moved[1] * 360) < 1.5
+        assert np.hypot(*((moved - goal) * [640, 360])) > 1     # it did move
+
+
+def test_photometric_changes_pixels_not_geometry():
+    rng = np.random.default_rng(0)
+    img = np.full((360, 640, 3), 100, np.uint8)
+    img[:, 320:] = 200
+    out = photometric(img, AugmentConfig(), rng)
+    assert out.dtype == np.uint8 and out.shape == img.shape
+    assert out[:, :300].mean() < out[:, 340:].mean()              # the edge stays where it was
+    assert np.abs(out.astype(int) - img).mean() > 1
+
+
+def test_config_rejects_unknown_keys(tmp_path):
+    p = tmp_path / "c.yaml"
+    p.write_text("lr: 0.003\nlearning_rate: 1\n")
+    with pytest.raises(TrainError, match="unknown setting 'learning_rate'"):
+        load_config(p)
+    p.write_text("train_from_block: 40\n")
+    with pytest.raises(TrainError, match="train_from_block is 40"):
+        load_config(p)
+
+
+def test_cpu_config_file_loads():
+    from pathlib import Path
+
+    cfg = load_config(Path(__file__).resolve().parents[2] / "deploy" / "config" / "train-cpu.yaml")
+    assert cfg.lr == 3e-3 and cfg.train_from_block == 15
+
+
+def _history(run):
+    return [json.loads(line) for line in (run / "history.jsonl").read_text().splitlines()]
+
+
+def test_train_round_robin_checkpoint_and_resume(toy_data, tmp_path, monkeypatch):
+    monkeypatch.setenv("HALLNAV_CACHE_DIR", str(tmp_path / "cache"))
+    run = tmp_path / "run"
+    # First run stops on its time budget right after the first phase-2 step, like an interruption.
+    first = dataclasses.replace(TINY, time_budget_min=0.0)
+    train(toy_data, first, run)
+    ck = torch.load(run / "last.pt", weights_only=False)
+    assert ck["state"]["phase"] == 2 and ck["state"]["step"] == 1
+    head_before = ck["model"]["hallway_head.0.weight"].clone()
+    frozen_before = ck["model"]["backbone_a._blocks.3._expand_conv.weight"].clone()
+    with pytest.raises(TrainError, match="already has a checkpoint"):
+        train(toy_data, TINY, run)
+    meta = train(toy_data, TINY, run, out=tmp_path / "shipped.pt", resume=True, half=True)
+    ck = torch.load(run / "last.pt", weights_only=False)
+    assert ck["state"]["step"] == TINY.finetune_steps
+    # phase 2 went on from step 1, not from 0
+    steps = [e["step"] for e in _history(run) if e.get("phase") == 2 and "val" in e]
+    assert steps[-1] == TINY.finetune_steps
+    assert not torch.equal(head_before, ck["model"]["hallway_head.0.weight"])
+    assert torch.equal(frozen_before, ck["model"]["backbone_a._blocks.3._expand_conv.weight"])   # frozen stages stay ImageNet
+    assert (run / "curve.png").is_file() and cv2.imread(str(run / "curve.png")) is not None
+    for key in ("map_hash", "hallway_ids", "input_size", "train_config", "metrics", "model_hash", "created"):
+        assert key in meta
+    assert meta["map_hash"] == "0badc0de" and meta["input_size"] == [640, 360]
+    m = PerceptionModel.load(tmp_path / "shipped.pt", backend="torch", expect_map_hash="0badc0de")
+    assert m.meta["precision"] == "fp16"
+    with pytest.raises(TrainError, match="another configuration"):
+        train(toy_data, dataclasses.replace(TINY, lr=1e-4), run, resume=True)
+
+
+def test_round_robin_updates_one_head_per_step(toy_data, tmp_path):
+    """Phase 2, step k trains task k mod 4 only: the other heads and backbone B stay put."""
+    from hallnav.training.data import open_dataset
+    from hallnav.training.train import Trainer
+
+    cfg = dataclasses.replace(TINY, finetune_steps=1, head_epochs=1)
+    t = Trainer(open_dataset(toy_data), cfg, tmp_path, {"map": "toy", "map_hash": "0badc0de", "hallway_ids": [1]})
+    t.build_cache()
+    t.state.update(phase=2, step=0)
+    before = {k: v.clone() for k, v in t.net.state_dict().items()}
+    t.phase2(0.0)                                                # one step: the hallway task
+    after = t.net.state_dict()
+    changed = {k.split(".")[0] for k in before if not torch.equal(before[k], after[k])}
+    assert changed == {"hallway_head", "backbone_a"}
+
+
+def test_full_finetuning_mode_runs(toy_data, tmp_path):
+    """train_from_block 0 is the paper's schedule (no cache, whole backbone unfrozen)."""
+    cfg = dataclasses.replace(TINY, train_from_block=0, finetune_steps=4, batch_size=2, head_epochs=1, eval_every=4)
+    train(toy_data, cfg, tmp_path / "full")
+    ck = torch.load(tmp_path / "full" / "last.pt", weights_only=False)
+    assert ck["state"]["step"] == 4
+    from hallnav.training.model import build_model
+
+    ref = build_model(pretrained=True).state_dict()
+    assert not torch.equal(ref["backbone_a._conv_stem.weight"], ck["model"]["backbone_a._conv_stem.weight"])
+
+
+def test_eval_reports_the_four_errors(toy_data, tmp_path, capsys, monkeypatch):
+    from conftest import make_model_file
+    from hallnav.cli import main
+
+    monkeypatch.setenv("HALLNAV_CACHE_DIR", str(tmp_path / "cache"))
+    model = make_model_file(tmp_path / "m.pt")
+    out = tmp_path / "eval.json"
+    assert main(["eval", "--model", str(model), "--data", str(toy_data), "--json", str(out)]) == 0
+    text = capsys.readouterr().out
+    for name in ("localisation", "driveable", "intersection", "goal", "hallway  1"):
+        assert name in text
+    res = json.loads(out.read_text())
+    assert set(res["errors"]) == {"hallway", "driveable", "intersection", "goal"}
+    assert 0 <= res["errors"]["hallway"] <= 1
+    other = make_model_file(tmp_path / "other.pt", map_hash="12345678")
+    assert main(["eval", "--model", str(other), "--data", str(toy_data)]) == 2
+    assert "trained for map" in capsys.readouterr().err
+
+
+def test_metrics_match_hand_computed_values():
+    from hallnav.training.data import Labels
+    from hallnav.training.metrics import task_errors
+
+    n = 4
+    probs = np.zeros((n, 64), np.float32)
+    probs[[0, 1, 2, 3], [1, 2, 2, 5]] = 1                   # frame 3 wrong, frame 2 unlabelled below
+    lab = Labels(hallway=np.array([1, 2, -1, 3]), driveable=np.full((n, 64), 0.5, np.float32),
+                 intersection=np.array([1, 0, 1, -1], np.float32), goal=np.full((n, 2), 0.5, np.float32),
+                 mask={"hallway": np.array([1, 1, 0, 1], bool), "driveable": np.array([1, 1, 1, 1], bool),
+                       "intersection": np.array([1, 1, 1, 0], bool), "goal": np.array([1, 0, 0, 0], bool)})
+    drive = np.full((n, 64), 0.52, np.float32)
+    inter = np.array([0.9, 0.6, 0.8, 0.0], np.float32)
+    goal = np.array([[0.5 + 30 / 640, 0.5 + 40 / 360]] * n, np.float32)
+    e = task_errors(probs, drive, inter, goal, lab)
+    assert e["hallway"] == pytest.approx(1 / 3)
+    assert e["driveable"] == pytest.approx(0.02, abs=1e-6)
+    assert e["intersection"] == pytest.approx(1 / 3)
+    assert e["goal"] == pytest.approx(50 / 640, rel=1e-4)
