@@ -26,7 +26,13 @@ MODES = ("peer", "client", "router")
 
 @dataclass
 class SessionConfig:
-    mode: str = "peer"
+    """How to open a session. ``mode`` None means the config file's mode, or peer.
+
+    Services that go through a router must be ``client``s: in zenoh 1.x two
+    peers attached to one router exchange nothing through it.
+    """
+
+    mode: str | None = None
     listen: list[str] = field(default_factory=list)
     connect: list[str] = field(default_factory=list)
     multicast_scouting: bool = False
@@ -35,7 +41,7 @@ class SessionConfig:
     password: str | None = None
 
     def __post_init__(self) -> None:
-        if self.mode not in MODES:
+        if self.mode is not None and self.mode not in MODES:
             raise ValueError(f"mode: expected one of {', '.join(MODES)}, got {self.mode!r}")
         for endpoint in [*self.listen, *self.connect]:
             if "/" not in endpoint:
@@ -55,7 +61,8 @@ class SessionConfig:
 
     def to_zenoh(self) -> zenoh.Config:
         config = zenoh.Config.from_file(self.config_file) if self.config_file else zenoh.Config()
-        config.insert_json5("mode", json.dumps(self.mode))
+        if self.mode is not None or not self.config_file:
+            config.insert_json5("mode", json.dumps(self.mode or "peer"))
         if self.listen or not self.config_file:
             config.insert_json5("listen/endpoints", json.dumps(self.listen))
         if self.connect or not self.config_file:
@@ -72,8 +79,8 @@ def open_session(cfg: SessionConfig) -> zenoh.Session:
     try:
         return zenoh.open(cfg.to_zenoh())
     except zenoh.ZError as exc:
-        where = ", ".join(cfg.connect or cfg.listen) or "default endpoints"
-        raise RuntimeError(f"cannot open Zenoh session ({cfg.mode}, {where}): {exc}") from None
+        where = ", ".join(cfg.connect or cfg.listen) or cfg.config_file or "default endpoints"
+        raise RuntimeError(f"cannot open Zenoh session ({cfg.mode or 'mode from file'}, {where}): {exc}") from None
 
 
 def payload_bytes(sample_or_query) -> bytes:
