@@ -140,6 +140,8 @@ class Renderer:
     # -- per-camera tables -------------------------------------------------------
 
     def _precompute(self) -> None:
+        import cv2
+
         cam = self.camera
         H, W = cam.height, cam.width
         v, u = np.mgrid[0:H, 0:W].astype(np.float64)
@@ -152,6 +154,7 @@ class Renderer:
         self.tan_lo, self.tan_hi = float(tan_b.min()), float(tan_b.max())
         idx = np.rint((tan_b - self.tan_lo) / (self.tan_hi - self.tan_lo) * (N_BINS - 1)).astype(np.int32)
         self.bin_of = idx
+        self._bin_maps = cv2.convertMaps(idx.astype(np.float32), np.zeros(idx.shape, np.float32), cv2.CV_16SC2)
         tb = np.linspace(self.tan_lo, self.tan_hi, N_BINS)
         self.bin_dir = np.stack([1.0 / np.sqrt(1 + tb**2), tb / np.sqrt(1 + tb**2)], -1)  # robot frame, unit
         h = cam.mount_height_m
@@ -162,6 +165,10 @@ class Renderer:
             t = np.where(floor, h / -d[..., 2], np.nan)
             df = np.where(floor, t * dxy, np.inf)
         self.floor_dist = df.astype(np.float32)
+        # Floor points beyond MAX_RANGE_M are always hidden by walls: pin them near the camera so
+        # the remap reads cached memory instead of clamping far-off coordinates.
+        far = ~np.isfinite(df) | (df > MAX_RANGE_M)
+        t = np.where(far, 0.0, t)
         self.floor_gx = (cam.forward_offset_m + t * d[..., 0]).astype(np.float32)
         self.floor_gy = (t * d[..., 1]).astype(np.float32)
         up = d[..., 2] > 1e-9
@@ -169,34 +176,51 @@ class Renderer:
             tc = np.where(up, (CEILING_H_M - h) / d[..., 2], np.nan)
             dc = np.where(up, tc * dxy, np.inf)
         self.ceil_dist = dc.astype(np.float32)
+        tc = np.where(~np.isfinite(dc) | (dc > MAX_RANGE_M), 0.0, tc)
         self.ceil_gx = (cam.forward_offset_m + tc * d[..., 0]).astype(np.float32)
         self.ceil_gy = (tc * d[..., 1]).astype(np.float32)
         self.ceil_rows = int(H - np.argmax(up[::-1].any(axis=1)))  # rows < this may see the soffit
         yy, xx = (v - (H - 1) / 2) / (H / 2), (u - (W - 1) / 2) / (W / 2)
         self.radial2 = ((xx**2 + yy**2) / 2).astype(np.float32)
+        self.row_slope_min = self.slope.min(axis=1)
+        self.row_slope_max = self.slope.max(axis=1)
         self.elev = np.degrees(np.arctan(self.slope)).astype(np.float32)
         bank_rng = np.random.default_rng(12345)
         self._noise_bank = np.clip(bank_rng.normal(0, 32, (H + 64, W + 64, 3)), -127, 127).astype(np.int8)
         w = self.world
         self._seg_len = w.walls.length.astype(np.float32)
+        self._rail_len = w.rails.length.astype(np.float32)
+        self._noise_bank = (self._noise_bank.astype(np.float32))
 
     # -- ray casting -------------------------------------------------------------
 
-    @staticmethod
-    def _cast(origin: np.ndarray, dirs: np.ndarray, p0: np.ndarray, p1: np.ndarray):
-        """Nearest hit of each ray (origin + t dir) on segments p0-p1: (t, segment index, fraction along)."""
+    def _cast(self, origin: np.ndarray, dirs: np.ndarray, p0: np.ndarray, p1: np.ndarray, cs):
+        """Nearest hit of each bin ray (origin + t dir) on segments p0-p1: (t, segment index, fraction along).
+
+        Segments wholly behind the camera, outside the field of view or out of
+        range are culled first (bearing is monotonic along a segment in front).
+        """
         n = len(dirs)
+        none = (np.full(n, np.inf, np.float32), np.zeros(n, np.int32), np.zeros(n, np.float32))
         if len(p0) == 0:
-            return np.full(n, np.inf, np.float32), np.zeros(n, np.int32), np.zeros(n, np.float32)
-        e = (p1 - p0).astype(np.float32)
-        wv = (p0 - origin).astype(np.float32)
-        # Cull segments that lie entirely behind the camera or out of range.
-        fwd = dirs.mean(axis=0)
-        keep = np.flatnonzero(((wv @ fwd > -0.5) | ((wv + e) @ fwd > -0.5))
-                              & (np.minimum(np.hypot(*wv.T), np.hypot(*(wv + e).T)) < MAX_RANGE_M))
+            return none
+        c, s = cs
+        wa = p0 - origin
+        wb = p1 - origin
+        ax, ay = c * wa[:, 0] + s * wa[:, 1], -s * wa[:, 0] + c * wa[:, 1]  # camera-centred robot frame
+        bx, by = c * wb[:, 0] + s * wb[:, 1], -s * wb[:, 0] + c * wb[:, 1]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ta, tb = ay / ax, by / bx
+        front = (ax > 0.01) & (bx > 0.01)
+        outside = front & (((ta > self.tan_hi) & (tb > self.tan_hi)) | ((ta < self.tan_lo) & (tb < self.tan_lo)))
+        e = wb - wa
+        tt = np.clip(-np.sum(wa * e, 1) / np.maximum(np.sum(e * e, 1), 1e-12), 0, 1)
+        near = np.hypot(wa[:, 0] + tt * e[:, 0], wa[:, 1] + tt * e[:, 1])
+        keep = np.flatnonzero(((ax > 0.01) | (bx > 0.01)) & ~outside & (near < MAX_RANGE_M))
         if len(keep) == 0:
-            return np.full(n, np.inf, np.float32), np.zeros(n, np.int32), np.zeros(n, np.float32)
-        e, wv = e[keep], wv[keep]
+            return none
+        e = e[keep].astype(np.float32)
+        wv = wa[keep].astype(np.float32)
         dx, dy = dirs[:, 0:1].astype(np.float32), dirs[:, 1:2].astype(np.float32)
         den = dx * e[:, 1] - dy * e[:, 0]
         cross_we = wv[:, 0] * e[:, 1] - wv[:, 1] * e[:, 0]
@@ -214,7 +238,12 @@ class Renderer:
 
     def render(self, pose, obstacles=(), lighting: Lighting | None = None, rng: np.random.Generator | None = None,
                with_semantic: bool = True, with_depth: bool = False) -> Frame:
-        """Render and label the frame seen from ``pose`` (x, y, theta: world metres, rad CCW from +x)."""
+        """Render and label the frame seen from ``pose`` (x, y, theta: world metres, rad CCW from +x).
+
+        ``obstacles``: pedestrians / furniture (anything with xy, radius, height,
+        kind). ``rng`` drives the sensor noise; None derives it from the pose, so
+        the same pose and lighting always give the same bytes.
+        """
         import cv2
 
         try:
@@ -233,106 +262,140 @@ class Renderer:
         w = self.world
         c, s = math.cos(th), math.sin(th)
         cam_xy = np.array([x + c * cam.forward_offset_m, y + s * cam.forward_offset_m])
-        rot = np.array([[c, -s], [s, c]])
-        dirs = self.bin_dir @ rot.T
+        dirs = self.bin_dir @ np.array([[c, s], [-s, c]])
 
-        # Walls.
-        tw, sid, frac = self._cast(cam_xy, dirs, w.walls.p0, w.walls.p1)
-        along_m = frac * self._seg_len[sid]
-        col_bin = (w.walls.atlas_x[sid] + along_m / tx.TEXEL_M).astype(np.float32)
-        row_bin = (w.walls.atlas_y[sid] + tx.WALL_TEX_H_M / tx.TEXEL_M).astype(np.float32)
-        hgt_bin = w.walls.height[sid].astype(np.float32)
+        # Walls: one ray per bearing bin, then per pixel by bin (a nearest-neighbour remap of a bin table).
+        tw, sid, frac = self._cast(cam_xy, dirs, w.walls.p0, w.walls.p1, (c, s))
         tw = np.minimum(tw, np.float32(1e4))
-        b = self.bin_of
-        D = tw[b]
-        z = self.h + self.slope * D
+        bm = self._bin_maps[0]
+        D = cv2.remap(np.ascontiguousarray(tw[None]), bm, None, cv2.INTER_NEAREST)
+        hgt = cv2.remap(np.ascontiguousarray(w.walls.height[sid][None].astype(np.float32)), bm, None, cv2.INTER_NEAREST)
+        tex = np.empty((1, N_BINS, 2), np.float32)  # atlas (x = height row, y = position along the wall)
+        tex[0, :, 0] = w.walls.atlas_y[sid] + tx.WALL_TEX_H_M / tx.TEXEL_M
+        tex[0, :, 1] = w.walls.atlas_x[sid] + frac * self._seg_len[sid] / tx.TEXEL_M
+        tex_map = cv2.remap(tex, bm, None, cv2.INTER_NEAREST)
+        z = self.slope * D
+        z += np.float32(self.h)
         floor = self.floor_dist < D
-        wall = ~floor & (z <= hgt_bin[b])
-        depth = np.where(floor, self.floor_dist, np.where(wall, D, np.float32(np.inf)))
+        wall = z <= hgt
+        wall &= ~floor
 
-        # Soffits of covered walkways.
+        # Soffits of covered walkways (rows that look up).
         r1 = self.ceil_rows
-        cgx, cgy = self.ceil_gx[:r1], self.ceil_gy[:r1]
-        cmx = ((x + c * cgx - s * cgy) - w.origin[0]) / CEIL_RES_M
-        cmy = ((y + s * cgx + c * cgy) - w.origin[1]) / CEIL_RES_M
-        cmx = np.nan_to_num(cmx, nan=-10.0).astype(np.float32)
-        cmy = np.nan_to_num(cmy, nan=-10.0).astype(np.float32)
-        covered = cv2.remap(w.ceiling_mask, cmx, cmy, cv2.INTER_NEAREST, borderValue=0) > 0
-        ceil = np.zeros((H, W), bool)
-        ceil[:r1] = covered & (self.ceil_dist[:r1] < D[:r1])
-        wall &= ~ceil
-        depth[:r1] = np.where(ceil[:r1], self.ceil_dist[:r1], depth[:r1])
+        cmx = cv2.addWeighted(self.ceil_gx[:r1], c / CEIL_RES_M, self.ceil_gy[:r1], -s / CEIL_RES_M,
+                              (x - w.origin[0]) / CEIL_RES_M)
+        cmy = cv2.addWeighted(self.ceil_gx[:r1], s / CEIL_RES_M, self.ceil_gy[:r1], c / CEIL_RES_M,
+                              (y - w.origin[1]) / CEIL_RES_M)
+        ceil_top = cv2.remap(w.ceiling_mask, cmx, cmy, cv2.INTER_NEAREST, borderValue=0).view(bool)
+        ceil_top &= self.ceil_dist[:r1] < D[:r1]
+        any_ceil = bool(ceil_top.any())
+        if any_ceil:
+            wall[:r1] &= ~ceil_top
 
-        # Colours.
+        # Colours: sky, then walls, soffits, floor.
         rgb = self._sky(lighting).copy()
-        mapx = col_bin[b]
-        mapy = row_bin[b] - z / tx.TEXEL_M
-        wall_rgb = cv2.remap(w.atlas, mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-        np.copyto(rgb, wall_rgb, where=wall[..., None])
-        if ceil.any():
-            ceil_rgb = cv2.remap(w.ceiling_rgb, cmx, cmy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-            np.copyto(rgb[:r1], ceil_rgb, where=ceil[:r1, ..., None])
+        tex_map[..., 0] -= z * np.float32(1.0 / tx.TEXEL_M)
+        wall8 = wall.view(np.uint8)
+        masked = np.zeros_like(tex_map)  # non-wall pixels read texel (0, 0): cached, and never shown
+        cv2.copyTo(tex_map, wall8, masked)
+        m1, m2 = cv2.convertMaps(masked, None, cv2.CV_16SC2)
+        wall_rgb = cv2.remap(w.atlas, m1, m2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        cv2.copyTo(wall_rgb, wall8, rgb)
+        if any_ceil:
+            m1, m2 = cv2.convertMaps(cmx, cmy, cv2.CV_16SC2)
+            ceil_rgb = cv2.remap(w.ceiling_rgb, m1, m2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+            top = rgb[:r1]
+            cv2.copyTo(ceil_rgb, ceil_top.view(np.uint8), top)
         r0 = self.floor_row0
-        gx, gy = self.floor_gx[r0:], self.floor_gy[r0:]
-        wx = x + c * gx - s * gy
-        wy = y + s * gx + c * gy
-        fmx = np.nan_to_num((wx - w.origin[0]) / RES_M, nan=-10.0).astype(np.float32)
-        fmy = np.nan_to_num((wy - w.origin[1]) / RES_M, nan=-10.0).astype(np.float32)
-        floor_rgb = cv2.remap(w.floor_rgb, fmx, fmy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-        np.copyto(rgb[r0:], floor_rgb, where=floor[r0:, ..., None])
-        sem = np.full((H, W), SEM_SKY, np.uint8)
-        sem[wall] = SEM_WALL
-        floor_sem = cv2.remap(w.floor_sem, fmx, fmy, cv2.INTER_NEAREST, borderValue=SEM_WALL)
-        np.copyto(sem[r0:], floor_sem, where=floor[r0:])
+        fgx, fgy = self.floor_gx[r0:], self.floor_gy[r0:]
+        fmx = cv2.addWeighted(fgx, c / RES_M, fgy, -s / RES_M, (x - w.origin[0]) / RES_M)
+        fmy = cv2.addWeighted(fgx, s / RES_M, fgy, c / RES_M, (y - w.origin[1]) / RES_M)
+        fm1, fm2 = cv2.convertMaps(fmx, fmy, cv2.CV_16SC2)
+        floor_rgb = cv2.remap(w.floor_rgb, fm1, fm2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        floor8 = floor[r0:].view(np.uint8)
+        bottom = rgb[r0:]
+        cv2.copyTo(floor_rgb, floor8, bottom)
+        sem = wall8 * np.uint8(SEM_WALL)
+        floor_sem = cv2.remap(w.floor_sem, fm1, fm2, cv2.INTER_NEAREST, borderValue=SEM_WALL)
+        sem_bottom = sem[r0:]
+        cv2.copyTo(floor_sem, floor8, sem_bottom)
 
-        # Lighting factors: floor shadows, wall orientation, vignette.
+        # Lighting factors: floor shadows, wall orientation.
         az, el = lighting.sun()
         shade = np.ones((H, W), np.float32)
         if lighting.shadow > 0:
-            sh = w.shadow_raster(az, el)
-            smx = fmx * (RES_M / CEIL_RES_M)
-            smy = fmy * (RES_M / CEIL_RES_M)
-            fshade = 1.0 - 0.55 * lighting.shadow * cv2.remap(sh, smx, smy, cv2.INTER_LINEAR, borderValue=0.0)
-            np.copyto(shade[r0:], fshade, where=floor[r0:])
+            k = np.float32(RES_M / CEIL_RES_M)
+            sh = cv2.remap(w.shadow_raster(az, el), fmx * k, fmy * k, cv2.INTER_LINEAR, borderValue=0)
+            fshade = cv2.addWeighted(sh, -0.55 * lighting.shadow / 255.0, sh, 0.0, 1.0, dtype=cv2.CV_32F)
+            shade_bottom = shade[r0:]
+            cv2.copyTo(fshade, floor8, shade_bottom)
             sun_h = np.array([math.sin(math.radians(az)), math.cos(math.radians(az))])
             lit = np.clip(w.walls.normal @ sun_h, 0, 1) * math.cos(math.radians(el))
             seg_shade = (1.0 - lighting.shadow * 0.45 * (1.0 - lit)).astype(np.float32)
-            np.copyto(shade, seg_shade[sid][b], where=wall)
-        shade[ceil] = 0.8
+            sh_bins = np.ascontiguousarray(seg_shade[sid][None])
+            cv2.copyTo(cv2.remap(sh_bins, self._bin_maps[0], None, cv2.INTER_NEAREST), wall8, shade)
+        if any_ceil:
+            shade[:r1][ceil_top] = 0.8
+
+        # Depth of the static scene (horizontal metres); sky is infinitely far.
+        sky = ~(floor | wall)
+        if any_ceil:
+            sky[:r1] &= ~ceil_top
+        scene = _Depth(D, self.floor_dist, self.ceil_dist, sky, ceil_top if any_ceil else None, r1)
 
         # Handrails (see-through: rails and posts only).
         if len(w.rails):
-            tr, rid, rfrac = self._cast(cam_xy, dirs, w.rails.p0, w.rails.p1)
-            rlen = np.linalg.norm(w.rails.p1 - w.rails.p0, axis=1).astype(np.float32)
-            post_bin = (np.mod(rfrac * rlen[rid] + 0.01, 0.5) < 0.05) & np.isfinite(tr)
-            Dr = tr[b]
-            zr = self.h + self.slope * Dr
-            rail = (Dr < depth) & (((zr > 0.86) & (zr < 0.95)) | ((zr > 0.45) & (zr < 0.5))
-                                   | (post_bin[b] & (zr >= 0) & (zr < 0.95)))
-            if rail.any():
-                rgb[rail] = (150, 152, 158)
-                sem[rail] = SEM_WALL
-                depth = np.where(rail, Dr, depth)
-                shade[rail] = 1.0
+            tr, rid, rfrac = self._cast(cam_xy, dirs, w.rails.p0, w.rails.p1, (c, s))
+            hit_bins = np.isfinite(tr)
+            if hit_bins.any():
+                rtab = np.empty((1, N_BINS, 2), np.float32)
+                rtab[0, :, 0] = np.minimum(tr, np.float32(1e4))
+                rtab[0, :, 1] = (np.mod(rfrac * self._rail_len[rid] + 0.01, 0.5) < 0.05) & hit_bins
+                Dr, post = cv2.split(cv2.remap(rtab, self._bin_maps[0], None, cv2.INTER_NEAREST))
+                # Only rows whose slope can reach a rail (0..0.95 m) at the nearest rail distance.
+                d_min = float(rtab[0, :, 0].min())
+                lo, hi = -self.h / d_min, (0.95 - self.h) / d_min
+                rows = np.flatnonzero((self.row_slope_max >= lo) & (self.row_slope_min <= hi))
+                ra, rb = int(rows[0]), int(rows[-1]) + 1
+                Dr, post, k = Dr[ra:rb], post[ra:rb], self.slope[ra:rb]
+                zr = k * Dr
+                zr += np.float32(self.h)
+                rail = (((zr > 0.86) & (zr < 0.95)) | ((zr > 0.45) & (zr < 0.5))
+                        | ((post > 0.5) & (zr >= 0) & (zr < 0.95)))
+                rail &= Dr < np.minimum(D[ra:rb], self.floor_dist[ra:rb])
+                if rail.any():
+                    full = np.zeros((H, W), bool)
+                    full[ra:rb] = rail
+                    rail8 = full.view(np.uint8)
+                    cv2.copyTo(np.full_like(rgb, (150, 152, 158)), rail8, rgb)
+                    cv2.copyTo(np.full_like(sem, SEM_WALL), rail8, sem)
+                    cv2.copyTo(np.ones_like(shade), rail8, shade)
+                    scene.override(rail, Dr, (slice(ra, rb), slice(None)))
 
-        # Actors, far to near with a depth test.
-        self._paint_actors(rgb, sem, depth, shade, (x, y, th), obstacles)
+        # Actors, far to near, depth-tested against the scene.
+        self._paint_actors(rgb, sem, scene, shade, (x, y, th), obstacles, tw, w.walls.height[sid])
 
-        # Light and sensor.
+        # Light and sensor: per-pixel shade x vignette x colour temperature x brightness, plus noise.
         gains = colour_gains(lighting.colour_temperature_k) * np.float32(lighting.brightness)
-        shade *= 1.0 - np.float32(lighting.vignette) * self.radial2
-        img = rgb.astype(np.float32)
-        img *= shade[..., None]
-        img *= gains
+        if lighting.vignette > 0:
+            shade *= self._vignette(lighting.vignette)
+        img = cv2.multiply(rgb, cv2.merge([shade * gains[0], shade * gains[1], shade * gains[2]]), dtype=cv2.CV_32F)
         if lighting.noise_sigma > 0:
             oy, ox = int(rng.integers(0, 64)), int(rng.integers(0, 64))
-            noise = self._noise_bank[oy:oy + H, ox:ox + W].astype(np.float32)
-            img += noise * np.float32(lighting.noise_sigma / 32.0)
-        out = np.clip(img, 0, 255).astype(np.uint8)
+            img = cv2.scaleAdd(self._noise_bank[oy:oy + H, ox:ox + W], lighting.noise_sigma / 32.0, img)
+        np.clip(img, 0, 255, out=img)
+        out = img.astype(np.uint8)
 
         labels, info = self._labels((x, y, th), sem)
-        return Frame(out, sem if with_semantic else None, labels, (x, y, th), info,
-                     depth.astype(np.float32) if with_depth else None)
+        depth = scene.full() if with_depth else None
+        return Frame(out, sem if with_semantic else None, labels, (x, y, th), info, depth)
+
+    def _vignette(self, strength: float) -> np.ndarray:
+        key = round(strength, 3)
+        if getattr(self, "_vig_key", None) != key:
+            self._vig_key = key
+            self._vig = (1.0 - np.float32(strength) * self.radial2).astype(np.float32)
+        return self._vig
 
     # -- pieces ------------------------------------------------------------------
 
@@ -351,19 +414,33 @@ class Renderer:
             self._sky_cache[key] = img
         return img
 
-    def _paint_actors(self, rgb, sem, depth, shade, pose, obstacles) -> None:
+    def _paint_actors(self, rgb, sem, scene: "_Depth", shade, pose, obstacles, tw, hgt_bin) -> None:
         x, y, th = pose
         cam = self.camera
         H, W = cam.height, cam.width
         c, s = math.cos(th), math.sin(th)
+        fo = cam.forward_offset_m
+        tan_span = self.tan_hi - self.tan_lo
         items = []
         for ob in obstacles:
             dx, dy = ob.xy[0] - x, ob.xy[1] - y
             px, py = c * dx + s * dy, -s * dx + c * dy  # robot frame
-            qx = px - cam.forward_offset_m
+            qx = px - fo
             dist = math.hypot(qx, py)
-            if qx < -ob.radius or dist > MAX_RANGE_M:
+            r = ob.radius
+            if qx < -r or dist > MAX_RANGE_M:
                 continue
+            if qx > r:  # cull by field of view and by tall walls in front
+                half = math.asin(min(1.0, r / dist))
+                bearing = math.atan2(py, qx)
+                lo = math.tan(max(bearing - half, -1.5))
+                hi = math.tan(min(bearing + half, 1.5))
+                if hi < self.tan_lo or lo > self.tan_hi:
+                    continue
+                b0 = int(np.clip((lo - self.tan_lo) / tan_span * (N_BINS - 1), 0, N_BINS - 1))
+                b1 = int(np.clip((hi - self.tan_lo) / tan_span * (N_BINS - 1), 0, N_BINS - 1)) + 1
+                if np.all(tw[b0:b1] < dist - r) and np.all(hgt_bin[b0:b1] >= ob.height):
+                    continue
             items.append((dist, ob, px, py))
         items.sort(key=lambda it: -it[0])
         for dist, ob, px, py in items:
@@ -381,66 +458,67 @@ class Renderer:
                 continue
             sl = (slice(v0, v1), slice(u0, u1))
             ux, uy, k = self.ux[sl], self.uy[sl], self.slope[sl]
-            qx, qy = px - cam.forward_offset_m, py
+            qx, qy = np.float32(px - fo), np.float32(py)
             along = qx * ux + qy * uy
-            perp = qx * uy - qy * ux  # signed: + = centre to the right of the ray
+            perp = qx * uy - qy * ux  # signed distance of the axis from the ray
             inside = np.abs(perp) < r
-            t = along - np.sqrt(np.maximum(r * r - perp * perp, 0.0))
-            t = np.maximum(t, 0.01)
-            zz = self.h + k * t
-            hit = inside & (along > 0) & (zz >= 0) & (zz <= ob.height) & (t < depth[sl])
+            t = along - np.sqrt(np.maximum(np.float32(r * r) - perp * perp, 0.0))
+            t = np.maximum(t, np.float32(0.01))
+            zz = np.float32(self.h) + k * t
+            hit = inside & (along > 0) & (zz >= 0) & (zz <= ob.height) & (t < scene.region(sl))
             if not hit.any():
                 continue
-            rel = np.abs(perp) / r
+            rel = np.abs(perp) / np.float32(r)
             kind = getattr(ob, "kind", "person")
             region_rgb = rgb[sl]
             region_shade = shade[sl]
+            region_sem = sem[sl]
             if kind == "person":
-                hz = zz / ob.height
+                hz = zz / np.float32(ob.height)
                 head = hz > 0.87
                 neck = (hz > 0.82) & ~head
                 legs = hz < 0.48
                 gap = legs & (hz > 0.04) & (rel < 0.14)
-                body = hit & ~((head & (rel > 0.45)) | (neck & (rel > 0.3)) | gap | (legs & (rel > 0.85)))
-                colour = np.empty(hz.shape + (3,), np.float32)
+                mask = hit & ~((head & (rel > 0.45)) | (neck & (rel > 0.3)) | gap | (legs & (rel > 0.85)))
+                colour = np.empty(hz.shape + (3,), np.uint8)
                 colour[:] = ob.shirt
                 colour[legs] = ob.trousers
                 colour[hz < 0.04] = (35, 30, 30)
                 colour[neck | head] = ob.skin
                 colour[hz > 0.95] = ob.hair
-                mask = body
                 sem_class = SEM_PERSON
+                under = None
             else:
-                colour = np.empty(zz.shape + (3,), np.float32)
+                colour = np.empty(zz.shape + (3,), np.uint8)
                 colour[:] = ob.colour
                 sem_class = SEM_OBJECT
                 if kind == "table":
                     top = zz > ob.height - 0.05
                     stem = rel < 0.12
-                    solid = hit & (top | stem)
-                    under = hit & ~solid
+                    mask = hit & (top | stem)
+                    under = hit & ~mask
                     colour[stem & ~top] = (60, 60, 60)
                 elif kind == "chair":
                     hx, hy = math.cos(getattr(ob, "heading", 0.0) - th), math.sin(getattr(ob, "heading", 0.0) - th)
-                    # point on the cylinder: camera + t * dir, relative to centre
-                    rx = cam.forward_offset_m + t * ux - px
+                    rx = fo + t * ux - px  # hit point relative to the chair centre, robot frame
                     ry = t * uy - py
                     back = (rx * hx + ry * hy) < -0.3 * r
                     seat = (zz > 0.42) & (zz < 0.48)
-                    solid = hit & (seat | (back & (zz >= 0.48)))
-                    under = hit & (zz <= 0.42) & ~solid
+                    mask = hit & (seat | (back & (zz >= 0.48)))
+                    under = hit & (zz <= 0.42) & ~mask
                 else:
-                    solid = hit
-                    under = np.zeros_like(hit)
-                mask = solid
-                region_shade[under] *= 0.45  # the shade under furniture; not driveable either
-                sem[sl][under] = SEM_OBJECT
-                depth[sl][under] = t[under]
-            cyl = (0.65 + 0.35 * np.sqrt(np.clip(1 - rel * rel, 0, 1))).astype(np.float32)
-            region_rgb[mask] = colour[mask].astype(np.uint8)
-            region_shade[mask] = cyl[mask]
-            sem[sl][mask] = sem_class
-            depth[sl][mask] = t[mask]
+                    mask = hit
+                    under = None
+                if under is not None and under.any():
+                    region_shade[under] *= 0.45  # the shade under furniture; not driveable either
+                    region_sem[under] = SEM_OBJECT
+                    scene.override(under, t, sl)
+            cyl = np.float32(0.65) + np.float32(0.35) * np.sqrt(np.clip(1 - rel * rel, 0, 1))
+            m8 = mask.view(np.uint8)
+            cv2_copy(colour, m8, region_rgb)
+            cv2_copy(cyl, m8, region_shade)
+            region_sem[mask] = sem_class
+            scene.override(mask, t, sl)
 
     def _labels(self, pose, sem: np.ndarray) -> tuple[Labels, PoseInfo]:
         H, W = sem.shape
@@ -462,8 +540,10 @@ class Renderer:
         cam = self.camera
         c, s = math.cos(th), math.sin(th)
         cam_xy = np.array([x + c * cam.forward_offset_m, y + s * cam.forward_offset_m])
-        ss = np.append(np.arange(max(info.s, 0.0), d.length, 0.5), d.length)
-        pts = np.array([d.point_at(v) for v in ss])
+        samples, ss_all = self._centreline(info.hallway)
+        pts = samples[np.searchsorted(ss_all, max(info.s, 0.0)):]
+        if len(pts) == 0:
+            pts = samples[-1:]
         visible = self._line_of_sight(cam_xy, pts)
         blocked = np.flatnonzero(~visible)
         goal = pts[-1] if len(blocked) == 0 else pts[max(blocked[0] - 1, 0)]
@@ -477,6 +557,15 @@ class Renderer:
             return None
         return (gu, gv)
 
+    def _centreline(self, hallway_id: int):
+        """Centreline points every 0.5 m (and the end point) of a directed hallway, cached."""
+        cache = self.__dict__.setdefault("_centrelines", {})
+        if hallway_id not in cache:
+            d = self.world.map.directed[hallway_id]
+            ss = np.append(np.arange(0.0, d.length, 0.5), d.length)
+            cache[hallway_id] = (np.array([d.point_at(v) for v in ss]), ss)
+        return cache[hallway_id]
+
     def _line_of_sight(self, origin: np.ndarray, pts: np.ndarray) -> np.ndarray:
         """For each point, True when no wall segment crosses the line from ``origin``."""
         p0, p1 = self.world.walls.p0, self.world.walls.p1
@@ -489,6 +578,47 @@ class Renderer:
             a = (wv[:, 0] * d[:, 1:2] - wv[:, 1] * d[:, 0:1]) / den
         cross = (t > 1e-6) & (t < 1.0 - 1e-6) & (a >= 0) & (a <= 1)
         return ~cross.any(axis=1)
+
+
+class _Depth:
+    """Horizontal depth of the static scene, computed lazily per region, with actor/rail overrides."""
+
+    def __init__(self, wall_d, floor_d, ceil_d, sky, ceil_top, r1):
+        self.wall_d, self.floor_d, self.ceil_d, self.sky, self.ceil_top, self.r1 = wall_d, floor_d, ceil_d, sky, ceil_top, r1
+        self.over = None
+
+    def region(self, sl) -> np.ndarray:
+        d = np.minimum(self.wall_d[sl], self.floor_d[sl])
+        d[self.sky[sl]] = np.inf
+        if self.ceil_top is not None:
+            rows = sl[0]
+            top = slice(rows.start, min(rows.stop, self.r1))
+            if top.start < top.stop:
+                sub = (top, sl[1])
+                n = top.stop - top.start
+                d[:n] = np.where(self.ceil_top[sub], self.ceil_d[sub], d[:n])
+        if self.over is not None:
+            np.minimum(d, self.over[sl], out=d)
+        return d
+
+    def override(self, mask, t, sl=(slice(None), slice(None))) -> None:
+        if self.over is None:
+            self.over = np.full(self.wall_d.shape, np.inf, np.float32)
+        region = self.over[sl]
+        region[mask] = np.minimum(region[mask], t[mask])
+
+    def full(self) -> np.ndarray:
+        return self.region((slice(None), slice(None))).astype(np.float32)
+
+
+def cv2_copy(src, mask8, dst) -> None:
+    import cv2
+
+    if dst.flags.c_contiguous:
+        cv2.copyTo(src, mask8, dst)
+    else:
+        m = mask8.view(bool)
+        dst[m] = src[m]
 
 
 def rgb_to_uyvy_1080p(rgb: np.ndarray) -> bytes:

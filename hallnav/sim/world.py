@@ -244,12 +244,12 @@ class World:
     # -- lighting support ----------------------------------------------------
 
     def shadow_raster(self, sun_az_deg: float, sun_el_deg: float) -> np.ndarray:
-        """Float32 raster (CEIL_RES_M cells) of floor shadow 0..1 cast by walls and roofs."""
+        """Uint8 raster (CEIL_RES_M cells) of floor shadow 0..255 cast by walls and roofs, cached per 15/10 degrees."""
         key = (int(round(sun_az_deg / 15.0)) % 24, int(np.clip(round(sun_el_deg / 10.0), 1, 9)))
         cached = self._shadow_cache.get(key)
         if cached is None:
             cached = _shadow(self, key[0] * 15.0, key[1] * 10.0)
-            if len(self._shadow_cache) > 64:
+            if len(self._shadow_cache) >= 256:  # 0.4 MB each on the default map
                 self._shadow_cache.clear()
             self._shadow_cache[key] = cached
         return cached
@@ -465,6 +465,7 @@ def _rail_segments(w: World, walk: np.ndarray, grass: np.ndarray) -> WallSegment
             for j in range(k):
                 mid = a + e * ((j + 0.5) / k)
                 ok = False
+                nn = n
                 for sgn in (1, -1):
                     out = np.rint(w.to_cell(mid - sgn * n * 0.1)).astype(int)
                     inn = np.rint(w.to_cell(mid + sgn * n * 0.1)).astype(int)
@@ -473,11 +474,19 @@ def _rail_segments(w: World, walk: np.ndarray, grass: np.ndarray) -> WallSegment
                         own = _owner(w, m, mid + sgn * n * 0.3, sgn * n)
                         ok = own[0] == "hall" and w.side_styles[(own[1], own[2])].verge == "rail"
                         nn = sgn * n
-                flags.append(ok)
-                if ok:
-                    p0s.append(a + e * (j / k))
-                    p1s.append(a + e * ((j + 1) / k))
-                    ns.append(nn)
+                flags.append(nn if ok else None)
+            j = 0
+            while j < k:  # merge runs of railed pieces into one segment
+                if flags[j] is None:
+                    j += 1
+                    continue
+                j1 = j
+                while j1 + 1 < k and flags[j1 + 1] is not None:
+                    j1 += 1
+                p0s.append(a + e * (j / k))
+                p1s.append(a + e * ((j1 + 1) / k))
+                ns.append(flags[j])
+                j = j1 + 1
     if not p0s:
         empty = np.zeros((0, 2))
         return WallSegments(empty, empty, empty, np.zeros(0), np.zeros(0, int), np.zeros(0, int), [])
@@ -507,7 +516,9 @@ def _paint_atlas(w: World) -> np.ndarray:
         atlas[y0:y0 + tx.WALL_ROWS, x0 - 2:x0] = tex[:, :1]
         end = min(ATLAS_TILE, x0 + tex.shape[1] + 2)
         atlas[y0:y0 + tx.WALL_ROWS, x0 + tex.shape[1]:end] = tex[:, -1:]
-    return atlas
+    # Stored transposed (row = position along the wall): a rendered wall column walks along
+    # one atlas row, which keeps cv2.remap in cache.
+    return np.ascontiguousarray(atlas.transpose(1, 0, 2))
 
 
 def _offset_style(style: tx.WallStyle, segs: WallSegments, i: int) -> tx.WallStyle:
@@ -633,4 +644,5 @@ def _shadow(w: World, az_deg: float, el_deg: float) -> np.ndarray:
         kernel[int(round(n + sy * t)), int(round(n + sx * t))] = 1
     occ = cv2.dilate(solid.astype(np.uint8), kernel, anchor=(n, n))
     shade = np.maximum(occ.astype(np.float32), w.ceiling_mask.astype(np.float32) * 0.9)
-    return cv2.GaussianBlur(shade, (5, 5), 0)
+    shade = cv2.GaussianBlur(shade, (5, 5), 0)
+    return np.clip(shade * 255.0 + 0.5, 0, 255).astype(np.uint8)
