@@ -4,10 +4,13 @@ Usage:
     hallnav dataset select --models runs/s0/model.pt runs/s1/model.pt runs/s2/model.pt runs/s3/model.pt \\
         --data data/pool --k 200 --out data/pool/select.json
 
-Each frame's score is the variance across the models of their outputs, per task
-(hallway probabilities, driveable boundary, intersection probability, goal),
-each divided by that task's median over the pool so the four units are
-comparable, then summed. The K highest-scoring frames are the ones to label.
+Each frame's score is the spread across the models of their outputs, per task:
+the total variance of the hallway probability vector, the mean variance of the
+64 driveable values, the variance of the intersection probability and the mean
+variance of the goal coordinates. Every output lives on [0,1], so the four
+standard deviations are summed as they are (a per-pool normalisation would
+inflate a task the models all but agree on). The K highest-scoring frames are
+the ones to label.
 By default only frames with no label at all are candidates (``--all`` to rank
 every frame).
 """
@@ -32,16 +35,13 @@ def disagreement(outputs: list[tuple[np.ndarray, ...]]) -> dict[str, np.ndarray]
     per_task = {}
     for k, task in enumerate(TASKS):
         stack = np.stack([np.asarray(o[k], np.float64).reshape(len(o[k]), -1) for o in outputs])  # (M,N,D)
-        per_task[task] = stack.var(axis=0).mean(axis=1)
+        var = stack.var(axis=0)
+        per_task[task] = var.sum(axis=1) if task == "hallway" else var.mean(axis=1)
     return per_task
 
 
 def score(per_task: dict[str, np.ndarray]) -> np.ndarray:
-    total = np.zeros_like(next(iter(per_task.values())))
-    for v in per_task.values():
-        med = float(np.median(v))
-        total += v / (med if med > 0 else (float(v.mean()) or 1.0))
-    return total
+    return sum(np.sqrt(v) for v in per_task.values())
 
 
 def select(model_paths: list[str], data_dir: str | Path, k: int, include_labelled: bool = False) -> dict:

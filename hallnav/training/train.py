@@ -172,14 +172,19 @@ def _trunk(backbone, images: torch.Tensor, stop: int) -> torch.Tensor:
 
 
 class _TrunkWrapper(torch.nn.Module):
-    """The frozen early stages, uint8 NHWC in (what the feature cache stores)."""
+    """The frozen early stages, uint8 NHWC in (what the feature cache stores).
+
+    While both backbones are still the ImageNet network (phase 1), their pooled
+    features are identical too, so one pass yields phase 1's inputs for both."""
 
     def __init__(self, backbone, stop: int):
         super().__init__()
         self.backbone, self.stop = backbone, stop
 
-    def forward(self, rgb: torch.Tensor) -> torch.Tensor:
-        return _trunk(self.backbone, rgb.permute(0, 3, 1, 2).float() / 255.0, self.stop)
+    def forward(self, rgb: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """→ (trunk output, pooled features of the whole backbone) — phase 1 needs the latter."""
+        trunk = _trunk(self.backbone, rgb.permute(0, 3, 1, 2).float() / 255.0, self.stop)
+        return trunk, _tail(self.backbone, trunk, self.stop)
 
 
 def _trainable_params(backbone, start: int) -> list[torch.nn.Parameter]:
@@ -258,7 +263,8 @@ class Trainer:
         meta_path = cache / "cache.json"
         stop = self.cfg.train_from_block
         if meta_path.is_file() and json.loads(meta_path.read_text()).get("key") == self._cache_key():
-            self.cache = {k: torch.from_numpy(np.load(cache / f"{k}.npy")) for k in ("train", "val")}
+            self.cache = {k: torch.from_numpy(np.load(cache / f"{k}.npy"))
+                          for k in ("train", "val", "train_pooled", "val_pooled")}
             self.copy_image = np.load(cache / "copy_image.npy")
             self.copy_geo = np.load(cache / "copy_geo.npy")
             self.copy_goal = np.load(cache / "copy_goal.npy")
@@ -269,7 +275,7 @@ class Trainer:
         self.copy_image = np.array([i for i, _ in jobs], np.int64)
         self.copy_geo = np.array([g for _, g in jobs], bool)
         self.copy_goal = self.data.labels.goal[self.copy_image].copy()
-        out = {"train": [], "val": []}
+        out: dict[str, list] = {"train": [], "val": [], "train_pooled": [], "val_pooled": []}
         trunk = self._trunk_runner(stop)
         batch = 8
         total = len(jobs) + len(self.val_idx)
@@ -288,7 +294,9 @@ class Trainer:
                                     self.copy_goal[s + k] = g
                             img = photometric(img, self.cfg.augment, self.rng)
                         imgs.append(img)
-                    out[name].append(trunk(np.stack(imgs)))
+                    t, pooled = trunk(np.stack(imgs))
+                    out[name].append(t.half())
+                    out[f"{name}_pooled"].append(pooled.float())
                     bar.update(len(imgs))
         self.cache = {k: torch.cat(v) if v else torch.zeros(0) for k, v in out.items()}
         for k, v in self.cache.items():
@@ -299,7 +307,7 @@ class Trainer:
         _atomic_write_text(meta_path, json.dumps({"key": self._cache_key()}))
 
     def _trunk_runner(self, stop: int):
-        """uint8 NHWC batch → fp16 trunk features. On CPU the frozen trunk runs in
+        """uint8 NHWC batch → (trunk features, pooled features). On CPU the frozen trunk runs in
         ONNX Runtime (about 10x faster than eager torch here); on CUDA in torch."""
         bb = self.net.backbone_a.eval()
         if self.device.type == "cpu":
@@ -313,17 +321,18 @@ class Trainer:
                 with torch.no_grad(), warnings.catch_warnings():
                     warnings.simplefilter("ignore")
                     torch.onnx.export(_TrunkWrapper(bb, stop), (torch.zeros(1, h, w, 3, dtype=torch.uint8),),
-                                      str(path), input_names=["rgb"], output_names=["trunk"],
-                                      dynamic_axes={"rgb": {0: "n"}, "trunk": {0: "n"}}, opset_version=17,
+                                      str(path), input_names=["rgb"], output_names=["trunk", "pooled"],
+                                      dynamic_axes={"rgb": {0: "n"}, "trunk": {0: "n"}, "pooled": {0: "n"}},
+                                      opset_version=17,
                                       dynamo=False)
                 opts = ort.SessionOptions()
                 opts.intra_op_num_threads = self.cfg.threads
                 session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
-                return lambda batch: torch.from_numpy(session.run(None, {"rgb": batch})[0]).half()
+                return lambda batch: tuple(torch.from_numpy(o) for o in session.run(None, {"rgb": batch}))
 
-        def run(batch: np.ndarray) -> torch.Tensor:
+        def run(batch: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
             with torch.inference_mode():
-                return _TrunkWrapper(bb, stop)(torch.from_numpy(batch).to(self.device)).half().cpu()
+                return tuple(o.float().cpu() for o in _TrunkWrapper(bb, stop)(torch.from_numpy(batch).to(self.device)))
 
         return run
 
@@ -409,7 +418,10 @@ class Trainer:
     def phase1(self) -> None:
         """Heads only, backbones frozen: train on the frozen pooled features of every copy."""
         cfg = self.cfg
-        fa, fb = self.pooled_all("train")
+        if self.cfg.cached:
+            fa = fb = self.cache["train_pooled"].to(self.device)
+        else:
+            fa, fb = self.pooled_all("train")
         rows_all = np.arange(len(fa))
         params = [p for h in self.net.heads().values() for p in h.parameters()]
         opt = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
