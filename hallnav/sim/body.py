@@ -127,11 +127,12 @@ class RobotBody:
 
 
 def _probe(world: World, xy, r: float):
-    """The nearest non-walkable point within r (for naming what was hit): search a small ring."""
-    best = xy
-    for k in range(16):
-        a = k * math.pi / 8
-        p = (xy[0] + r * math.cos(a), xy[1] + r * math.sin(a))
-        if not bool(world.is_walkable(p)):
-            return p
+    """A non-walkable point just beyond the body's rim (to name what was hit): the most blocked ring direction."""
+    best, best_clear = xy, math.inf
+    for k in range(32):
+        a = k * math.pi / 16
+        p = (xy[0] + (r + 0.05) * math.cos(a), xy[1] + (r + 0.05) * math.sin(a))
+        clear = float(world.clearance(p))
+        if clear < best_clear:
+            best, best_clear = p, clear
     return best

@@ -35,6 +35,7 @@ MARGIN_M = 4.0
 INTERSECTION_BUFFER_M = 0.40  # paper A §3.3: frames 40 cm before the marker and earlier are 0
 MAX_HEADING_ERROR_DEG = 80.0  # beyond this the robot faces across the hallway: no hallway label
 ATLAS_TILE = 8192
+MAX_WALL_M = 50.0  # longer walls are split so each fits one atlas tile
 
 # Semantic classes of the per-pixel buffer (Frame.semantic).
 SEM_SKY = 0  # sky or ceiling
@@ -140,8 +141,17 @@ class World:
         return np.where(inside, raster[r, c], 0)
 
     def clearance(self, xy) -> np.ndarray:
-        """Distance (m) from points to the nearest non-walkable ground or wall (0 outside)."""
-        return self._lookup(self.dist_m, xy)
+        """Distance (m) from points to the wall line / walkway edge (bilinear; <= 0 off the walkway)."""
+        cr = self.to_cell(xy)
+        c = np.clip(cr[..., 0], 0, self.shape[1] - 1.001)
+        r = np.clip(cr[..., 1], 0, self.shape[0] - 1.001)
+        c0, r0 = np.floor(c).astype(int), np.floor(r).astype(int)
+        fc, fr = c - c0, r - r0
+        d = self.dist_m
+        val = ((d[r0, c0] * (1 - fc) + d[r0, c0 + 1] * fc) * (1 - fr)
+               + (d[r0 + 1, c0] * (1 - fc) + d[r0 + 1, c0 + 1] * fc) * fr)
+        inside = (cr[..., 0] == c) & (cr[..., 1] == r)
+        return np.where(inside, val, -1.0)
 
     def is_walkable(self, xy) -> np.ndarray:
         return self._lookup(self.walkable, xy) > 0
@@ -276,16 +286,17 @@ def _build(m: Map, seed: int) -> World:
     for index, h in enumerate(m.hallways):
         w.floor_colours[index] = tx.floor_colour(rng)
         w.joint_spacing[index] = float(rng.uniform(1.0, 2.2))
+        # At most one side has a grass verge, so the two directions of travel never mirror each other.
+        verge_side = int(rng.choice([0, 1, -1]))
         for side in (+1, -1):
-            verge = str(rng.choice(["none", "none", "grass", "rail"]))
+            verge = str(rng.choice(["grass", "rail"])) if side == verge_side else "none"
             if verge == "none":
                 style = tx.random_style(rng, sign_text=f"{rng.integers(100, 999)}")
             else:
                 style = tx.random_style(rng, material=str(rng.choice(["hedge", "hedge", "brick", "glass"])))
             w.side_styles[(index, side)] = SideStyle(verge, float(rng.uniform(1.0, 2.5)) if verge != "none" else 0.0,
                                                      style)
-        both_verge = all(w.side_styles[(index, s)].verge != "none" for s in (1, -1))
-        w.covered[index] = bool(rng.random() < 0.35 and not both_verge)
+        w.covered[index] = bool(rng.random() < 0.35)
     w.intersection_styles = {}
     w.intersection_colours = {}
     for iid in sorted(m.intersections):
@@ -301,9 +312,9 @@ def _build(m: Map, seed: int) -> World:
     lo = pts.min(axis=0) - reach
     hi = pts.max(axis=0) + reach
     cols, rows = (np.ceil((hi - lo) / RES_M).astype(int) + 1)
-    if rows * cols > 40e6:
+    if rows * cols > 40e6 or max(rows, cols) > 32000:  # memory, and cv2.remap's 32767-pixel limit
         raise WorldError(f"map {m.name!r} spans {hi[0]-lo[0]:.0f} x {hi[1]-lo[1]:.0f} m: too large for the "
-                         f"{RES_M} m world raster (limit about 150 x 150 m)")
+                         f"{RES_M} m world raster (limit about 150 x 150 m, or 800 m long and thin)")
     w.origin = lo
     w.shape = (int(rows), int(cols))
 
@@ -324,7 +335,7 @@ def _build(m: Map, seed: int) -> World:
     w.walkable = walk
     w.grass = grass
     open_ = (walk | grass).astype(np.uint8)
-    w.dist_m = (cv2.distanceTransform(walk, cv2.DIST_L2, 5) * RES_M - RES_M).astype(np.float32)
+    w.dist_m = (cv2.distanceTransform(walk, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) * RES_M - RES_M).astype(np.float32)
 
     w.walls = _wall_segments(w, open_, m)
     w.rails = _rail_segments(w, walk, grass)
@@ -428,7 +439,7 @@ def _wall_segments(w: World, open_: np.ndarray, m: Map) -> WallSegments:
                 if j == 0:
                     run_owner = own
                     continue
-                if own != run_owner:
+                if own != run_owner or (j - run_start) * piece >= MAX_WALL_M:
                     p0s.append(a + e * (run_start / k))
                     p1s.append(a + e * (j / k))
                     ns.append(n)
