@@ -816,7 +816,8 @@ class MissionService:
                                       hallway=r.hallway, mission=m.id if m else None,
                                       state=m.state if m else "idle", dest=m.dest if m else None,
                                       step=m.step if m else None))
-        return FleetTelemetry(t=time.time(), map=self.map.hash, robots=tuple(entries))
+        return FleetTelemetry(t=time.time(), map=self.map.hash, robots=tuple(entries),
+                              decode_errors=self.unattributed_errors)
 
     def _tick(self) -> None:
         now = time.monotonic()
@@ -834,7 +835,7 @@ class MissionService:
             m = r.mission
             if m is not None:
                 if m.need_dispatch and not m.inflight and r.alive and now >= m.retry_at and \
-                        (r.hallway is not None or now - r.alive_since >= self.cfg.resume_wait_s):
+                        (self._fresh_hallway(r) is not None or now - r.alive_since >= self.cfg.resume_wait_s):
                     self._resume_dispatch(r, m)
                 elif m.resume_on_alive and m.offline_since is not None and m.state == "paused" \
                         and now - m.offline_since > self.cfg.offline_fail_s:
@@ -850,10 +851,17 @@ class MissionService:
             self._next_fleet = now + 1.0 / self.cfg.fleet_hz
             self._fleet_pub.put(self._fleet().to_json())
 
+    @staticmethod
+    def _fresh_hallway(r: RobotState) -> int | None:
+        """The robot's hallway if a prediction or status told it since the robot (re)appeared."""
+        fresh = [t for t in (r.pred_mono, r.status_mono) if t is not None and t >= r.alive_since]
+        return r.hallway if fresh else None
+
     def _resume_dispatch(self, r: RobotState, m: Mission) -> None:
         """Send a restored or offline-paused mission again, from where the robot is."""
-        if r.hallway is not None:
-            self._replan(r, m, r.hallway, "resume after restart or reconnect", count=False)
+        hallway = self._fresh_hallway(r)
+        if hallway is not None:
+            self._replan(r, m, hallway, "resume after restart or reconnect", count=False)
         else:
             log.info("%s: no localisation yet; re-sending the remaining %d steps of %s", r.name,
                      len(m.steps) - m.step, m.id)

@@ -154,10 +154,11 @@ class FleetTelemetry(Message):
     """Every robot the service knows, one entry each (``hallnav/fleet/telemetry``)."""
 
     HAS_ROBOT: ClassVar[bool] = False
-    v: int = checked(Int(SCHEMA_VERSION, SCHEMA_VERSION))
     t: float = checked(Float(0.0))
     map: str = checked(Str(16))  # hash of the map the service plans on
     robots: tuple[FleetEntry, ...] = checked(ListOf(Nested(FleetEntry), 4096))
+    decode_errors: int = checked(Int(), default=0)  # bad payloads on keys of robots the service does not know
+    v: int = checked(Int(SCHEMA_VERSION, SCHEMA_VERSION), default=SCHEMA_VERSION)
 
 
 TELEMETRY_CLASSES: dict[str, type[Message]] = {
