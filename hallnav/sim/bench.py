@@ -56,9 +56,11 @@ def run(args) -> int:
                                        float(rng.uniform(-0.5, 0.5))))
     lights = [Lighting.random(rng) for _ in range(16)]
     renderer = sim.renderer
-    sim.renderer.render(poses[0], sim.crowd.obstacles(), lights[0], rng)  # warm caches
+    for light in lights:  # warm the per-world caches (sky, sun shadows) that a long run reuses
+        renderer.render(poses[0], sim.crowd.obstacles(), light, rng)
     times = []
     start = time.perf_counter()
+    cpu0 = time.process_time()
     for i, pose in enumerate(poses):
         t = time.perf_counter()
         sim.crowd.step(0.05)
@@ -67,15 +69,21 @@ def run(args) -> int:
         if sys.stderr.isatty() and i % 20 == 0:
             print(f"\r{i}/{len(poses)}", end="", file=sys.stderr)
     total = time.perf_counter() - start
+    cpu = time.process_time() - cpu0
     if sys.stderr.isatty():
         print("\r", end="", file=sys.stderr)
     ms = np.array(times) * 1000
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    cam = renderer.camera
     print(f"hallnav bench sim: map {m.name} ({len(m.directed)} directed hallways), seed {args.seed}, "
-          f"{args.pedestrians} pedestrians, {sim.camera.width if hasattr(sim, 'camera') else 640}x360")
-    print(f"machine: {platform.processor() or platform.machine()}, python {platform.python_version()}, 1 thread")
+          f"{args.pedestrians} pedestrians + {len(sim.crowd.static)} furniture, {cam.width}x{cam.height}, "
+          f"{cam.hfov_deg:g} deg HFOV")
+    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, load {load:.1f}, "
+          f"python {platform.python_version()}, 1 thread (cv2/OMP/BLAS)")
     print(f"world build: {build_s:.2f} s ({len(sim.world.walls)} wall segments, {len(sim.world.rails)} rail segments)")
-    print(f"frames: {len(poses)} in {total:.2f} s = {len(poses) / total:.1f} frames/s "
-          f"(median {np.median(ms):.1f} ms, p95 {np.percentile(ms, 95):.1f} ms per frame, render + semantic + labels)")
+    print(f"frames: {len(poses)} in {total:.2f} s = {len(poses) / total:.1f} frames/s wall clock "
+          f"(median {np.median(ms):.1f} ms, p95 {np.percentile(ms, 95):.1f} ms per frame, render + semantic + labels); "
+          f"{len(poses) / max(cpu, 1e-9):.1f} frames per CPU-second")
     if not args.no_uyvy:
         frame = renderer.render(poses[0], sim.crowd.obstacles(), lights[0], rng)
         t = time.perf_counter()

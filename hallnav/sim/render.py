@@ -36,7 +36,7 @@ import numpy as np
 
 from hallnav.shared.camera import CameraModel
 from hallnav.sim import textures as tx
-from hallnav.sim.world import (CEIL_RES_M, CEILING_H_M, RES_M, SEM_FLOOR, SEM_OBJECT, SEM_PERSON, SEM_SKY,
+from hallnav.sim.world import (CEIL_RES_M, CEILING_H_M, RES_M, SHADOW_RES_M, SEM_FLOOR, SEM_OBJECT, SEM_PERSON, SEM_SKY,
                                SEM_WALL, PoseInfo, World)
 
 N_SLICES = 64
@@ -190,6 +190,8 @@ class Renderer:
         w = self.world
         self._seg_len = w.walls.length.astype(np.float32)
         self._rail_len = w.rails.length.astype(np.float32)
+        self._rgb_buf = np.empty((H, W, 3), np.uint8)
+        self._shade_buf = np.empty((H, W), np.float32)
         self._noise_bank = (self._noise_bank.astype(np.float32))
 
     # -- ray casting -------------------------------------------------------------
@@ -293,7 +295,8 @@ class Renderer:
             wall[:r1] &= ~ceil_top
 
         # Colours: sky, then walls, soffits, floor.
-        rgb = self._sky(lighting).copy()
+        rgb = self._rgb_buf  # reused work buffers: fresh 1 MB arrays each frame cost page faults
+        np.copyto(rgb, self._sky(lighting))
         tex_map[..., 0] -= z * np.float32(1.0 / tx.TEXEL_M)
         wall8 = wall.view(np.uint8)
         masked = np.zeros_like(tex_map)  # non-wall pixels read texel (0, 0): cached, and never shown
@@ -322,10 +325,12 @@ class Renderer:
 
         # Lighting factors: floor shadows, wall orientation.
         az, el = lighting.sun()
-        shade = np.ones((H, W), np.float32)
+        shade = self._shade_buf
+        shade.fill(1.0)
         if lighting.shadow > 0:
-            k = np.float32(RES_M / CEIL_RES_M)
-            sh = cv2.remap(w.shadow_raster(az, el), fmx * k, fmy * k, cv2.INTER_LINEAR, borderValue=0)
+            k = np.float32(RES_M / SHADOW_RES_M)
+            sm1, sm2 = cv2.convertMaps(fmx * k, fmy * k, cv2.CV_16SC2)
+            sh = cv2.remap(w.shadow_raster(az, el), sm1, sm2, cv2.INTER_LINEAR, borderValue=0)
             fshade = cv2.addWeighted(sh, -0.55 * lighting.shadow / 255.0, sh, 0.0, 1.0, dtype=cv2.CV_32F)
             shade_bottom = shade[r0:]
             cv2.copyTo(fshade, floor8, shade_bottom)
@@ -348,20 +353,21 @@ class Renderer:
             tr, rid, rfrac = self._cast(cam_xy, dirs, w.rails.p0, w.rails.p1, (c, s))
             hit_bins = np.isfinite(tr)
             if hit_bins.any():
-                rtab = np.empty((1, N_BINS, 2), np.float32)
-                rtab[0, :, 0] = np.minimum(tr, np.float32(1e4))
-                rtab[0, :, 1] = (np.mod(rfrac * self._rail_len[rid] + 0.01, 0.5) < 0.05) & hit_bins
-                Dr, post = cv2.split(cv2.remap(rtab, self._bin_maps[0], None, cv2.INTER_NEAREST))
+                r_d = np.minimum(tr, np.float32(1e4))[None]
+                r_post = ((np.mod(rfrac * self._rail_len[rid] + 0.01, 0.5) < 0.05) & hit_bins).astype(np.uint8)[None]
                 # Only rows whose slope can reach a rail (0..0.95 m) at the nearest rail distance.
-                d_min = float(rtab[0, :, 0].min())
+                d_min = float(r_d.min())
                 lo, hi = -self.h / d_min, (0.95 - self.h) / d_min
                 rows = np.flatnonzero((self.row_slope_max >= lo) & (self.row_slope_min <= hi))
                 ra, rb = int(rows[0]), int(rows[-1]) + 1
-                Dr, post, k = Dr[ra:rb], post[ra:rb], self.slope[ra:rb]
+                bm_rows = self._bin_maps[0][ra:rb]
+                Dr = cv2.remap(r_d, bm_rows, None, cv2.INTER_NEAREST)
+                post = cv2.remap(r_post, bm_rows, None, cv2.INTER_NEAREST)
+                k = self.slope[ra:rb]
                 zr = k * Dr
                 zr += np.float32(self.h)
                 rail = (((zr > 0.86) & (zr < 0.95)) | ((zr > 0.45) & (zr < 0.5))
-                        | ((post > 0.5) & (zr >= 0) & (zr < 0.95)))
+                        | ((post > 0) & (zr >= 0) & (zr < 0.95)))
                 rail &= Dr < np.minimum(D[ra:rb], self.floor_dist[ra:rb])
                 if rail.any():
                     full = np.zeros((H, W), bool)
@@ -394,17 +400,17 @@ class Renderer:
         key = round(strength, 3)
         if getattr(self, "_vig_key", None) != key:
             self._vig_key = key
-            self._vig = (1.0 - np.float32(strength) * self.radial2).astype(np.float32)
+            self._vig = (1.0 - np.float32(key) * self.radial2).astype(np.float32)
         return self._vig
 
     # -- pieces ------------------------------------------------------------------
 
     def _sky(self, lighting: Lighting) -> np.ndarray:
         az, el = lighting.sun()
-        key = (round(el / 5.0),)
+        key = int(round(el / 5.0))  # the sky is a pure function of this key: frames never depend on history
         img = self._sky_cache.get(key)
         if img is None:
-            day = float(np.clip((el - 5.0) / 35.0, 0.0, 1.0))
+            day = float(np.clip((key * 5.0 - 5.0) / 35.0, 0.0, 1.0))
             zen = np.array([60, 70, 120]) * (1 - day) + np.array([70, 130, 215]) * day
             hor = np.array([235, 175, 130]) * (1 - day) + np.array([200, 220, 238]) * day
             t = np.clip(self.elev / 50.0, 0, 1)[..., None]

@@ -29,7 +29,8 @@ from hallnav.shared.mapfile import Map
 from hallnav.sim import textures as tx
 
 RES_M = 0.025  # floor / collision raster cell
-CEIL_RES_M = 0.1  # ceiling and shadow rasters
+CEIL_RES_M = 0.05  # ceiling raster
+SHADOW_RES_M = 0.1  # sun-shadow rasters (soft anyway)
 CEILING_H_M = 3.0  # covered walkways: soffit height
 MARGIN_M = 4.0
 INTERSECTION_BUFFER_M = 0.40  # paper A §3.3: frames 40 cm before the marker and earlier are 0
@@ -174,13 +175,28 @@ class World:
 
     def intersection_at(self, xy) -> int | None:
         """The intersection whose square contains ``xy`` (nearest centre if several), else None."""
-        best, best_d = None, math.inf
-        for iid, inter in self.map.intersections.items():
-            r = self.map.intersection_radius(iid)
-            dx, dy = abs(xy[0] - inter.xy[0]), abs(xy[1] - inter.xy[1])
-            if dx <= r and dy <= r and math.hypot(dx, dy) < best_d:
-                best, best_d = iid, math.hypot(dx, dy)
-        return best
+        ids, centres, radii = self._squares
+        d = np.abs(centres - np.asarray(xy, float)[:2])
+        inside = np.flatnonzero((d[:, 0] <= radii) & (d[:, 1] <= radii))
+        if len(inside) == 0:
+            return None
+        return int(ids[inside[np.argmin(np.hypot(d[inside, 0], d[inside, 1]))]])
+
+    def _project_all(self, xy):
+        """(s, lateral) of ``xy`` on every physical hallway's forward polyline (as DirectedHallway.project)."""
+        a, dv, seg_len, cum, owner, starts = self._segs
+        p = np.asarray(xy, float)[:2]
+        rel = p - a
+        t = np.clip(np.sum(rel * dv, 1) / np.maximum(seg_len**2, 1e-12), 0.0, 1.0)
+        q = a + t[:, None] * dv
+        dist = np.hypot(p[0] - q[:, 0], p[1] - q[:, 1])
+        lat = (dv[:, 0] * rel[:, 1] - dv[:, 1] * rel[:, 0]) / np.maximum(seg_len, 1e-12)
+        s_all = cum + t * seg_len
+        out = []
+        for k in range(len(starts) - 1):
+            j = starts[k] + int(np.argmin(dist[starts[k]:starts[k + 1]]))
+            out.append((float(s_all[j]), float(lat[j])))
+        return out
 
     def marker_s(self, hallway_id: int) -> float:
         """Arclength of the intersection marker of a directed hallway: where it enters its end square."""
@@ -207,10 +223,9 @@ class World:
         if iid is not None:
             return PoseInfo(None, None, None, None, True, iid, 1, None)
         best = None
-        for index, h in enumerate(self.map.hallways):
-            fwd = self.map.directed[h.ids[0]]
-            s, lat = fwd.project(np.array([x, y]))
-            if abs(lat) > h.width / 2 + 0.05 or s <= 0.0 or s >= fwd.length:
+        for index, (s, lat) in enumerate(self._project_all((x, y))):
+            h = self.map.hallways[index]
+            if abs(lat) > h.width / 2 + 0.05 or s <= 0.0 or s >= self._lengths[index]:
                 continue
             if best is None or abs(lat) < abs(best[2]):
                 best = (index, s, lat)
@@ -226,8 +241,10 @@ class World:
         if abs(err) > math.radians(MAX_HEADING_ERROR_DEG):
             return PoseInfo(None, s, lat, err, False, None, None, None, index)
         d = self.map.directed[hid]
-        front = np.array([x + front_m * math.cos(th), y + front_m * math.sin(th)])
-        s_front, _ = d.project(front)
+        front = (x + front_m * math.cos(th), y + front_m * math.sin(th))
+        s_front = self._project_all(front)[index][0]
+        if hid != h.ids[0]:
+            s_front = self._lengths[index] - s_front
         to_marker = self.marker_s(hid) - s_front
         if to_marker <= 0.0:
             flag = 1
@@ -254,7 +271,7 @@ class World:
     # -- lighting support ----------------------------------------------------
 
     def shadow_raster(self, sun_az_deg: float, sun_el_deg: float) -> np.ndarray:
-        """Uint8 raster (CEIL_RES_M cells) of floor shadow 0..255 cast by walls and roofs, cached per 15/10 degrees."""
+        """Uint8 raster (SHADOW_RES_M cells, world origin) of floor shadow 0..255 cast by walls and roofs, cached per 15/10 degrees."""
         key = (int(round(sun_az_deg / 15.0)) % 24, int(np.clip(round(sun_el_deg / 10.0), 1, 9)))
         cached = self._shadow_cache.get(key)
         if cached is None:
@@ -276,6 +293,18 @@ def _build(m: Map, seed: int) -> World:
     w.map, w.seed = m, seed
     rng = np.random.default_rng(np.random.SeedSequence([seed, 0x5EED]))
     w.static_obstacles = []
+    ids = sorted(m.intersections)
+    w._squares = (np.array(ids), np.array([m.intersections[i].xy for i in ids], float),
+                  np.array([m.intersection_radius(i) for i in ids]))
+    a, dv, seg_len, cum, owner, starts = [], [], [], [], [], [0]
+    for index, h in enumerate(m.hallways):
+        poly = m.directed[h.ids[0]].polyline
+        d = np.diff(poly, axis=0)
+        ln = np.hypot(d[:, 0], d[:, 1])
+        a.append(poly[:-1]), dv.append(d), seg_len.append(ln), cum.append(np.concatenate([[0.0], np.cumsum(ln)[:-1]]))
+        starts.append(starts[-1] + len(d))
+    w._segs = (np.concatenate(a), np.concatenate(dv), np.concatenate(seg_len), np.concatenate(cum), None, starts)
+    w._lengths = [m.directed[h.ids[0]].length for h in m.hallways]
     w._shadow_cache = {}
 
     # Appearance choices first, so geometry (verges) can depend on them.
@@ -642,10 +671,11 @@ def _shadow(w: World, az_deg: float, el_deg: float) -> np.ndarray:
     """Floor shadow: every cell from which the sun ray meets a wall (3.5 m) or roof within reach."""
     import cv2
 
-    solid = 1 - cv2.resize((w.walkable | w.grass), (w.ceiling_mask.shape[1], w.ceiling_mask.shape[0]),
-                           interpolation=cv2.INTER_AREA)
+    shape = (int(np.ceil(w.shape[0] * RES_M / SHADOW_RES_M)) + 1, int(np.ceil(w.shape[1] * RES_M / SHADOW_RES_M)) + 1)
+    solid = 1 - cv2.resize((w.walkable | w.grass), (shape[1], shape[0]), interpolation=cv2.INTER_AREA)
+    roof = cv2.resize(w.ceiling_mask, (shape[1], shape[0]), interpolation=cv2.INTER_AREA)
     length_m = min(12.0, 3.5 / math.tan(math.radians(max(el_deg, 5.0))))
-    n = max(2, int(length_m / CEIL_RES_M))
+    n = max(2, int(length_m / SHADOW_RES_M))
     # Sun azimuth: compass degrees from north (+y), clockwise. Shadow falls away from the sun:
     # a cell is shaded if a solid cell lies toward the sun within `length_m`.
     sx, sy = math.sin(math.radians(az_deg)), math.cos(math.radians(az_deg))
@@ -654,6 +684,6 @@ def _shadow(w: World, az_deg: float, el_deg: float) -> np.ndarray:
     for t in range(n + 1):
         kernel[int(round(n + sy * t)), int(round(n + sx * t))] = 1
     occ = cv2.dilate(solid.astype(np.uint8), kernel, anchor=(n, n))
-    shade = np.maximum(occ.astype(np.float32), w.ceiling_mask.astype(np.float32) * 0.9)
+    shade = np.maximum(occ.astype(np.float32), roof.astype(np.float32) * 0.9)
     shade = cv2.GaussianBlur(shade, (5, 5), 0)
     return np.clip(shade * 255.0 + 0.5, 0, 255).astype(np.uint8)

@@ -188,6 +188,14 @@ def test_same_seed_same_bytes_and_noise_follows_rng():
                      np.random.default_rng(7))
         frames.append(hashlib.sha256(f.rgb.tobytes() + f.semantic.tobytes()).hexdigest())
     assert frames[0] == frames[1]
+    # A frame never depends on what was rendered before it (caches are pure functions of their keys).
+    w = World.from_map(m, seed=5)
+    r = Renderer(w)
+    light = Lighting(time_of_day=9.3, noise_sigma=3.0, vignette=0.3)
+    first = r.render((4.0, 0.3, 0.1), (), light, np.random.default_rng(1)).rgb
+    for t in (7.0, 12.0, 17.5):
+        r.render((6.0, -0.3, 0.4), (), Lighting(time_of_day=t, vignette=0.31), np.random.default_rng(2))
+    assert np.array_equal(first, r.render((4.0, 0.3, 0.1), (), light, np.random.default_rng(1)).rgb)
     other = Renderer(World.from_map(m, seed=6)).render((4.0, 0.3, 0.1), (), CLEAN)
     same = Renderer(World.from_map(m, seed=5)).render((4.0, 0.3, 0.1), (), CLEAN)
     assert np.abs(other.rgb.astype(int) - same.rgb.astype(int)).mean() > 5
