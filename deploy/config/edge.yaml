@@ -1,0 +1,100 @@
+# hallnav edge configuration (hallnav/edge/config.py is the reference; every key
+# is checked at load and a bad one fails as one line naming it).
+#
+#   hallnav edge --config deploy/config/edge.yaml               # sim camera + sim body, lockstep
+#   hallnav edge --config deploy/config/edge.yaml --realtime    # the same at wall-clock pace (demos)
+#
+# On the robot: camera {type: v4l2}, drive {type: zenoh}, and zenoh.config_file
+# pointing at deploy/zenoh/edge.json5.
+edge:
+  robot: r1
+  map: deploy/maps/default.yaml        # relative paths: cwd, then next to this file, then the repo
+
+  zenoh:                               # hallnav.shared.session.SessionConfig
+    mode: peer
+    connect: [tcp/127.0.0.1:7447]      # the hallnav router (hallnav router) or a peer
+    # config_file: deploy/zenoh/edge.json5
+
+  camera:
+    type: sim                          # v4l2 | gstreamer | file | folder | sim | synthetic
+    uyvy: false                        # sim: send frames through the 1080p UYVY conversion
+    # type: v4l2
+    # device: /dev/video0
+    # width: 1920
+    # height: 1080
+    # fps: 30
+    # convert: decimate                # decimate (~0.4 ms) | area (cvtColor + INTER_AREA, ~4 ms)
+    # type: gstreamer
+    # pipeline: "nvarguscamerasrc ! ... ! video/x-raw,format=BGR ! appsink drop=true max-buffers=1"
+    # type: file                       # or folder
+    # path: recordings/run1.mp4
+    # fps: 10
+    # loop: false
+
+  geometry:                            # camera mount (hallnav.shared.camera.CameraModel); the sim uses it too
+    hfov_deg: 130.0
+    mount_height_m: 0.50
+    pitch_deg: 12.0
+    forward_offset_m: 0.20
+
+  perception:
+    type: network                      # network | sim_oracle (TEST/DEV ONLY: the sim's ground-truth labels)
+    model: models/default.pt
+    backend: auto                      # auto | onnxruntime | torch
+    threads: 0                         # 0: the runtime's default
+    confidence: 0.6                    # localisation confidence gate (paper A)
+    window: 10                         # mode of the last N confident localisations
+    intersection_threshold: 0.5
+    intersection_frames: 2             # consecutive frames above threshold = a detection
+
+  safety:
+    decel_mps2: 1.0                    # stopping distance = v^2/(2a) + v*latency + stop_margin
+    latency_s: 0.25
+    stop_margin_m: 0.3
+    robot_width_m: 0.6                 # swept corridor = width + 2*side_margin
+    side_margin_m: 0.10
+    slow_zone_m: 1.0                   # speed ramps down this far before the stopping distance
+    creep_mps: 0.1
+    stale_frames: 3                    # no new prediction for 3 frame periods -> stop
+    teleop_timeout_s: 0.5              # teleop without a fresh deadman -> stop
+
+  control:
+    cruise_mps: 0.8
+    turn_rate_radps: 0.6               # in-place turns at intersections
+    max_turn_rate_radps: 1.0
+    candidates: 21                     # candidate headings within +-max_heading_deg
+    max_heading_deg: 60.0
+    heading_gain: 1.5                  # rad/s of turn per rad of heading error
+    comfort_m: 3.0                     # headings free for less than this cost more (swerve early)
+    clearance_ref_m: 0.5
+    clearance_weight: 0.6
+    approach_m: null                   # after an intersection detection; null: marker-to-centre from the map
+    approach_offset_m: 0.15
+    min_leg_m: 1.5
+    turn_confirm_frames: 3
+    turn_confirm_window_deg: 35.0
+    turn_by_odometry: true
+    blocked_recover_s: 6.0
+
+  drive:
+    type: sim                          # sim | zenoh (CmdVel on hallnav/<robot>/drive/cmd_vel)
+    max_speed_mps: 1.0
+    max_reverse_mps: 0.0
+    max_turn_rate_radps: 1.2
+    accel_mps2: 0.8
+    decel_mps2: 1.5                    # must be >= safety.decel_mps2
+    angular_accel_radps2: 3.0
+
+  sim:
+    seed: 0
+    pedestrians: 4
+    lockstep: true                     # step the sim by dt per frame (deterministic); --realtime overrides
+    dt: 0.15
+    start: [1, 0.2]                    # [directed hallway ID, fraction]
+
+  loop:
+    rate_hz: 10                        # nominal frame rate; the stale rule counts its periods
+    deadline_ms: null                  # warn above this; null: one period
+    status_hz: 5
+
+  offboard_link_policy: stop           # stop | finish_hallway

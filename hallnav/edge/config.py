@@ -1,0 +1,446 @@
+"""The edge's configuration: typed dataclasses built from deploy/config/edge.yaml.
+
+Every number the edge acts on lives here with its unit in the name, is checked
+once at load (``__post_init__``), and fails as one line naming the key::
+
+    edge.yaml: edge.safety.decel_mps2: must be > 0, got -1.0
+
+Implementations are chosen by ``type:`` (camera, perception, drive) through
+``hallnav.shared.config.Registry``; see deploy/config/edge.yaml for a commented
+example of every section.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from hallnav.shared import keys
+from hallnav.shared.config import ConfigError, Registry, build, load_yaml
+from hallnav.shared.session import SessionConfig
+
+LINK_POLICIES = ("stop", "finish_hallway")
+
+
+def _positive(name: str, value: float) -> None:
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+        raise ValueError(f"{name} must be > 0, got {value!r}")
+
+
+def _non_negative(name: str, value: float) -> None:
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+        raise ValueError(f"{name} must be >= 0, got {value!r}")
+
+
+# --- camera -------------------------------------------------------------------
+
+
+@dataclass
+class CameraConfig:
+    """Base of the camera sources; ``type`` picks the implementation."""
+
+    type: str = ""
+
+
+cameras = Registry(CameraConfig)
+
+
+@cameras.register("v4l2")
+@dataclass
+class V4L2CameraConfig(CameraConfig):
+    """A V4L2 device delivering raw UYVY (a Jetson CSI/USB camera), converted to 640x360 RGB."""
+
+    type: str = "v4l2"
+
+    device: str = "/dev/video0"
+    width: int = 1920
+    height: int = 1080
+    fps: float = 30.0
+    # "area": cv2.cvtColor + cv2.resize(INTER_AREA), paper A's path;
+    # "decimate": every 3rd pixel pair, converted at 640x360 (faster, slightly aliased).
+    convert: str = "decimate"
+
+    def __post_init__(self) -> None:
+        if self.convert not in ("area", "decimate"):
+            raise ValueError(f"convert must be area or decimate, got {self.convert!r}")
+        if self.width % 2 or self.width < 640 or self.height < 360:
+            raise ValueError(f"width must be an even number >= 640 and height >= 360, got {self.width}x{self.height}")
+        _positive("fps", self.fps)
+
+
+@cameras.register("gstreamer")
+@dataclass
+class GStreamerCameraConfig(CameraConfig):
+    """A GStreamer pipeline ending in appsink (needs OpenCV built with GStreamer)."""
+
+    type: str = "gstreamer"
+
+    pipeline: str = ("nvarguscamerasrc ! video/x-raw(memory:NVMM),width=1920,height=1080 ! "
+                     "nvvidconv ! video/x-raw,width=640,height=360,format=BGRx ! videoconvert ! "
+                     "video/x-raw,format=BGR ! appsink drop=true max-buffers=1")
+
+    def __post_init__(self) -> None:
+        if "appsink" not in self.pipeline:
+            raise ValueError("pipeline must end in an appsink element")
+
+
+@cameras.register("file")
+@dataclass
+class FileCameraConfig(CameraConfig):
+    """A video file, played at ``fps`` (0: as fast as it decodes); ``loop`` restarts it."""
+
+    type: str = "file"
+
+    path: str = ""
+    fps: float = 10.0
+    loop: bool = False
+
+    def __post_init__(self) -> None:
+        if not self.path:
+            raise ValueError("path must name a video file")
+        _non_negative("fps", self.fps)
+
+
+@cameras.register("folder")
+@dataclass
+class FolderCameraConfig(CameraConfig):
+    """A folder of images (png/jpg), in name order, played at ``fps``."""
+
+    type: str = "folder"
+
+    path: str = ""
+    fps: float = 10.0
+    loop: bool = False
+
+    def __post_init__(self) -> None:
+        if not self.path:
+            raise ValueError("path must name a folder of images")
+        _non_negative("fps", self.fps)
+
+
+@cameras.register("sim")
+@dataclass
+class SimCameraConfig(CameraConfig):
+    """The simulator's camera; ``uyvy: true`` sends frames through the 1080p UYVY path."""
+
+    type: str = "sim"
+
+    uyvy: bool = False
+
+
+@cameras.register("synthetic")
+@dataclass
+class SyntheticCameraConfig(CameraConfig):
+    """A generated test pattern at ``fps`` (bench and tests); ``uyvy`` times the 1080p conversion."""
+
+    type: str = "synthetic"
+
+    fps: float = 30.0
+    uyvy: bool = True
+    convert: str = "decimate"
+
+    def __post_init__(self) -> None:
+        _non_negative("fps", self.fps)
+        if self.convert not in ("area", "decimate"):
+            raise ValueError(f"convert must be area or decimate, got {self.convert!r}")
+
+
+# --- perception ---------------------------------------------------------------
+
+
+@dataclass
+class PerceptionConfig:
+    """Base of the perception sources, with the filters both share."""
+
+    type: str = ""
+    confidence: float = 0.6  # localisation confidence gate (paper A)
+    window: int = 10  # mode filter over this many confident outputs
+    intersection_threshold: float = 0.5
+    intersection_frames: int = 2  # consecutive frames above threshold = a detection
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.confidence <= 1.0:
+            raise ValueError(f"confidence must be in 0..1, got {self.confidence}")
+        if self.window < 1:
+            raise ValueError(f"window must be >= 1, got {self.window}")
+        if not 0.0 < self.intersection_threshold < 1.0:
+            raise ValueError(f"intersection_threshold must be in (0, 1), got {self.intersection_threshold}")
+        if self.intersection_frames < 1:
+            raise ValueError(f"intersection_frames must be >= 1, got {self.intersection_frames}")
+
+
+perceptions = Registry(PerceptionConfig)
+
+
+@perceptions.register("network")
+@dataclass
+class NetworkPerceptionConfig(PerceptionConfig):
+    """The shipped network through hallnav.edge.inference (onnxruntime or torch)."""
+
+    type: str = "network"
+
+    model: str = "models/default.pt"
+    backend: str = "auto"
+    threads: int = 0  # 0: the runtime's default
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.backend not in ("auto", "onnxruntime", "torch"):
+            raise ValueError(f"backend must be auto, onnxruntime or torch, got {self.backend!r}")
+        if self.threads < 0:
+            raise ValueError(f"threads must be >= 0, got {self.threads}")
+
+
+@perceptions.register("sim_oracle")
+@dataclass
+class SimOraclePerceptionConfig(PerceptionConfig):
+    """TEST/DEV TOOL ONLY: the simulator's ground-truth labels instead of the network.
+
+    It lets control and safety be tested without the network; it needs the sim
+    camera and is never what the closed-loop acceptance runs.
+    """
+
+    type: str = "sim_oracle"
+
+
+# --- safety, control, drive ---------------------------------------------------
+
+
+@dataclass
+class SafetyConfig:
+    """The protective-stop model and the rules' timeouts (DESIGN.md, Edge pipeline and safety)."""
+
+    decel_mps2: float = 1.0  # braking deceleration the stopping distance assumes
+    latency_s: float = 0.25  # perception + actuation latency
+    stop_margin_m: float = 0.3  # kept free in front of the robot when stopped
+    robot_width_m: float = 0.6  # a round robot: also its length (the front is half of it ahead)
+    side_margin_m: float = 0.1  # swept corridor = robot width + 2 * margin
+    slow_zone_m: float = 1.0  # beyond the stopping distance: speed ramps down here
+    creep_mps: float = 0.1  # lowest speed inside the slow zone
+    stale_frames: float = 3.0  # no new prediction for this many frame periods -> stop
+    teleop_timeout_s: float = 0.5  # teleop without a fresh deadman expires
+
+    def __post_init__(self) -> None:
+        for name in ("decel_mps2", "robot_width_m", "stale_frames", "teleop_timeout_s"):
+            _positive(name, getattr(self, name))
+        for name in ("latency_s", "stop_margin_m", "side_margin_m", "slow_zone_m", "creep_mps"):
+            _non_negative(name, getattr(self, name))
+
+    @property
+    def corridor_half_width_m(self) -> float:
+        return self.robot_width_m / 2.0 + self.side_margin_m
+
+
+@dataclass
+class ControlConfig:
+    """The local planner and the intersection manoeuvre (paper A §5)."""
+
+    cruise_mps: float = 0.8
+    turn_rate_radps: float = 0.6  # in-place turn rate at intersections
+    max_turn_rate_radps: float = 1.0  # while following
+    candidates: int = 21  # candidate headings (odd: straight ahead is one of them)
+    max_heading_deg: float = 60.0  # candidates span +- this
+    heading_gain: float = 1.5  # turn rate (rad/s) per rad of heading error
+    comfort_m: float = 3.0  # a heading free for less than this costs more: swerve early
+    clearance_ref_m: float = 0.5  # clearance beyond the corridor that costs nothing
+    clearance_weight: float = 0.6
+    approach_m: float | None = None  # drive this far after an intersection detection; None: from the map
+    # Added to the map-derived distance (marker -> intersection centre): the
+    # robot's front crosses the marker half a robot ahead of its centre, minus
+    # the detection lag of the intersection filter.
+    approach_offset_m: float = 0.15
+    min_leg_m: float = 1.5  # an intersection is not detected closer than this after a turn
+    turn_confirm_frames: int = 3  # confident frames of the next hallway that end a turn
+    turn_confirm_window_deg: float = 35.0  # ...once the turn is within this of the map's angle
+    blocked_recover_s: float = 6.0  # blocked this long (a wall, not a passer-by): turn toward free space
+    # Also end a turn once odometry says the map's turn angle is done; the
+    # filtered localisation then confirms the hallway on the way out.
+    turn_by_odometry: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("cruise_mps", "turn_rate_radps", "max_turn_rate_radps", "max_heading_deg", "heading_gain",
+                     "comfort_m", "clearance_ref_m"):
+            _positive(name, getattr(self, name))
+        if self.candidates < 3:
+            raise ValueError(f"candidates must be >= 3, got {self.candidates}")
+        if self.approach_m is not None:
+            _non_negative("approach_m", self.approach_m)
+        _non_negative("min_leg_m", self.min_leg_m)
+        if self.turn_confirm_frames < 1:
+            raise ValueError(f"turn_confirm_frames must be >= 1, got {self.turn_confirm_frames}")
+
+
+@dataclass
+class DriveConfig:
+    """Base of the drive backends, with the limits applied last to every command."""
+
+    type: str = ""
+    max_speed_mps: float = 1.0
+    max_reverse_mps: float = 0.0
+    max_turn_rate_radps: float = 1.2
+    accel_mps2: float = 0.8
+    decel_mps2: float = 1.5  # braking for stops; >= safety.decel_mps2
+    angular_accel_radps2: float = 3.0
+
+    def __post_init__(self) -> None:
+        for name in ("max_speed_mps", "max_turn_rate_radps", "accel_mps2", "decel_mps2", "angular_accel_radps2"):
+            _positive(name, getattr(self, name))
+        _non_negative("max_reverse_mps", self.max_reverse_mps)
+
+
+drives = Registry(DriveConfig)
+
+
+@drives.register("sim")
+@dataclass
+class SimDriveConfig(DriveConfig):
+    """The simulator's robot body."""
+
+    type: str = "sim"
+
+
+@drives.register("zenoh")
+@dataclass
+class ZenohDriveConfig(DriveConfig):
+    """CmdVel messages on hallnav/<robot>/drive/cmd_vel for a real base (see README)."""
+
+    type: str = "zenoh"
+
+
+@dataclass
+class SimConfig:
+    """The simulated world behind the sim camera and sim body."""
+
+    seed: int = 0
+    pedestrians: int = 4
+    lockstep: bool = True  # step the sim by dt per frame: deterministic, CPU-independent
+    dt: float = 0.15  # sim seconds per frame in lockstep
+    start: list[float] | None = None  # [directed hallway ID, fraction]; None: the sim's choice
+
+    def __post_init__(self) -> None:
+        _positive("dt", self.dt)
+        if self.pedestrians < 0:
+            raise ValueError(f"pedestrians must be >= 0, got {self.pedestrians}")
+        if self.start is not None:
+            if len(self.start) != 2 or not float(self.start[0]).is_integer() or not 0 <= self.start[1] <= 1:
+                raise ValueError(f"start must be [hallway ID, fraction 0..1], got {self.start!r}")
+
+
+@dataclass
+class LoopConfig:
+    """The edge loop's pace and deadline."""
+
+    rate_hz: float = 10.0  # nominal frame rate; also the period the stale rule counts
+    deadline_ms: float | None = None  # warn when an iteration takes longer; None: one period
+    status_hz: float = 5.0
+
+    def __post_init__(self) -> None:
+        _positive("rate_hz", self.rate_hz)
+        _positive("status_hz", self.status_hz)
+        if self.deadline_ms is not None:
+            _positive("deadline_ms", self.deadline_ms)
+
+    @property
+    def period_s(self) -> float:
+        return 1.0 / self.rate_hz
+
+
+@dataclass
+class CameraGeometry:
+    """Where the camera sits (hallnav.shared.camera.CameraModel); must match the sim's for sim runs."""
+
+    hfov_deg: float = 130.0
+    mount_height_m: float = 0.50
+    pitch_deg: float = 12.0
+    forward_offset_m: float = 0.20
+
+    def model(self):
+        from hallnav.shared.camera import CameraModel
+
+        return CameraModel(hfov_deg=self.hfov_deg, mount_height_m=self.mount_height_m,
+                           pitch_deg=self.pitch_deg, forward_offset_m=self.forward_offset_m)
+
+
+@dataclass
+class EdgeConfig:
+    """Everything ``hallnav edge`` needs; the ``edge:`` section of edge.yaml."""
+
+    robot: str = "r1"
+    map: str = "deploy/maps/default.yaml"
+    zenoh: SessionConfig = field(default_factory=SessionConfig)
+    camera: CameraConfig = field(default_factory=SimCameraConfig)
+    geometry: CameraGeometry = field(default_factory=CameraGeometry)
+    perception: PerceptionConfig = field(default_factory=NetworkPerceptionConfig)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
+    control: ControlConfig = field(default_factory=ControlConfig)
+    drive: DriveConfig = field(default_factory=SimDriveConfig)
+    sim: SimConfig = field(default_factory=SimConfig)
+    loop: LoopConfig = field(default_factory=LoopConfig)
+    offboard_link_policy: str = "stop"
+
+    def __post_init__(self) -> None:
+        keys.check_robot(self.robot)
+        if self.offboard_link_policy not in LINK_POLICIES:
+            raise ValueError(f"offboard_link_policy must be one of {', '.join(LINK_POLICIES)}, "
+                             f"got {self.offboard_link_policy!r}")
+        if self.drive.decel_mps2 < self.safety.decel_mps2:
+            raise ValueError(f"drive: decel_mps2 {self.drive.decel_mps2} is below safety.decel_mps2 "
+                             f"{self.safety.decel_mps2}; the stopping distance would be a lie")
+
+    @property
+    def uses_sim(self) -> bool:
+        return isinstance(self.camera, SimCameraConfig) or isinstance(self.drive, SimDriveConfig)
+
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+
+
+def resolve_path(value: str, base: Path | None = None) -> Path:
+    """A relative path from config: as given if it exists, else next to the config, else in the repo."""
+    path = Path(value).expanduser()
+    if path.is_absolute() or path.exists():
+        return path
+    for root in ([base] if base else []) + [REPO_ROOT]:
+        candidate = root / path
+        if candidate.exists():
+            return candidate
+    return path
+
+
+def load_edge_config(path: str | Path | None = None, overrides: dict | None = None) -> EdgeConfig:
+    """Load the ``edge:`` section of ``path`` (or the defaults when None), then apply overrides.
+
+    ``overrides`` is a nested dict merged over the YAML (the CLI's --robot,
+    --connect …); the merge happens before validation, so a bad override is
+    reported like a bad file.
+    """
+    data: dict = {}
+    where = "edge"
+    if path is not None:
+        raw = load_yaml(path)
+        if isinstance(raw, dict) and "edge" in raw:
+            raw = raw["edge"]
+        if raw is not None and not isinstance(raw, dict):
+            raise ConfigError(f"{path}: expected a mapping with an 'edge:' section")
+        data = raw or {}
+    merged = _merge(data, overrides or {})
+    try:
+        cfg = build(EdgeConfig, merged, where)
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}" if path else str(exc)) from None
+    base = Path(path).resolve().parent if path else None
+    cfg.map = str(resolve_path(cfg.map, base))
+    if isinstance(cfg.perception, NetworkPerceptionConfig):
+        cfg.perception.model = str(resolve_path(cfg.perception.model, base))
+    return cfg
+
+
+def _merge(base: dict, over: dict) -> dict:
+    out = dict(base)
+    for key, value in over.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict) and "type" not in value:
+            out[key] = _merge(out[key], value)
+        else:
+            out[key] = value
+    return out

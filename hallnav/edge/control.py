@@ -1,0 +1,389 @@
+"""Local control: follow the goal point with clearance, and execute a route step by step.
+
+Pure: no I/O, no clock; the loop passes odometry and the filtered perception.
+
+``LocalPlanner`` -- a small vector-field planner. Candidate headings are
+checked against the virtual laser scan: each heading's free length along the
+robot's corridor, its clearance to the scan, and its angle to the goal
+bearing. The robot turns toward the best; if even the best heading is blocked
+within a stopping distance, the robot stops and waits for the way to clear
+(paper A §5: "the robot will stop to avoid a collision and wait until the
+path becomes clear").
+
+``RouteExecutor`` -- paper A §5's manoeuvre along a route of
+``RouteStep(hallway, turn, stop_at)``: follow the hallway; on a filtered
+intersection detection drive toward the goal a fixed distance (to the
+intersection centre), turn in place in the step's direction until the
+filtered localisation shows the next hallway, then follow it. A step with
+``stop_at`` stops after ``stop_at × length`` of odometry since the hallway was
+entered (entered at the start intersection's centre after a turn; the first
+step's entry point is a caller's estimate, 0 by default); a last step with
+``stop_at`` None stops at its end intersection detection. Pause, resume and
+cancel keep their meaning mid-turn.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from hallnav.edge.config import ControlConfig, SafetyConfig
+from hallnav.edge.safety import free_distance, max_safe_speed, stopping_distance
+from hallnav.shared.mapfile import Map
+
+# --- local planner -----------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Plan:
+    v: float
+    w: float
+    blocked: bool
+    free_m: float  # along the chosen heading
+    heading: float  # chosen heading, rad, + = left
+
+
+class LocalPlanner:
+    """Pick a (v, w) toward the goal bearing that keeps clear of the scan.
+
+    Candidates are straight headings within +-``max_heading_deg`` (a
+    follow-the-gap / vector-field planner rather than constant-curvature arcs:
+    in a hallway a constant arc always ends in a wall, a heading does not).
+    Each heading's corridor (the robot's width + margins) is checked against
+    the scan; the cost is the angle to the goal, a free distance short of
+    ``comfort_m``, and a clearance to the scan short of ``clearance_ref_m``.
+    The robot turns toward the best heading; if even the best one is blocked
+    within a creep-speed stopping distance, it stops and waits.
+    """
+
+    def __init__(self, control: ControlConfig, safety: SafetyConfig, front_m: float | None = None,
+                 max_range_m: float = 8.0) -> None:
+        self.cfg = control
+        self.safety = safety
+        self.max_range_m = max_range_m
+        self.comfort_m = control.comfort_m
+        self.clearance_ref_m = control.clearance_ref_m
+        self.clearance_m = 1.5  # clearance counts over the near part of a heading
+        self.half_width = safety.corridor_half_width_m
+        self.front_m = safety.robot_width_m / 2.0 if front_m is None else front_m
+        t = np.linspace(-1.0, 1.0, control.candidates | 1)
+        self.headings = math.radians(control.max_heading_deg) * np.sign(t) * t * t  # denser near straight ahead
+        self.gain = control.heading_gain
+        # Blocked: the best heading cannot even fit a creep-speed stop.
+        self.min_free_m = stopping_distance(safety.creep_mps, safety) + 0.1
+
+    def plan(self, goal_bearing: float, obstacles: np.ndarray, v_des: float | None = None) -> Plan:
+        v_des = self.cfg.cruise_mps if v_des is None else v_des
+        pts = np.asarray(obstacles, dtype=float).reshape(-1, 2)
+        goal_bearing = float(np.clip(goal_bearing, self.headings[0], self.headings[-1]))
+        candidates = np.append(self.headings, goal_bearing)
+        best = None
+        for th in candidates:
+            c, s_ = math.cos(th), math.sin(th)
+            local = pts @ np.array([[c, -s_], [s_, c]]) if pts.size else pts  # rotate by -th
+            free_ray = free_distance(local, self.half_width, 0.0, self.front_m, max_range=self.max_range_m)
+            w, v = self._command(th, v_des)
+            # The robot drives the arc (v, w), not the ray, and the safety rule checks that arc: a
+            # heading whose first stopping distance of arc is blocked is blocked (further on, w changes).
+            free_arc = free_distance(pts, self.half_width, path_curvature(v, w, self.safety), self.front_m,
+                                     max_range=self.max_range_m)
+            free = min(free_ray, free_arc) if free_arc < stopping_distance(v, self.safety) + 0.3 else free_ray
+            clear = _clearance(local, 0.0, min(free, self.clearance_m) + self.front_m, self.half_width,
+                               self.clearance_ref_m)
+            cost = (abs(th - goal_bearing) / (math.pi / 2)
+                    + max(0.0, 1.0 - free / self.comfort_m)
+                    + self.cfg.clearance_weight * (1.0 - clear / self.clearance_ref_m))
+            if best is None or cost < best[0]:
+                best = (cost, float(th), free, v, w)
+        _, th, free, v, w = best
+        if free < self.min_free_m:
+            return Plan(0.0, 0.0, True, free, th)
+        v = min(v, max(self.safety.creep_mps, max_safe_speed(free, self.safety, self.safety.slow_zone_m)))
+        return Plan(v, w, False, free, th)
+
+    def _command(self, heading: float, v_des: float) -> tuple[float, float]:
+        w = float(np.clip(self.gain * heading, -self.cfg.max_turn_rate_radps, self.cfg.max_turn_rate_radps))
+        v = v_des * max(0.25, math.cos(min(abs(heading) * 1.5, math.pi / 2)))  # slow while swinging round
+        return w, v
+
+
+def path_curvature(v: float, w: float, safety: SafetyConfig) -> float:
+    """Curvature of the path a (v, w) command sweeps; below creep speed it counts as creeping."""
+    return w / max(v, safety.creep_mps)
+
+
+def recovery_turn(scan) -> float:
+    """+1 (left) or -1 (right): the side of the scan with more free range, to turn away from a wall."""
+    left = scan.range[scan.bearing > 0].mean() if np.any(scan.bearing > 0) else 0.0
+    right = scan.range[scan.bearing < 0].mean() if np.any(scan.bearing < 0) else 0.0
+    return 1.0 if left >= right else -1.0
+
+
+def _clearance(pts: np.ndarray, k: float, s: float, half_width: float, cap: float) -> float:
+    """Smallest gap (beyond the corridor) between the scan and the arc's first ``s`` metres."""
+    if pts.size == 0:
+        return cap
+    x, y = pts[:, 0], pts[:, 1]
+    if abs(k) < 1e-3:
+        near = (x >= 0.0) & (x <= s)
+        lateral = np.abs(y)
+    else:
+        radius = 1.0 / k
+        dx, dy = x, y - radius
+        lateral = np.abs(np.hypot(dx, dy) - abs(radius))
+        theta = np.arctan2(dy, dx)
+        phi = np.mod(theta + math.pi / 2.0, 2 * math.pi) if radius > 0 else np.mod(math.pi / 2.0 - theta, 2 * math.pi)
+        near = phi * abs(radius) <= s
+    if not np.any(near):
+        return cap
+    return float(np.clip(np.min(lateral[near]) - half_width, 0.0, cap))
+
+
+# --- route executor --------------------------------------------------------------------
+
+IDLE, FOLLOW, APPROACH, TURN, HOLD = "idle", "follow", "approach", "turn", "hold"
+
+
+@dataclass
+class ControlInputs:
+    """What the executor reads each frame."""
+
+    hallway_filtered: int | None
+    recent_confident: list[int]
+    intersection: bool  # filtered detection this frame
+    odometry_m: float  # cumulative distance travelled
+    yaw_rad: float  # cumulative heading (unwrapped), from odometry
+
+
+@dataclass
+class Intent:
+    """What the executor wants this frame; the loop turns ``follow`` into a planned (v, w)."""
+
+    action: str  # "follow" | "turn" | "stop"
+    w: float = 0.0  # for "turn"
+    mode: str = "idle"  # EdgeStatus mode
+    reason: str = ""
+    events: list[tuple[str, str]] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class Step:
+    hallway: int
+    turn: str
+    stop_at: float | None
+
+
+class RouteExecutor:
+    """Runs one route at a time; see the module docstring."""
+
+    def __init__(self, map_: Map, cfg: ControlConfig) -> None:
+        self.map = map_
+        self.cfg = cfg
+        self.steps: list[Step] = []
+        self.mission: str | None = None
+        self.index = 0
+        self.phase = IDLE
+        self.paused = False
+        self.hold_reason = ""
+        self._entry_odom = 0.0
+        self._approach_from = 0.0
+        self._approach_m = 0.0
+        self._turn_from_yaw = 0.0
+        self._turn_sign = 1.0
+        self._turn_expected = 0.0
+        self._armed = False
+        self._off_route_sent = False
+        self._first_leg = False
+        self._hold_then: str | None = None  # what follows a finish-hallway hold
+        self.finish_hallway = False
+
+    # -- commands ------------------------------------------------------------------
+
+    def check(self, steps) -> str | None:
+        """Why a route cannot be run on this map, or None."""
+        if not steps:
+            return "route has no steps"
+        for i, st in enumerate(steps):
+            if st.hallway not in self.map.directed:
+                return f"step {i}: hallway {st.hallway} is not in map {self.map.name!r}"
+            if i + 1 < len(steps):
+                nxt = steps[i + 1].hallway
+                succ = dict(self.map.successors(st.hallway))
+                if nxt not in succ:
+                    return f"step {i}: hallway {nxt} does not leave the end of hallway {st.hallway}"
+                if st.turn not in ("none", succ[nxt]):
+                    return f"step {i}: the turn from {st.hallway} to {nxt} is {succ[nxt]}, route says {st.turn}"
+            if st.stop_at is not None and i + 1 < len(steps):
+                return f"step {i}: stop_at is only allowed on the last step"
+        return None
+
+    def start(self, mission: str | None, steps, odometry_m: float, entry_s_m: float = 0.0) -> list[tuple[str, str]]:
+        """Begin a route; ``entry_s_m``: estimate of how far along the first hallway the robot is."""
+        problem = self.check(steps)
+        if problem:
+            raise ValueError(problem)
+        self.steps = [Step(s.hallway, s.turn, s.stop_at) for s in steps]
+        self.mission = mission
+        self.index = 0
+        self.paused = False
+        self.finish_hallway = False
+        self._enter_step(odometry_m - entry_s_m)
+        self._first_leg = True  # armed by the first frame without an intersection (may start in a square)
+        return [("mission_started", f"{len(self.steps)} steps from hallway {self.steps[0].hallway}")]
+
+    def pause(self) -> bool:
+        if self.phase == IDLE or self.paused:
+            return False
+        self.paused = True
+        return True
+
+    def resume(self) -> bool:
+        """Resume after a pause or a finish-hallway hold."""
+        if self.phase == IDLE:
+            return False
+        self.paused = False
+        self.finish_hallway = False
+        if self.phase == HOLD and self._hold_then == "approach":
+            self.phase = APPROACH
+            self._hold_then = None
+        return True
+
+    def cancel(self) -> bool:
+        if self.phase == IDLE:
+            return False
+        self._finish()
+        return True
+
+    @property
+    def active(self) -> bool:
+        return self.phase != IDLE
+
+    @property
+    def current(self) -> Step | None:
+        return self.steps[self.index] if self.phase != IDLE and self.index < len(self.steps) else None
+
+    # -- the per-frame update ----------------------------------------------------------
+
+    def update(self, inp: ControlInputs) -> Intent:
+        if self.phase == IDLE:
+            return Intent("stop", mode="idle")
+        events: list[tuple[str, str]] = []
+        step = self.steps[self.index]
+        if not inp.intersection:
+            self._armed = self._armed or self._first_leg or self._travelled(inp) >= self.cfg.min_leg_m
+        if self.paused:
+            return Intent("stop", mode="stopped", reason="paused", events=events)
+        if self.phase == HOLD:
+            return Intent("stop", mode="stopped", reason=self.hold_reason, events=events)
+
+        if self.phase == FOLLOW:
+            self._check_off_route(inp, step, events)
+            travelled = self._travelled(inp)
+            last = self.index == len(self.steps) - 1
+            if last and step.stop_at is not None and travelled >= step.stop_at * self._length(step):
+                events.append(("arrived", f"hallway {step.hallway} at {step.stop_at:.2f}"))
+                return self._arrive(events)
+            if inp.intersection and self._armed:
+                events.append(("intersection", f"end of hallway {step.hallway}"))
+                if last:
+                    where = "end" if step.stop_at is None else f"end (before stop_at {step.stop_at:.2f})"
+                    events.append(("arrived", f"hallway {step.hallway} at its {where}"))
+                    return self._arrive(events)
+                self.phase = APPROACH
+                self._approach_from = inp.odometry_m
+                self._approach_m = self._approach_distance(step)
+                if self.finish_hallway:
+                    self.phase, self._hold_then = HOLD, "approach"
+                    self.hold_reason = "offboard link lost: finished the hallway, waiting for resume"
+                    return Intent("stop", mode="stopped", reason=self.hold_reason, events=events)
+            return Intent("follow", mode="following", events=events)
+
+        if self.phase == APPROACH:
+            if inp.odometry_m - self._approach_from >= self._approach_m:
+                nxt = self.steps[self.index + 1]
+                turn = self.map.turn_between(step.hallway, nxt.hallway)
+                events.append(("turn_start", f"{turn} from hallway {step.hallway} to {nxt.hallway}"))
+                if turn == "straight":
+                    events.append(("turn_done", f"straight into hallway {nxt.hallway}"))
+                    self._next_step(inp)
+                    return Intent("follow", mode="following", events=events)
+                self.phase = TURN
+                self._turn_from_yaw = inp.yaw_rad
+                self._turn_sign = -1.0 if turn == "right" else 1.0
+                self._turn_expected = self._turn_angle(step.hallway, nxt.hallway)
+                return Intent("turn", w=self._turn_sign * self.cfg.turn_rate_radps, mode="turning", events=events)
+            return Intent("follow", mode="following", events=events)
+
+        if self.phase == TURN:
+            nxt = self.steps[self.index + 1]
+            turned = abs(inp.yaw_rad - self._turn_from_yaw)
+            recent = inp.recent_confident[-self.cfg.turn_confirm_frames:]
+            confirmed = len(recent) == self.cfg.turn_confirm_frames and all(h == nxt.hallway for h in recent)
+            if confirmed and turned >= self._turn_expected - math.radians(self.cfg.turn_confirm_window_deg):
+                events.append(("turn_done", f"into hallway {nxt.hallway} after {math.degrees(turned):.0f} deg"))
+                self._next_step(inp)
+                return Intent("follow", mode="following", events=events)
+            if self.cfg.turn_by_odometry and turned >= self._turn_expected:
+                events.append(("turn_done", f"into hallway {nxt.hallway} after {math.degrees(turned):.0f} deg "
+                                            "(by odometry; localisation to confirm)"))
+                self._next_step(inp)
+                return Intent("follow", mode="following", events=events)
+            if turned > self._turn_expected + math.pi:
+                self.phase = HOLD
+                self.hold_reason = f"turn: hallway {nxt.hallway} not recognised after {math.degrees(turned):.0f} deg"
+                events.append(("fault", self.hold_reason))
+                return Intent("stop", mode="stopped", reason=self.hold_reason, events=events)
+            return Intent("turn", w=self._turn_sign * self.cfg.turn_rate_radps, mode="turning", events=events)
+
+        return Intent("stop", mode="stopped", events=events)
+
+    # -- helpers -------------------------------------------------------------------------
+
+    def _enter_step(self, entry_odom: float) -> None:
+        self.phase = FOLLOW
+        self._entry_odom = entry_odom
+        self._armed = False
+        self._off_route_sent = False
+
+    def _next_step(self, inp: ControlInputs) -> None:
+        self.index += 1
+        self._first_leg = False
+        self._enter_step(inp.odometry_m)
+
+    def _arrive(self, events: list[tuple[str, str]]) -> Intent:
+        self._finish()
+        return Intent("stop", mode="idle", reason="arrived", events=events)
+
+    def _finish(self) -> None:
+        self.phase = IDLE
+        self.paused = False
+        self.finish_hallway = False
+        self._hold_then = None
+
+    def _travelled(self, inp: ControlInputs) -> float:
+        return inp.odometry_m - self._entry_odom
+
+    def _length(self, step: Step) -> float:
+        return self.map.directed[step.hallway].length
+
+    def _approach_distance(self, step: Step) -> float:
+        if self.cfg.approach_m is not None:
+            return self.cfg.approach_m
+        end = self.map.directed[step.hallway].end
+        return max(0.0, self.map.intersection_radius(end) + self.cfg.approach_offset_m)
+
+    def _turn_angle(self, from_id: int, to_id: int) -> float:
+        a = self.map.directed[from_id].end_heading
+        b = self.map.directed[to_id].start_heading
+        delta = abs(math.atan2(math.sin(b - a), math.cos(b - a)))
+        return math.pi if self.map.turn_between(from_id, to_id) == "back" else delta
+
+    def _check_off_route(self, inp: ControlInputs, step: Step, events: list[tuple[str, str]]) -> None:
+        if self._off_route_sent or self._travelled(inp) < self.cfg.min_leg_m:
+            return
+        run = inp.recent_confident[-2 * self.cfg.turn_confirm_frames:]
+        if len(run) == 2 * self.cfg.turn_confirm_frames and len(set(run)) == 1 and run[0] != step.hallway:
+            self._off_route_sent = True
+            events.append(("off_route", f"localised in hallway {run[0]}, route step {self.index} expects {step.hallway}"))

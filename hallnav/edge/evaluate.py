@@ -1,0 +1,267 @@
+"""Closed-loop evaluation: the edge loop drives the simulator along random routes.
+
+    hallnav edge eval-routes --n 20 --seed 1                 # the shipped network
+    hallnav edge eval-routes --n 3 --perception sim_oracle   # control/safety only (dev tool)
+
+Each route: a random start (hallway, fraction), a random destination hallway
+(half of them with a ``stop_at`` fraction), planned with the offboard
+planner, executed by the same ``EdgeLoop`` the node runs -- in-process and in
+lockstep (no Zenoh needed), so a run is deterministic for a seed. Pedestrians
+walk the map, and one more is placed standing in the robot's path in every
+route's first long hallway.
+
+A route passes when the robot reports ``arrived`` with the simulator's ground
+truth in the destination hallway (or, for an end-of-hallway stop, in that
+hallway's end intersection) and nothing was hit. Every "intrusion" -- a
+pedestrian inside the robot's corridor less than 2 m ahead -- is checked:
+handled if the robot stopped, or passed keeping >= 0.1 m of gap.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from hallnav.edge import config as C
+from hallnav.edge.build import make_parts, make_sim
+from hallnav.edge.loop import EdgeLoop, ListOutbox
+from hallnav.shared.mapfile import Map
+from hallnav.shared.messages import RouteStep
+
+INTRUSION_AHEAD_M = 2.0
+
+
+@dataclass
+class RouteSpec:
+    start: int
+    start_fraction: float
+    dest: int
+    stop_at: float | None
+    steps: list[RouteStep]
+    seed: int
+
+    def describe(self) -> str:
+        at = "end" if self.stop_at is None else f"{self.stop_at:.2f}"
+        return f"{self.start}@{self.start_fraction:.2f} -> {self.dest}@{at} via {[s.hallway for s in self.steps]}"
+
+
+@dataclass
+class Intrusion:
+    pedestrian: int
+    min_gap_m: float
+    stopped: bool
+    handled: bool
+
+
+@dataclass
+class RouteResult:
+    spec: str
+    arrived: bool
+    correct_hallway: bool
+    final_hallway: int | None
+    collisions: list[str]
+    intrusions: list[Intrusion]
+    sim_seconds: float
+    frames: int
+    wall_seconds: float
+    stop_error_m: float | None = None
+    events: list[str] = field(default_factory=list)
+    failure: str = ""
+
+    @property
+    def passed(self) -> bool:
+        return self.arrived and self.correct_hallway and not self.collisions
+
+
+def random_route(map_: Map, rng: np.random.Generator, max_steps: int = 4, min_steps: int = 2) -> RouteSpec:
+    """A random start and destination whose plan has ``min_steps``..``max_steps`` steps."""
+    from hallnav.offboard.planner import plan_route
+
+    ids = sorted(map_.directed)
+    for _ in range(1000):
+        start = int(rng.choice(ids))
+        dest = int(rng.choice(ids))
+        if dest in (start,):
+            continue
+        plan = plan_route(map_, start, str(dest))
+        if not min_steps <= len(plan.steps) <= max_steps:
+            continue
+        stop_at = None if rng.random() < 0.5 else float(np.round(rng.uniform(0.3, 0.8), 2))
+        steps = list(plan.steps[:-1]) + [RouteStep(dest, "none", stop_at)]
+        frac = float(np.round(rng.uniform(0.2, 0.4), 2))
+        return RouteSpec(start, frac, dest, stop_at, steps, int(rng.integers(1 << 30)))
+    raise RuntimeError("no route with the requested number of steps in this map")
+
+
+def run_route(cfg: C.EdgeConfig, map_: Map, spec: RouteSpec, source=None, pedestrians: int | None = None,
+              block: bool = True, max_sim_s: float | None = None, verbose: bool = False) -> RouteResult:
+    """Drive one route closed-loop in lockstep; returns what happened."""
+    sim = make_sim(cfg, map_, start=(spec.start, spec.start_fraction), seed=spec.seed, pedestrians=pedestrians)
+    parts = make_parts(cfg, map_, sim=sim, source=source)
+    outbox = ListOutbox()
+    loop = EdgeLoop(cfg, map_, parts.camera, parts.source, parts.drive, outbox, lockstep=True,
+                    model_hash=parts.model_hash)
+    total_m = sum(map_.directed[s.hallway].length for s in spec.steps)
+    limit = max_sim_s or (total_m / 0.4 + 40.0)
+    from hallnav.shared.messages import Command
+
+    loop.submit_command(Command(robot=cfg.robot, kind="route", id="eval", mission="eval", steps=tuple(spec.steps),
+                                map=map_.hash))
+    body_r = sim.body.config.radius_m
+    half = cfg.safety.corridor_half_width_m
+    blocker_at = _blocker_odometry(map_, spec)
+    blocker_placed = not block
+    episodes: dict[int, dict] = {}
+    done: list[Intrusion] = []
+    collisions: list[str] = []
+    arrived = False
+    t0 = time.perf_counter()
+    frames = 0
+    failure = ""
+    while loop.sim_time < limit:
+        result = loop.step()
+        frames += 1
+        if result.collision:
+            collisions.append(f"{result.collision} at t={loop.sim_time:.1f}s pose={_fmt_pose(sim.body.pose)}")
+        for kind, detail in result.events:
+            if verbose:
+                print(f"  t={loop.sim_time:6.1f} {_fmt_pose(sim.body.pose)} {kind}: {detail}", file=sys.stderr)
+            if kind == "arrived":
+                arrived = True
+            if kind == "fault":
+                failure = detail
+        if not blocker_placed and loop.executor.index == blocker_at[0] and \
+                loop.drive.odometry_m - loop.executor._entry_odom >= blocker_at[1]:
+            _place_blocker(sim)
+            blocker_placed = True
+        _track_intrusions(sim, body_r, half, result.v, episodes, done)
+        if arrived or failure:
+            break
+    for ped_id, ep in episodes.items():
+        done.append(_close_episode(ped_id, ep))
+    truth = sim.ground_truth()
+    correct, final = _at_destination(map_, spec, truth)
+    stop_error = None
+    if spec.stop_at is not None and truth.hallway == spec.dest and truth.s is not None:
+        stop_error = float(truth.s - spec.stop_at * map_.directed[spec.dest].length)
+    if not arrived and not failure:
+        failure = f"timeout after {loop.sim_time:.0f} s sim time (mode {loop.mode}, step {loop.executor.index})"
+    events = [f"{e.kind}: {e.detail}" for e in outbox.events]
+    loop.close()
+    return RouteResult(spec.describe(), arrived, correct, final, collisions, done, loop.sim_time, frames,
+                       time.perf_counter() - t0, stop_error, events, failure)
+
+
+def _fmt_pose(pose) -> str:
+    return f"({pose[0]:.1f}, {pose[1]:.1f}, {math.degrees(pose[2]):.0f} deg)"
+
+
+def _blocker_odometry(map_: Map, spec: RouteSpec) -> tuple[int, float]:
+    """(step index, metres into it) where the standing pedestrian is placed: the first long hallway."""
+    for i, st in enumerate(spec.steps):
+        length = map_.directed[st.hallway].length
+        already = spec.start_fraction * length if i == 0 else 0.0
+        if length - already >= 9.0:
+            return i, 2.0
+    return 0, 0.5
+
+
+def _place_blocker(sim) -> None:
+    try:
+        sim.crowd.spawn_in_front_of(sim.body.pose, distance=3.5, lateral=0.0, walking=False)
+    except Exception:  # a spot in a wall: no blocker this route
+        pass
+
+
+def _track_intrusions(sim, body_r: float, half: float, v: float, episodes: dict, done: list) -> None:
+    x, y, th = sim.body.pose
+    c, s = math.cos(th), math.sin(th)
+    inside_now = set()
+    for ped in sim.crowd.pedestrians:
+        dx, dy = float(ped.xy[0]) - x, float(ped.xy[1]) - y
+        ahead = dx * c + dy * s
+        lateral = -dx * s + dy * c
+        gap = math.hypot(dx, dy) - body_r - ped.radius
+        key = id(ped)
+        if 0.0 < ahead < INTRUSION_AHEAD_M + body_r and abs(lateral) < half + ped.radius:
+            inside_now.add(key)
+            ep = episodes.setdefault(key, {"min_gap": math.inf, "stopped": False})
+        ep = episodes.get(key)
+        if ep is not None:
+            ep["min_gap"] = min(ep["min_gap"], gap)
+            ep["stopped"] = ep["stopped"] or abs(v) < 0.05
+    for key in list(episodes):
+        ep = episodes[key]
+        if key not in inside_now:
+            ped = next((p for p in sim.crowd.pedestrians if id(p) == key), None)
+            if ped is None or math.hypot(float(ped.xy[0]) - x, float(ped.xy[1]) - y) > 3.0:
+                done.append(_close_episode(key, episodes.pop(key)))
+
+
+def _close_episode(key: int, ep: dict) -> Intrusion:
+    handled = ep["min_gap"] > 0.0 and (ep["stopped"] or ep["min_gap"] >= 0.1)
+    return Intrusion(key, float(ep["min_gap"]), bool(ep["stopped"]), bool(handled))
+
+
+def _at_destination(map_: Map, spec: RouteSpec, truth) -> tuple[bool, int | None]:
+    if truth.hallway == spec.dest:
+        return True, truth.hallway
+    end = map_.directed[spec.dest].end
+    if spec.stop_at is None and truth.in_intersection and truth.intersection_id == end:
+        return True, spec.dest
+    return False, truth.hallway
+
+
+@dataclass
+class EvalSummary:
+    routes: int
+    passed: int
+    arrived_right_hallway: int
+    collisions: int
+    intrusions: int
+    intrusions_handled: int
+    sim_seconds: float
+    wall_seconds: float
+    perception: str
+    results: list[RouteResult]
+
+    def line(self) -> str:
+        return (f"{self.arrived_right_hallway}/{self.routes} arrived in the right hallway, {self.collisions} collisions, "
+                f"{self.intrusions_handled}/{self.intrusions} path intrusions handled (stop or way around); "
+                f"{self.sim_seconds:.0f} s simulated in {self.wall_seconds:.0f} s ({self.perception})")
+
+
+def eval_routes(cfg: C.EdgeConfig, map_: Map, n: int, seed: int, max_steps: int = 4, min_steps: int = 2,
+                pedestrians: int | None = None, verbose: bool = False, progress: bool = True) -> EvalSummary:
+    from hallnav.edge.build import make_source
+
+    rng = np.random.default_rng(seed)
+    source = make_source(cfg, map_)
+    results = []
+    t0 = time.perf_counter()
+    for i in range(n):
+        spec = random_route(map_, rng, max_steps, min_steps)
+        if progress:
+            print(f"[{i + 1}/{n}] {spec.describe()}", file=sys.stderr, flush=True)
+        r = run_route(cfg, map_, spec, source=source, pedestrians=pedestrians, verbose=verbose)
+        results.append(r)
+        if progress:
+            status = "PASS" if r.passed else f"FAIL ({r.failure or ('wrong hallway ' + str(r.final_hallway)) if not r.collisions else r.collisions[0]})"
+            print(f"      {status}: {r.frames} frames, {r.sim_seconds:.0f} s sim, {r.wall_seconds:.0f} s wall, "
+                  f"intrusions {sum(x.handled for x in r.intrusions)}/{len(r.intrusions)} handled",
+                  file=sys.stderr, flush=True)
+    return EvalSummary(n, sum(r.passed for r in results), sum(r.arrived and r.correct_hallway for r in results),
+                       sum(len(r.collisions) for r in results), sum(len(r.intrusions) for r in results),
+                       sum(sum(x.handled for x in r.intrusions) for r in results),
+                       sum(r.sim_seconds for r in results), time.perf_counter() - t0,
+                       getattr(source, "name", type(source).__name__), results)
+
+
+def summary_json(summary: EvalSummary) -> str:
+    data = asdict(summary)
+    return json.dumps(data, indent=2, default=str)

@@ -1,0 +1,441 @@
+"""The edge loop: one thread, one iteration per frame, no network code.
+
+    frame = camera.read(timeout) -> perception -> filters + projection
+          -> commands -> route executor -> local planner -> safety -> limits -> drive
+          -> publish (prediction, status, events)
+
+``EdgeLoop.step()`` runs one iteration; the node (hallnav.edge.node) wraps it
+with Zenoh and systemd, the closed-loop evaluation calls it directly. Work
+that arrives from elsewhere -- commands, offboard liveliness -- comes in
+through ``submit_command`` / ``set_offboard_alive``, which only enqueue; the
+loop drains the queue once per iteration, right before control, so a command
+takes effect on the next motion command that leaves the process.
+
+Two clocks: in lockstep (sim) the loop's clock is simulated time, advanced by
+``sim.dt`` per frame, so a run is deterministic and CPU-speed independent; in
+real time it is ``time.monotonic``.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import queue
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Protocol
+
+import numpy as np
+
+from hallnav.edge.config import EdgeConfig
+from hallnav.edge.control import ControlInputs, Intent, LocalPlanner, RouteExecutor, recovery_turn
+from hallnav.edge.drive import Drive, VelocityLimiter
+from hallnav.edge.perception import InferenceWorker, Perceived, PerceptionPipeline
+from hallnav.edge.safety import ESTOP, STOP, Safety
+from hallnav.edge.timing import LoopTimer
+from hallnav.shared import messages as M
+from hallnav.shared.mapfile import Map
+
+log = logging.getLogger(__name__)
+
+
+class Outbox(Protocol):
+    """Where the loop's messages go (Zenoh publishers in the node, lists in tests)."""
+
+    def prediction(self, msg: M.Prediction) -> None: ...
+    def status(self, msg: M.EdgeStatus) -> None: ...
+    def event(self, msg: M.Event) -> None: ...
+
+
+class ListOutbox:
+    """An outbox that keeps everything (evaluation, tests)."""
+
+    def __init__(self, keep_predictions: bool = False) -> None:
+        self.keep_predictions = keep_predictions
+        self.predictions: list[M.Prediction] = []
+        self.statuses: list[M.EdgeStatus] = []
+        self.events: list[M.Event] = []
+
+    def prediction(self, msg: M.Prediction) -> None:
+        if self.keep_predictions:
+            self.predictions.append(msg)
+
+    def status(self, msg: M.EdgeStatus) -> None:
+        self.statuses.append(msg)
+
+    def event(self, msg: M.Event) -> None:
+        self.events.append(msg)
+
+
+@dataclass
+class IterationResult:
+    """What one iteration did; the evaluation and tests read it."""
+
+    t: float
+    frame: bool
+    perceived: Perceived | None
+    v: float
+    w: float
+    mode: str
+    safety: str
+    reason: str
+    events: list[tuple[str, str]] = field(default_factory=list)
+    collision: str | None = None
+    stages_ms: dict = field(default_factory=dict)
+
+
+class EdgeLoop:
+    """The per-frame pipeline; see the module docstring."""
+
+    def __init__(self, cfg: EdgeConfig, map_: Map, camera, source, drive: Drive, outbox: Outbox,
+                 lockstep: bool = False, model_hash: str = "none", recorder=None,
+                 on_iteration: Callable[[], None] | None = None, inline_inference: bool | None = None) -> None:
+        self.cfg = cfg
+        self.map = map_
+        self.map_hash = map_.hash
+        self.model_hash = (model_hash or "none")[:16]
+        self.camera = camera
+        self.source = source
+        self.drive = drive
+        self.outbox = outbox
+        self.lockstep = lockstep
+        self.recorder = recorder
+        self.on_iteration = on_iteration
+        self.robot = cfg.robot
+        self.period_s = cfg.sim.dt if lockstep else cfg.loop.period_s
+        self.dt = cfg.sim.dt
+        self.timer = LoopTimer(deadline_s=(cfg.loop.deadline_ms / 1000.0) if cfg.loop.deadline_ms else
+                               (None if lockstep else cfg.loop.period_s))
+        pc = cfg.perception
+        self.pipeline = PerceptionPipeline(cfg.geometry.model(), pc.confidence, pc.window,
+                                           pc.intersection_threshold, pc.intersection_frames)
+        self.safety = Safety(cfg.safety, self.period_s, cfg.drive.max_speed_mps, cfg.offboard_link_policy)
+        self.planner = LocalPlanner(cfg.control, cfg.safety)
+        self.executor = RouteExecutor(map_, cfg.control)
+        self.limiter = VelocityLimiter(cfg.drive)
+        # Inline: inference on the loop thread (lockstep, benchmark). Otherwise a
+        # worker thread, so a hung model is a stale-perception stop, not a hung loop.
+        self.inline = lockstep if inline_inference is None else inline_inference
+        self.worker = None if self.inline else InferenceWorker(source)
+        self.commands: queue.Queue = queue.Queue()
+        self.sim_time = 0.0
+        self.last: Perceived | None = None
+        self.last_prediction_at: float | None = None
+        self.seq = 0
+        self.event_seq = 0
+        self.mode = "idle"
+        self.v = 0.0
+        self.w = 0.0
+        self.drops = 0
+        self.decode_errors = 0
+        self.e2e_ms = 0.0
+        self._last_send = None
+        self._last_status_at = -math.inf
+        self._last_status_key = None
+        self._last_intent: Intent = Intent("stop")
+        self.collisions = 0
+        self.iterations = 0
+        self._blocked_since: float | None = None
+
+    # -- inputs from other threads (enqueue only) ------------------------------------
+
+    def submit_command(self, cmd: M.Command, reply: Callable[[M.Ack], None] | None = None) -> None:
+        self.commands.put(("cmd", cmd, reply))
+
+    def set_offboard_alive(self, alive: bool) -> None:
+        self.commands.put(("link", alive, None))
+
+    # -- the clock -------------------------------------------------------------------------
+
+    def now(self) -> float:
+        return self.sim_time if self.lockstep else time.monotonic()
+
+    # -- one iteration ---------------------------------------------------------------------------
+
+    def step(self) -> IterationResult:
+        timer = self.timer
+        events: list[tuple[str, str]] = []
+        with timer.stage("capture"):
+            frame = self.camera.read(timeout=60.0 if self.lockstep else self.period_s)
+        perceived = None
+        with timer.stage("inference"):
+            got = self._infer(frame)
+        with timer.stage("filters"):
+            if got is not None:
+                pframe, raw, infer_ms = got
+                self.seq += 1
+                perceived = self.pipeline.process(raw, self.seq, pframe.t_capture_ns, infer_ms, self.now())
+                self.last = perceived
+                self.last_prediction_at = perceived.at
+                timer.add("convert", pframe.convert_ms)
+        if perceived is not None:
+            with timer.stage("publish"):  # first, so subscribers see it before control has run
+                self._publish_prediction(perceived)
+        with timer.stage("control"):
+            events += self._drain_commands()
+            v, w, intent, decision, control_events = self._control()
+            events += control_events
+            feedback = self._drive(v, w)
+            if feedback is not None and feedback.collision:
+                self.collisions += 1
+                events.append(("collision", f"hit {feedback.what or 'something'}"))
+        with timer.stage("publish"):
+            if perceived is not None:
+                self.e2e_ms = (time.time_ns() - perceived.t_capture_ns) / 1e6
+            for kind, detail in events:
+                self._event(kind, detail)
+            self._maybe_status()
+        if self.recorder is not None and got is not None:
+            self.recorder.add(got[0], perceived, (self.v, self.w), self.mode)
+        if self.on_iteration is not None:
+            self.on_iteration()
+        stages = timer.end_iteration()
+        if self.lockstep:
+            self.sim_time += self.dt
+        self.iterations += 1
+        return IterationResult(self.now(), frame is not None, perceived, self.v, self.w, self.mode,
+                               decision.state, decision.reason, events,
+                               feedback.what if feedback is not None and feedback.collision else None, stages)
+
+    def _infer(self, frame):
+        if self.inline:
+            if frame is None:
+                return None
+            try:
+                raw, ms = self.source.infer(frame)
+            except Exception as exc:
+                self._event("fault", f"perception: {type(exc).__name__}: {exc}"[:500])
+                return None
+            self.timer.add("infer_model", ms)
+            return frame, raw, ms
+        if frame is not None and not self.worker.offer(frame):
+            self.drops += 1
+        got = self.worker.poll(self.period_s if self.worker.busy else 0.0)
+        if got is not None:
+            self.timer.add("infer_model", got[2])
+        return got
+
+    # -- commands -------------------------------------------------------------------------------------
+
+    def _drain_commands(self) -> list[tuple[str, str]]:
+        events = []
+        while True:
+            try:
+                kind, item, reply = self.commands.get_nowait()
+            except queue.Empty:
+                return events
+            if kind == "link":
+                change = self.safety.link.update(bool(item), self._moving())
+                if change:
+                    events.append((change, "offboard liveliness " + ("lost" if change == "link_lost" else "back")))
+                if self.safety.link.wants_finish_hallway and self.executor.active:
+                    self.executor.finish_hallway = True
+                continue
+            accepted, reason, cmd_events = self._handle(item)
+            events += cmd_events
+            if reply is not None:
+                try:
+                    reply(M.Ack(robot=self.robot, id=item.id, accepted=accepted, reason=reason[:300],
+                                mode=self._mode_now()))
+                except Exception as exc:  # a vanished querier must not stop the loop
+                    log.warning("cannot reply to command %s: %s", item.id, exc)
+
+    def _handle(self, cmd: M.Command) -> tuple[bool, str, list[tuple[str, str]]]:
+        if cmd.robot != self.robot:
+            return False, f"command for robot {cmd.robot!r}, this is {self.robot!r}", []
+        ex, sf = self.executor, self.safety
+        kind = cmd.kind
+        if kind == "estop":
+            events = sf.trigger_estop(f"e-stop from {cmd.sender or 'operator'}")
+            sf.teleop.clear()
+            self.limiter.halt()
+            self.drive.stop()
+            return True, "", events
+        if kind == "reset":
+            was = sf.estop.reset()
+            if was and ex.active:
+                ex.pause()  # the route waits for an explicit resume after an e-stop
+            return True, "" if was else "not e-stopped", ([("safety_clear", "e-stop reset")] if was else [])
+        if kind == "route":
+            if sf.estop.active:
+                return False, "e-stopped: send reset first", []
+            if cmd.map is not None and cmd.map != self.map_hash:
+                return False, f"route planned on map {cmd.map}, this robot runs map {self.map_hash}", []
+            problem = ex.check(cmd.steps)
+            if problem:
+                return False, problem, []
+            events = []
+            if ex.active:
+                events.append(("canceled", f"mission {ex.mission} replaced by {cmd.mission}"))
+            events += ex.start(cmd.mission, cmd.steps, self.drive.odometry_m)
+            sf.teleop.clear()
+            return True, "", events
+        if kind in ("pause", "stop"):
+            sf.teleop.clear()
+            if ex.pause():
+                return True, "", [("paused", f"{kind} from {cmd.sender or 'operator'}")]
+            return True, "no route running" if kind == "stop" else "already paused or idle", []
+        if kind == "resume":
+            if sf.estop.active:
+                return False, "e-stopped: send reset first", []
+            ok, why = sf.link.resume()
+            if not ok:
+                return False, why, []
+            if ex.resume():
+                return True, "", [("resumed", f"step {ex.index}")]
+            return False, "no route to resume", []
+        if kind == "cancel":
+            sf.teleop.clear()
+            if ex.cancel():
+                return True, "", [("canceled", f"by {cmd.sender or 'operator'}")]
+            return False, "no route to cancel", []
+        if kind == "teleop":
+            if sf.estop.active:
+                return False, "e-stopped: send reset first", []
+            if ex.active and not ex.paused:
+                ex.pause()
+            sf.teleop.update(cmd.teleop_v, cmd.teleop_w, cmd.deadman, self.now())
+            return True, "" if cmd.deadman else "deadman released: stopping", []
+        return False, f"unknown command kind {kind!r}", []
+
+    # -- control -----------------------------------------------------------------------------------------
+
+    def _moving(self) -> bool:
+        ex = self.executor
+        route_moving = ex.active and not ex.paused and ex.phase != "hold"
+        return route_moving or self.safety.teleop.engaged
+
+    def _control(self):
+        now = self.now()
+        p = self.last
+        loc = self.pipeline.localisation
+        inp = ControlInputs(
+            hallway_filtered=loc.filtered,
+            recent_confident=loc.recent(max(2 * self.cfg.control.turn_confirm_frames, 1)),
+            intersection=bool(p is not None and p.intersection_detected and p.at == self.last_prediction_at
+                              and self._fresh(now)),
+            odometry_m=self.drive.odometry_m,
+            yaw_rad=self.drive.yaw_rad,
+        )
+        teleop = self.safety.teleop.current(now)
+        obstacles = p.scan.obstacles if p is not None else np.zeros((0, 2))
+        reason = ""
+        if teleop is not None:
+            intent = Intent("teleop", mode="teleop")
+            v, w = teleop
+        else:
+            intent = self.executor.update(inp)
+            if intent.action == "follow":
+                if p is None:
+                    v, w = 0.0, 0.0
+                else:
+                    plan = self.planner.plan(p.goal_bearing, obstacles)
+                    v, w = plan.v, plan.w
+                    if plan.blocked:
+                        reason = f"blocked: free {plan.free_m:.2f} m, waiting for the way to clear"
+                        self._blocked_since = now if self._blocked_since is None else self._blocked_since
+                        if now - self._blocked_since >= self.cfg.control.blocked_recover_s:
+                            w = recovery_turn(p.scan) * self.cfg.control.turn_rate_radps
+                            reason = f"blocked for {now - self._blocked_since:.0f} s: turning toward free space"
+                    else:
+                        self._blocked_since = None
+            elif intent.action == "turn":
+                v, w = 0.0, intent.w
+            else:
+                v, w = 0.0, 0.0
+            reason = reason or intent.reason
+        free = self.safety.free_ahead(obstacles, v, w)
+        decision, safety_events = self.safety.evaluate(now, free, self.limiter.v, self.last_prediction_at,
+                                                       moving=self._moving())
+        v, w = decision.apply(v, w)
+        self._last_intent = intent
+        mode = intent.mode
+        if self.safety.estop.active:
+            mode = "estop"
+        elif decision.state == STOP and intent.action != "stop" and v == 0.0 and w == 0.0:
+            mode = "stopped"
+        elif reason.startswith("blocked"):
+            mode = "stopped"
+        self.mode = mode
+        self._reason = decision.reason if decision.state in (STOP, ESTOP) else (reason or decision.reason)
+        return v, w, intent, decision, intent.events + safety_events
+
+    def _fresh(self, now: float) -> bool:
+        return self.last_prediction_at is not None and now - self.last_prediction_at <= self.safety.cfg.stale_frames * self.period_s
+
+    def _drive(self, v: float, w: float):
+        if self.lockstep:
+            dt = self.dt
+        else:
+            t = time.monotonic()
+            dt = 0.0 if self._last_send is None else min(t - self._last_send, 0.5)
+            self._last_send = t
+        if self.safety.estop.active:
+            self.limiter.halt()
+            self.v, self.w = 0.0, 0.0
+        else:
+            self.v, self.w = self.limiter.limit(v, w, dt)
+        return self.drive.send(self.v, self.w, dt)
+
+    def _mode_now(self) -> str:
+        if self.safety.estop.active:
+            return "estop"
+        return self.mode
+
+    # -- publishing --------------------------------------------------------------------------------------------
+
+    def _publish_prediction(self, p: Perceived) -> None:
+        msg = M.Prediction(robot=self.robot, seq=p.seq, t_capture_ns=p.t_capture_ns, hallway=min(p.hallway, 63),
+                           hallway_conf=p.hallway_conf, hallway_filtered=p.hallway_filtered,
+                           driveable=M.Prediction.encode_driveable(p.driveable), intersection=p.intersection,
+                           goal=(float(p.goal[0]), float(p.goal[1])), infer_ms=min(p.infer_ms, 1e6),
+                           model=self.model_hash, map=self.map_hash)
+        self.outbox.prediction(msg)
+
+    def _event(self, kind: str, detail: str) -> None:
+        self.event_seq += 1
+        step = self.executor.current
+        msg = M.Event(robot=self.robot, t_ns=time.time_ns(), kind=kind, detail=detail[:500],
+                      mission=self.executor.mission, hallway=step.hallway if step else None, seq=self.event_seq)
+        if kind in ("safety_stop", "estop", "fault", "collision", "link_lost"):
+            log.warning("%s: %s", kind, detail)
+        else:
+            log.info("%s: %s", kind, detail)
+        self.outbox.event(msg)
+
+    def status_message(self) -> M.EdgeStatus:
+        ex = self.executor
+        d = self.safety.last
+        return M.EdgeStatus(
+            robot=self.robot, t_ns=time.time_ns(), mode=self._mode_now(), safety=d.state,
+            safety_reason=(getattr(self, "_reason", "") or "")[:200], v_cmd=float(np.clip(self.v, -10, 10)),
+            w_cmd=float(np.clip(self.w, -20, 20)), mission=ex.mission if ex.active else None,
+            route_step=ex.index if ex.active else None, hallway=self.pipeline.localisation.filtered,
+            frame_hz=min(self.timer.rate_hz(), 1e4), infer_ms=min(self.last.infer_ms if self.last else 0.0, 1e6),
+            e2e_ms=min(max(self.e2e_ms, 0.0), 1e6), drops=self.drops, map=self.map_hash, model=self.model_hash,
+            odometry_m=max(0.0, float(self.drive.odometry_m)))
+
+    def _maybe_status(self, force: bool = False) -> None:
+        now = time.monotonic()
+        key = (self._mode_now(), self.safety.last.state, self.executor.index if self.executor.active else None,
+               self.executor.mission)
+        if force or key != self._last_status_key or now - self._last_status_at >= 1.0 / self.cfg.loop.status_hz:
+            self._last_status_key = key
+            self._last_status_at = now
+            self.outbox.status(self.status_message())
+
+    def publish_status(self) -> None:
+        self._maybe_status(force=True)
+
+    def halt(self) -> None:
+        """Stop the robot now (shutdown): zero the limiter and command zero."""
+        self.limiter.halt()
+        self.v = self.w = 0.0
+        try:
+            self.drive.stop()
+        except Exception as exc:
+            log.warning("drive stop failed: %s", exc)
+
+    def close(self) -> None:
+        if self.worker is not None:
+            self.worker.close()

@@ -1,0 +1,248 @@
+"""The edge node: the edge loop on a Zenoh session (the only edge module importing zenoh).
+
+    hallnav edge --config deploy/config/edge.yaml
+
+It publishes on the robot's keys (hallnav.shared.keys): every prediction
+(``edge/prediction``, QoS "latest"), the status (``edge/status``, 5 Hz and on
+change), events (``edge/event``, reliable); it holds the liveliness token
+``edge/alive``, serves ``edge/cmd`` (Command -> Ack) and watches the offboard's
+liveliness (``hallnav/offboard/alive``) for the link-loss policy. With drive
+type ``zenoh`` it also publishes ``drive/cmd_vel``.
+
+Zenoh callbacks only decode and enqueue: a command that does not decode is
+counted and refused on the spot (the Ack names the field); a decoded one is
+queued with its query, and the loop replies once it has acted on it. On
+SIGTERM / SIGINT the loop ends, the robot is stopped, a last status goes out
+and the session is closed (systemd waits for that).
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from typing import Callable
+
+import zenoh
+
+from hallnav.edge.build import Parts, make_parts
+from hallnav.edge.config import EdgeConfig, SimCameraConfig
+from hallnav.edge.loop import EdgeLoop
+from hallnav.shared import keys
+from hallnav.shared import messages as M
+from hallnav.shared.mapfile import Map
+from hallnav.shared.session import declare_publisher, open_session, payload_bytes
+
+log = logging.getLogger(__name__)
+
+
+def _systemd():
+    """hallnav.deploy.systemd if it is there (it is optional for the edge)."""
+    try:
+        from hallnav.deploy import systemd
+    except ImportError:
+        return None
+    return systemd
+
+
+class ZenohOutbox:
+    """The loop's messages onto the robot's publishers."""
+
+    def __init__(self, session: zenoh.Session, robot: str) -> None:
+        self.pred = declare_publisher(session, keys.prediction(robot), "latest")
+        self.stat = declare_publisher(session, keys.status(robot), "reliable")
+        self.evt = declare_publisher(session, keys.event(robot), "event")
+        self.sent = 0
+
+    def prediction(self, msg: M.Prediction) -> None:
+        self.pred.put(msg.pack())
+        self.sent += 1
+
+    def status(self, msg: M.EdgeStatus) -> None:
+        self.stat.put(msg.pack())
+
+    def event(self, msg: M.Event) -> None:
+        self.evt.put(msg.pack())
+
+    def undeclare(self) -> None:
+        for pub in (self.pred, self.stat, self.evt):
+            try:
+                pub.undeclare()
+            except Exception:  # already gone with the session
+                pass
+
+
+class EdgeNode:
+    """Owns the session, the declarations and the loop; ``run`` until stopped."""
+
+    def __init__(self, cfg: EdgeConfig, map_: Map, lockstep: bool | None = None, parts: Parts | None = None,
+                 recorder=None, parts_factory: Callable[..., Parts] | None = None) -> None:
+        self.cfg = cfg
+        self.map = map_
+        self.robot = cfg.robot
+        self.lockstep = cfg.sim.lockstep and cfg.uses_sim if lockstep is None else lockstep
+        self._parts = parts
+        self._parts_factory = parts_factory or make_parts
+        self.recorder = recorder
+        self.session: zenoh.Session | None = None
+        self.loop: EdgeLoop | None = None
+        self.decode_errors = 0
+        self.stop_event = threading.Event()
+        self._declared: list = []
+        self._cmd_vel = None
+        self.outbox: ZenohOutbox | None = None
+
+    # -- set-up ---------------------------------------------------------------------
+
+    def open(self) -> "EdgeNode":
+        self.session = open_session(self.cfg.zenoh)
+        try:
+            self._open_declarations()
+        except BaseException:
+            self.close()
+            raise
+        return self
+
+    def _open_declarations(self) -> None:
+        s = self.session
+        publish_cmd_vel = None
+        if getattr(self.cfg.drive, "type", "") == "zenoh":
+            self._cmd_vel = declare_publisher(s, keys.cmd_vel(self.robot), "latest")
+            publish_cmd_vel = self._cmd_vel.put
+        parts = self._parts or self._parts_factory(self.cfg, self.map, publish_cmd_vel=publish_cmd_vel)
+        self.parts = parts
+        self.outbox = ZenohOutbox(s, self.robot)
+        watchdog = None
+        sd = _systemd()
+        if sd is not None:
+            watchdog = sd.Watchdog()
+        self.loop = EdgeLoop(self.cfg, self.map, parts.camera, parts.source, parts.drive, self.outbox,
+                             lockstep=self.lockstep, model_hash=parts.model_hash, recorder=self.recorder,
+                             on_iteration=watchdog.kick if watchdog is not None else None)
+        parts.camera.connect()
+        self._declared.append(s.declare_queryable(keys.cmd(self.robot), self._on_command, complete=True))
+        self._declared.append(s.liveliness().declare_subscriber(keys.OFFBOARD_ALIVE, self._on_offboard_alive,
+                                                                history=True))
+        self._declared.append(s.liveliness().declare_token(keys.edge_alive(self.robot)))
+        if sd is not None:
+            sd.notify_ready(f"edge {self.robot}: map {self.map.name} ({self.map.hash}), model {parts.model_hash}")
+
+    # -- callbacks: decode and hand off, nothing else --------------------------------------
+
+    def _on_command(self, query: zenoh.Query) -> None:
+        try:
+            cmd = M.Command.decode(payload_bytes(query))
+        except M.DecodeError as exc:
+            self.decode_errors += 1
+            if self.loop is not None:
+                self.loop.decode_errors = self.decode_errors
+            log.warning("refused a command that does not decode: %s", exc)
+            try:
+                query.reply(query.key_expr, M.Ack(robot=self.robot, id="", accepted=False,
+                                                  reason=f"bad command: {exc}"[:300]).pack())
+            finally:
+                query.drop()
+            return
+
+        def reply(ack: M.Ack, q: zenoh.Query = query) -> None:
+            try:
+                q.reply(q.key_expr, ack.pack())
+            finally:
+                q.drop()
+
+        self.loop.submit_command(cmd, reply)
+
+    def _on_offboard_alive(self, sample: zenoh.Sample) -> None:
+        self.loop.set_offboard_alive(sample.kind == zenoh.SampleKind.PUT)
+
+    # -- running ------------------------------------------------------------------------------
+
+    def run(self, max_seconds: float | None = None, max_frames: int | None = None) -> int:
+        """Iterate until ``stop_event``, the time/frame limit, or a finished camera; then stop the robot."""
+        loop = self.loop
+        t_end = None if max_seconds is None else time.monotonic() + max_seconds
+        pace = (not self.lockstep) and isinstance(self.cfg.camera, SimCameraConfig)
+        frames = 0
+        try:
+            while not self.stop_event.is_set():
+                t0 = time.monotonic()
+                loop.step()
+                frames += 1
+                if max_frames is not None and frames >= max_frames:
+                    break
+                if t_end is not None and time.monotonic() >= t_end:
+                    break
+                if getattr(self.parts.camera, "finished", False):
+                    log.info("camera source finished")
+                    break
+                if pace:  # the sim camera does not wait for anything: hold the frame rate
+                    left = loop.period_s - (time.monotonic() - t0)
+                    if left > 0:
+                        self.stop_event.wait(left)
+        finally:
+            loop.halt()
+            try:
+                loop.publish_status()
+            except Exception as exc:  # the session may be half closed on a signal
+                log.warning("last status not sent: %s", exc)
+        return frames
+
+    def close(self) -> None:
+        """Stop the robot, then undeclare everything and close the session."""
+        sd = _systemd()
+        if sd is not None:
+            sd.notify_stopping()
+        if self.loop is not None:
+            self.loop.halt()
+            self.loop.close()
+        parts = getattr(self, "parts", None)
+        if parts is not None:
+            try:
+                parts.camera.disconnect()
+            except Exception as exc:
+                log.warning("camera disconnect failed: %s", exc)
+        for decl in reversed(self._declared):
+            try:
+                decl.undeclare()
+            except Exception:
+                pass
+        self._declared.clear()
+        if self.outbox is not None:
+            self.outbox.undeclare()
+        if self._cmd_vel is not None:
+            try:
+                self._cmd_vel.undeclare()
+            except Exception:
+                pass
+        if self.session is not None:
+            self.session.close()
+            self.session = None
+        if self.recorder is not None:
+            self.recorder.close()
+
+    def __enter__(self) -> "EdgeNode":
+        return self.open()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def run_node(cfg: EdgeConfig, map_: Map, lockstep: bool | None = None, max_seconds: float | None = None,
+             recorder=None) -> int:
+    """``hallnav edge``: the node until SIGTERM/SIGINT or ``max_seconds``."""
+    sd = _systemd()
+    node = EdgeNode(cfg, map_, lockstep=lockstep, recorder=recorder)
+    if sd is not None:
+        sd.install_stop_handlers(node.stop_event)
+    else:
+        import signal
+
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(sig, lambda *_: node.stop_event.set())
+    node.open()
+    try:
+        frames = node.run(max_seconds=max_seconds)
+        log.info("edge stopped after %d frames", frames)
+    finally:
+        node.close()
+    return 0

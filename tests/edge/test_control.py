@@ -1,0 +1,231 @@
+"""Local planner and route executor (hallnav/edge/control.py), driven by scripted inputs."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from hallnav.edge.config import ControlConfig, SafetyConfig
+from hallnav.edge.control import ControlInputs, LocalPlanner, RouteExecutor
+from hallnav.shared.mapfile import load_map
+from hallnav.shared.messages import RouteStep
+
+SAFETY = SafetyConfig()
+CONTROL = ControlConfig()
+
+
+def walls(half_width: float = 1.5, length: float = 8.0, step: float = 0.25) -> np.ndarray:
+    xs = np.arange(0.5, length, step)
+    return np.concatenate([np.stack([xs, np.full_like(xs, half_width)], 1),
+                           np.stack([xs, np.full_like(xs, -half_width)], 1)])
+
+
+def test_planner_heads_for_the_goal_in_a_clear_hallway():
+    p = LocalPlanner(CONTROL, SAFETY)
+    straight = p.plan(0.0, walls())
+    assert not straight.blocked and straight.v == pytest.approx(CONTROL.cruise_mps) and abs(straight.w) < 0.05
+    left = p.plan(math.radians(20), walls())
+    right = p.plan(math.radians(-20), walls())
+    assert left.w > 0.05 and right.w < -0.05
+
+
+def test_planner_goes_around_a_person_when_there_is_room():
+    p = LocalPlanner(CONTROL, SAFETY)
+    person = np.array([[2.5, y] for y in np.linspace(-0.25, 0.25, 5)])
+    plan = p.plan(0.0, np.concatenate([walls(2.0), person]))
+    assert not plan.blocked and abs(plan.w) > 0.05 and plan.free_m > 2.5
+
+
+def test_planner_stops_and_waits_when_the_way_is_blocked():
+    p = LocalPlanner(CONTROL, SAFETY)
+    ys = np.linspace(-3, 3, 60)
+    wall_ahead = np.stack([np.full_like(ys, 0.7), ys], 1)
+    plan = p.plan(0.0, wall_ahead)
+    assert plan.blocked and plan.v == 0.0 and plan.w == 0.0
+
+
+@pytest.fixture
+def m(small_map_path):
+    return load_map(small_map_path)
+
+
+def route(*steps):
+    return [RouteStep(*s) for s in steps]
+
+
+class Script:
+    """Feeds the executor a world: odometry grows with 'follow', yaw with 'turn'."""
+
+    def __init__(self, ex: RouteExecutor):
+        self.ex = ex
+        self.odom = 0.0
+        self.yaw = 0.0
+        self.recent: list[int] = []
+        self.events: list[tuple[str, str]] = []
+
+    def tick(self, hallway: int | None = None, intersection: bool = False, dt: float = 0.1):
+        if hallway is not None:
+            self.recent = (self.recent + [hallway])[-6:]
+        intent = self.ex.update(ControlInputs(hallway, list(self.recent), intersection, self.odom, self.yaw))
+        self.events += intent.events
+        if intent.action == "follow":
+            self.odom += 0.8 * dt
+        elif intent.action == "turn":
+            self.yaw += intent.w * dt
+        return intent
+
+    def kinds(self):
+        return [k for k, _ in self.events]
+
+
+def test_executor_runs_follow_approach_turn_follow_arrive(m):
+    ex = RouteExecutor(m, ControlConfig(turn_by_odometry=False))
+    # small map: 1 runs (0,0)->(12,0); 3 runs (12,0)->(12,10): a left turn at intersection 2
+    ex.start("m1", route((1, "left"), (3, "none", None)), odometry_m=0.0)
+    s = Script(ex)
+    for _ in range(30):
+        assert s.tick(1).action == "follow"
+    assert s.tick(1, intersection=True).mode == "following"  # approach: still driving toward the goal
+    assert "intersection" in s.kinds()
+    approach = m.intersection_radius(2) + CONTROL.approach_offset_m
+    start = s.odom
+    while ex.phase == "approach":
+        s.tick(1, intersection=True)
+    assert s.odom - start == pytest.approx(approach, abs=0.09)
+    assert ex.phase == "turn" and "turn_start" in s.kinds()
+    turning = s.tick(1, intersection=True)
+    assert turning.action == "turn" and turning.w > 0  # left = counter-clockwise
+    for _ in range(10):  # sees the next hallway early: not yet within the turn window
+        s.tick(3, intersection=True)
+    assert ex.phase == "turn"
+    while ex.phase == "turn":
+        s.tick(3, intersection=True)
+        assert s.yaw < math.pi
+    assert s.yaw >= math.pi / 2 - math.radians(CONTROL.turn_confirm_window_deg)
+    assert ex.index == 1 and s.kinds()[-1] == "turn_done"
+    # right after the turn the robot is still in the square: no new detection yet
+    for _ in range(5):
+        assert s.tick(3, intersection=True).action == "follow"
+    for _ in range(30):
+        s.tick(3)
+    s.tick(3, intersection=True)
+    assert s.kinds()[-2:] == ["intersection", "arrived"] and not ex.active
+
+
+def test_turn_ends_by_odometry_when_the_hallway_is_not_recognised(m):
+    ex = RouteExecutor(m, ControlConfig(turn_by_odometry=True))
+    ex.start("m", route((1, "left"), (3, "none")), 0.0)
+    s = Script(ex)
+    for _ in range(20):
+        s.tick(1)
+    while ex.phase in ("follow", "approach"):
+        s.tick(1, intersection=True)
+    while ex.phase == "turn":
+        s.tick(None, intersection=True)
+    assert s.yaw == pytest.approx(math.pi / 2, abs=0.07) and "by odometry" in s.events[-1][1]
+
+
+def test_turn_gives_up_with_a_fault_without_odometry_fallback(m):
+    ex = RouteExecutor(m, ControlConfig(turn_by_odometry=False))
+    ex.start("m", route((1, "left"), (3, "none")), 0.0)
+    s = Script(ex)
+    for _ in range(20):
+        s.tick(1)
+    while ex.phase in ("follow", "approach"):
+        s.tick(1, intersection=True)
+    for _ in range(400):
+        s.tick(1, intersection=True)
+        if ex.phase == "hold":
+            break
+    assert ex.phase == "hold" and s.kinds()[-1] == "fault"
+    assert s.tick(1).action == "stop"
+
+
+def test_stop_at_counts_odometry_since_the_hallway_was_entered(m):
+    ex = RouteExecutor(m, CONTROL)
+    ex.start("m", route((1, "left"), (3, "none", 0.5)), 0.0)
+    s = Script(ex)
+    for _ in range(20):
+        s.tick(1)
+    while ex.index == 0:
+        s.tick(3 if ex.phase == "turn" else 1, intersection=True)
+    entered = s.odom
+    while ex.active:
+        s.tick(3)
+    assert s.odom - entered == pytest.approx(0.5 * m.directed[3].length, abs=0.09)
+    assert s.kinds()[-1] == "arrived"
+
+
+def test_straight_through_needs_no_turn(m, tmp_path):
+    text = ("map: line\nintersections:\n  - {id: 1, xy: [0, 0]}\n  - {id: 2, xy: [10, 0]}\n  - {id: 3, xy: [20, 0]}\n"
+            "hallways:\n  - {ids: [1, 2], from: 1, to: 2, width: 3.0}\n  - {ids: [3, 4], from: 2, to: 3, width: 3.0}\n")
+    path = tmp_path / "line.yaml"
+    path.write_text(text)
+    line = load_map(path)
+    ex = RouteExecutor(line, CONTROL)
+    ex.start("m", route((1, "straight"), (3, "none")), 0.0)
+    s = Script(ex)
+    for _ in range(20):
+        s.tick(1)
+    while ex.index == 0:
+        assert s.tick(1, intersection=True).action == "follow"
+    assert s.kinds()[-2:] == ["turn_start", "turn_done"] and s.yaw == 0.0
+
+
+def test_pause_resume_cancel_mid_turn(m):
+    ex = RouteExecutor(m, ControlConfig(turn_by_odometry=False))
+    ex.start("m", route((1, "left"), (3, "none")), 0.0)
+    s = Script(ex)
+    for _ in range(20):
+        s.tick(1)
+    while ex.phase != "turn":
+        s.tick(1, intersection=True)
+    for _ in range(5):
+        s.tick(1, intersection=True)
+    yaw = s.yaw
+    assert ex.pause()
+    for _ in range(5):
+        assert s.tick(3, intersection=True).action == "stop"
+    assert s.yaw == yaw and ex.phase == "turn"
+    assert ex.resume()
+    assert s.tick(1, intersection=True).action == "turn"
+    assert ex.cancel() and not ex.active
+    assert s.tick(1).action == "stop"
+
+
+def test_finish_hallway_holds_at_the_end_then_resumes_into_the_turn(m):
+    ex = RouteExecutor(m, CONTROL)
+    ex.start("m", route((1, "left"), (3, "none")), 0.0)
+    s = Script(ex)
+    for _ in range(10):
+        s.tick(1)
+    ex.finish_hallway = True
+    for _ in range(10):
+        assert s.tick(1).action == "follow"  # the hallway is finished, not abandoned
+    assert s.tick(1, intersection=True).action == "stop"
+    assert ex.phase == "hold" and "link" in ex.hold_reason
+    assert s.tick(1, intersection=True).action == "stop"
+    assert ex.resume()
+    assert s.tick(1, intersection=True).action == "follow" and ex.phase == "approach"
+
+
+def test_route_check_names_the_fault(m):
+    ex = RouteExecutor(m, CONTROL)
+    assert "not in map" in ex.check(route((40, "none")))
+    assert "does not leave" in ex.check(route((1, "left"), (5, "none")))
+    assert "turn from 1 to 3 is left" in ex.check(route((1, "right"), (3, "none")))
+    assert "only allowed on the last step" in ex.check(route((1, "left", 0.5), (3, "none")))
+    assert ex.check([]) == "route has no steps"
+    with pytest.raises(ValueError):
+        ex.start("m", route((40, "none")), 0.0)
+
+
+def test_off_route_is_reported_once_per_step(m):
+    ex = RouteExecutor(m, CONTROL)
+    ex.start("m", route((1, "left"), (3, "none")), 0.0)
+    s = Script(ex)
+    for _ in range(40):
+        s.tick(7)
+    assert s.kinds().count("off_route") == 1
