@@ -1,4 +1,4 @@
-"""Deployment commands: ``hallnav router`` (and, later, ``hallnav demo``).
+"""Deployment commands: ``hallnav router`` and ``hallnav demo``.
 
 Usage:
     hallnav router --config /etc/hallnav/zenoh/router.json5
@@ -17,6 +17,7 @@ import sys
 def register(groups: dict) -> None:
     """Add the deployment commands to the ``hallnav`` parser."""
     _add_router(groups["root"])
+    _add_demo(groups["root"])
 
 
 def _setup_logging() -> None:
@@ -44,6 +45,21 @@ def _add_router(root) -> None:
     p.add_argument("--check", action="store_true",
                    help="validate the config and credentials file, print the plan, exit")
     p.set_defaults(func=_router)
+
+
+# ---- hallnav demo ------------------------------------------------------------
+
+def _add_demo(root) -> None:
+    from hallnav.deploy import demo
+
+    p = root.add_parser(
+        "demo",
+        help="run router, offboard and simulated robot(s) and send them destinations",
+        description=demo.__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    demo.add_arguments(p)
+    p.set_defaults(func=demo.run)
 
 
 def _router(args: argparse.Namespace) -> int:
