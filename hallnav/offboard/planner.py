@@ -21,6 +21,7 @@ Usage::
 from __future__ import annotations
 
 import heapq
+import weakref
 from dataclasses import dataclass
 from typing import Iterable
 
@@ -69,6 +70,18 @@ def closed_directed(m: Map, closed: Iterable[int]) -> set[int]:
     return out
 
 
+_GRAPHS: "weakref.WeakKeyDictionary[Map, tuple[dict, dict]]" = weakref.WeakKeyDictionary()
+
+
+def _graph(m: Map) -> tuple[dict[int, float], dict[int, list[tuple[int, str]]]]:
+    """(length per hallway, successors per hallway) of a map, computed once per Map."""
+    graph = _GRAPHS.get(m)
+    if graph is None:
+        graph = ({hid: h.length for hid, h in m.directed.items()}, {hid: m.successors(hid) for hid in m.directed})
+        _GRAPHS[m] = graph
+    return graph
+
+
 def _fraction(stop_at: float | None) -> float:
     return 1.0 if stop_at is None else stop_at
 
@@ -84,7 +97,7 @@ def plan_route(m: Map, start: int, dest: str | int, closed: Iterable[int] = ()) 
     shut = closed_directed(m, closed)
     if goal in shut and goal != start:
         raise NoRoute(f"destination hallway {goal} is closed")
-    length = {hid: h.length for hid, h in m.directed.items()}
+    length, successors = _graph(m)
     if goal == start:
         steps = (RouteStep(start, "none", stop_at),)
         return Plan(start, goal, stop_at, steps, length[start] * _fraction(stop_at))
@@ -101,7 +114,7 @@ def plan_route(m: Map, start: int, dest: str | int, closed: Iterable[int] = ()) 
         done.add(here)
         if here == goal:
             break
-        for nxt, _turn in m.successors(here):
+        for nxt, _turn in successors[here]:
             if nxt in shut:
                 continue
             nd = d + length[nxt]
@@ -117,7 +130,7 @@ def plan_route(m: Map, start: int, dest: str | int, closed: Iterable[int] = ()) 
     while path[-1] != start:
         path.append(prev[path[-1]])
     path.reverse()
-    steps = [RouteStep(a, m.turn_between(a, b)) for a, b in zip(path, path[1:])]
+    steps = [RouteStep(a, dict(successors[a])[b]) for a, b in zip(path, path[1:])]
     steps.append(RouteStep(goal, "none", stop_at))
     total = dist[goal] - length[goal] * (1.0 - _fraction(stop_at))
     return Plan(start, goal, stop_at, tuple(steps), total)
@@ -126,10 +139,10 @@ def plan_route(m: Map, start: int, dest: str | int, closed: Iterable[int] = ()) 
 def route_length(m: Map, steps: Iterable[RouteStep]) -> float:
     """Length of a route as ``plan_route`` counts it (for checking and display)."""
     steps = list(steps)
+    length, _ = _graph(m)
     total = 0.0
     for i, step in enumerate(steps):
-        h = m.directed[step.hallway]
-        total += h.length * (_fraction(step.stop_at) if i == len(steps) - 1 else 1.0)
+        total += length[step.hallway] * (_fraction(step.stop_at) if i == len(steps) - 1 else 1.0)
     return total
 
 

@@ -167,6 +167,7 @@ class MissionService:
     def __init__(self, cfg: OffboardConfig, map_: Map | None = None):
         self.cfg = cfg
         self.map = map_ if map_ is not None else load_map(cfg.map)
+        self.map_hash = self.map.hash  # a property that hashes the whole map: compute once
         self.queue: queue.SimpleQueue = queue.SimpleQueue()
         self.store = Store(cfg.db, forward=lambda event: self.queue.put(("event", event)))
         self.closed: set[int] = self.store.closed_hallways()
@@ -211,7 +212,7 @@ class MissionService:
         self._fleet_pub = declare_publisher(s, keys.FLEET_TELEMETRY, "json")
         self._declared.append(self._fleet_pub)
         self._declared.append(s.liveliness().declare_token(keys.OFFBOARD_ALIVE))
-        log.info("mission service up: map %s (%s), %d closed hallways, db %s", self.map.name, self.map.hash,
+        log.info("mission service up: map %s (%s), %d closed hallways, db %s", self.map.name, self.map_hash,
                  len(self.closed), self.store.path)
 
     def close(self) -> None:
@@ -530,7 +531,7 @@ class MissionService:
 
     def _send(self, robot: str, kind: str, on_ack: Callable[[Ack | None, str], None], **fields: Any) -> None:
         token = uuid.uuid4().hex[:16]
-        command = Command(robot=robot, kind=kind, id=token, map=self.map.hash if kind == "route" else None,
+        command = Command(robot=robot, kind=kind, id=token, map=self.map_hash if kind == "route" else None,
                           t_ns=time.time_ns(), sender="offboard", **fields)
         self.pending[token] = Pending(token, robot, command, on_ack, time.monotonic())
         handler = zenoh.handlers.Callback(lambda reply: self._cb_ack(token, reply),
@@ -797,7 +798,7 @@ class MissionService:
             seq_gaps=r.seq_gaps, events=r.events, decode_errors=sum(r.decode_errors.values()),
             decode_errors_by_key=dict(r.decode_errors), latency_p50_ms=_percentile(lat, 0.50),
             latency_p99_ms=_percentile(lat, 0.99), link="up" if r.link_up else "down",
-            link_changes=r.link_changes, edge_alive=r.alive, map_match=(st.map == self.map.hash) if st else None)
+            link_changes=r.link_changes, edge_alive=r.alive, map_match=(st.map == self.map_hash) if st else None)
 
     def _publish(self, r: RobotState, kinds: set[str] | tuple[str, ...]) -> None:
         for kind in kinds:
@@ -816,7 +817,7 @@ class MissionService:
                                       hallway=r.hallway, mission=m.id if m else None,
                                       state=m.state if m else "idle", dest=m.dest if m else None,
                                       step=m.step if m else None))
-        return FleetTelemetry(t=time.time(), map=self.map.hash, robots=tuple(entries),
+        return FleetTelemetry(t=time.time(), map=self.map_hash, robots=tuple(entries),
                               decode_errors=self.unattributed_errors)
 
     def _tick(self) -> None:
