@@ -20,8 +20,8 @@ come from ``World.locate``; see its docstring for the exact rules.
 from __future__ import annotations
 
 import math
+from contextlib import contextmanager
 from dataclasses import dataclass, field
-from functools import lru_cache
 
 import numpy as np
 
@@ -125,7 +125,8 @@ class World:
             raise WorldError(f"World.from_map needs a hallnav.shared.mapfile.Map, got {type(m).__name__}")
         if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
             raise WorldError(f"world seed must be a non-negative integer, got {seed!r}")
-        return _build(m, int(seed))
+        with _single_thread():
+            return _build(m, int(seed))
 
     # -- raster helpers ------------------------------------------------------
 
@@ -275,7 +276,8 @@ class World:
         key = (int(round(sun_az_deg / 15.0)) % 24, int(np.clip(round(sun_el_deg / 10.0), 1, 9)))
         cached = self._shadow_cache.get(key)
         if cached is None:
-            cached = _shadow(self, key[0] * 15.0, key[1] * 10.0)
+            with _single_thread():
+                cached = _shadow(self, key[0] * 15.0, key[1] * 10.0)
             if len(self._shadow_cache) >= 256:  # 0.4 MB each on the default map
                 self._shadow_cache.clear()
             self._shadow_cache[key] = cached
@@ -284,6 +286,20 @@ class World:
 
 # ---------------------------------------------------------------------------
 # construction
+
+
+@contextmanager
+def _single_thread():
+    """Run OpenCV single-threaded: some kernels (the precise distance transform) give
+    thread-count-dependent floats, and a world must be the same in every process."""
+    import cv2
+
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        yield
+    finally:
+        cv2.setNumThreads(threads)
 
 
 def _build(m: Map, seed: int) -> World:
