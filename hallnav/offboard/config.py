@@ -70,7 +70,10 @@ class OffboardConfig:
                 raise ValueError(f"robots must be 'any' or a list of robot names, got {self.robots!r}")
         else:
             for name in self.robots:
-                keys.check_robot(name)
+                try:
+                    keys.check_robot(name)
+                except ValueError as exc:
+                    raise ValueError(f"robots {exc}") from None
         for name in ("telemetry_hz", "fleet_hz"):
             if not 0.0 < getattr(self, name) <= 100.0:
                 raise ValueError(f"{name} must be in (0, 100] Hz, got {getattr(self, name)}")

@@ -83,6 +83,7 @@ log = logging.getLogger(__name__)
 # The robot name operator requests about the whole fleet (close/open hallway) use.
 FLEET_ROBOT = "all"
 MOVING_MODES = ("following", "turning")
+OPEN_RETRY_S = 2.0  # Zenoh session could not open: try again after this
 RETRY_S = 2.0  # a re-dispatch the edge did not ack is retried after this
 LOG_FIRST_ERRORS = 20  # per robot and key; then one line per 1000
 
@@ -756,7 +757,7 @@ class MissionService:
         self._reply(query, req.robot, "ok", f"hallway {h.id}/{h.reverse_id} {what}", detail=detail)
 
     # queries ------------------------------------------------------------------------
-    def _on_telemetry_query(self, query: Request) -> None:
+    def _on_telemetry_query(self, query: Any) -> None:
         try:
             asked = zenoh.KeyExpr(str(query.key_expr))
             for r in list(self.robots.values()):
@@ -882,7 +883,16 @@ def run_service(cfg: OffboardConfig) -> int:
             signal.signal(sig, lambda *_: stop.set())
     service = MissionService(cfg)
     try:
-        service.start()
+        # The router may be down at boot (or a client config may refuse to open without it):
+        # keep trying rather than exit, so that systemd does not have to restart-loop us.
+        while True:
+            try:
+                service.start()
+                break
+            except RuntimeError as exc:
+                log.warning("%s; retrying in %g s", exc, OPEN_RETRY_S)
+                if stop.wait(OPEN_RETRY_S):
+                    return 0
         service.run(stop)
     finally:
         service.close()
