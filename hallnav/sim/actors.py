@@ -13,7 +13,7 @@ their way within a short look-ahead, so they never walk through the robot.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 

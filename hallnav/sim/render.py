@@ -36,7 +36,7 @@ import numpy as np
 
 from hallnav.shared.camera import CameraModel
 from hallnav.sim import textures as tx
-from hallnav.sim.world import (CEIL_RES_M, CEILING_H_M, RES_M, SHADOW_RES_M, SEM_FLOOR, SEM_OBJECT, SEM_PERSON, SEM_SKY,
+from hallnav.sim.world import (CEIL_RES_M, CEILING_H_M, RES_M, SHADOW_RES_M, SEM_FLOOR, SEM_OBJECT, SEM_PERSON,
                                SEM_WALL, PoseInfo, World)
 
 N_SLICES = 64
@@ -318,7 +318,7 @@ class Renderer:
         floor8 = floor[r0:].view(np.uint8)
         bottom = rgb[r0:]
         cv2.copyTo(floor_rgb, floor8, bottom)
-        sem = wall8 * np.uint8(SEM_WALL)
+        sem = wall8 * np.uint8(SEM_WALL)  # everything else starts as SEM_SKY (0)
         floor_sem = cv2.remap(w.floor_sem, fm1, fm2, cv2.INTER_NEAREST, borderValue=SEM_WALL)
         sem_bottom = sem[r0:]
         cv2.copyTo(floor_sem, floor8, sem_bottom)
@@ -542,7 +542,6 @@ class Renderer:
         if info.hallway is None:
             return None
         x, y, th = pose
-        d = self.world.map.directed[info.hallway]
         cam = self.camera
         c, s = math.cos(th), math.sin(th)
         cam_xy = np.array([x + c * cam.forward_offset_m, y + s * cam.forward_offset_m])

@@ -185,7 +185,7 @@ class World:
 
     def _project_all(self, xy):
         """(s, lateral) of ``xy`` on every physical hallway's forward polyline (as DirectedHallway.project)."""
-        a, dv, seg_len, cum, owner, starts = self._segs
+        a, dv, seg_len, cum, starts = self._segs
         p = np.asarray(xy, float)[:2]
         rel = p - a
         t = np.clip(np.sum(rel * dv, 1) / np.maximum(seg_len**2, 1e-12), 0.0, 1.0)
@@ -241,7 +241,6 @@ class World:
             hid, s, lat, err = h.ids[1], fwd.length - s, -lat, float(_wrap(err - math.pi))
         if abs(err) > math.radians(MAX_HEADING_ERROR_DEG):
             return PoseInfo(None, s, lat, err, False, None, None, None, index)
-        d = self.map.directed[hid]
         front = (x + front_m * math.cos(th), y + front_m * math.sin(th))
         s_front = self._project_all(front)[index][0]
         if hid != h.ids[0]:
@@ -312,14 +311,14 @@ def _build(m: Map, seed: int) -> World:
     ids = sorted(m.intersections)
     w._squares = (np.array(ids), np.array([m.intersections[i].xy for i in ids], float),
                   np.array([m.intersection_radius(i) for i in ids]))
-    a, dv, seg_len, cum, owner, starts = [], [], [], [], [], [0]
+    a, dv, seg_len, cum, starts = [], [], [], [], [0]
     for index, h in enumerate(m.hallways):
         poly = m.directed[h.ids[0]].polyline
         d = np.diff(poly, axis=0)
         ln = np.hypot(d[:, 0], d[:, 1])
         a.append(poly[:-1]), dv.append(d), seg_len.append(ln), cum.append(np.concatenate([[0.0], np.cumsum(ln)[:-1]]))
         starts.append(starts[-1] + len(d))
-    w._segs = (np.concatenate(a), np.concatenate(dv), np.concatenate(seg_len), np.concatenate(cum), None, starts)
+    w._segs = (np.concatenate(a), np.concatenate(dv), np.concatenate(seg_len), np.concatenate(cum), starts)
     w._lengths = [m.directed[h.ids[0]].length for h in m.hallways]
     w._shadow_cache = {}
 
@@ -388,10 +387,6 @@ def _build(m: Map, seed: int) -> World:
     w.floor_rgb, w.floor_sem = _paint_floor(w, rng)
     w.ceiling_rgb, w.ceiling_mask = _paint_ceiling(w)
     return w
-
-
-def _to_px(w: World, xy) -> np.ndarray:
-    return np.asarray(xy, float) - w.origin
 
 
 def _fill(img, w: World, poly_m: np.ndarray, value, res: float = RES_M) -> None:

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import hashlib
 import math
-import textwrap
 
 import numpy as np
 import pytest
@@ -147,3 +146,18 @@ def test_curved_map_from_file(small_map_path):
         assert w.locate(w.pose_at(5, frac)).hallway == 5
         assert w.is_free(w.pose_at(5, frac)[:2], 0.3)
     assert d.length > 12.0
+
+
+def test_world_does_not_depend_on_opencv_thread_count():
+    import cv2
+
+    threads = cv2.getNumThreads()
+    try:
+        cv2.setNumThreads(1)
+        one = World.from_map(parse_map(CORRIDOR), seed=2)
+        cv2.setNumThreads(max(2, threads))
+        many = World.from_map(parse_map(CORRIDOR), seed=2)
+    finally:
+        cv2.setNumThreads(threads)
+    assert _digest(one) == _digest(many) and np.array_equal(one.dist_m, many.dist_m)
+    assert cv2.getNumThreads() == threads
