@@ -259,3 +259,29 @@ def test_second_router_on_a_busy_port_fails_with_one_line(router):
     last = result.stderr.strip().splitlines()[-1]
     assert last.startswith("hallnav router: cannot start the router (tcp/127.0.0.1:")
     assert "Address already in use" in last
+
+
+@pytest.mark.parametrize("sender,key,reader,profile", [
+    ("edge", keys.prediction("r6"), "offboard", "latest"),
+    ("edge", keys.status("r6"), "operator", "reliable"),
+    ("edge", keys.event("r6"), "offboard", "event"),
+    ("offboard", keys.telemetry("r6", "mission"), "dashboard", "json"),
+])
+def test_declared_publishers_reach_their_readers(sessions, sender, key, reader, profile):
+    """The services publish through declared publishers, which send only to subscribers they
+    have heard of: the router must pass subscriber declarations on to the publisher's side."""
+    from hallnav.shared.session import declare_publisher
+
+    sub, got = collect(sessions[reader], key)
+    publisher = declare_publisher(sessions[sender], key, profile)
+    try:
+        deadline = time.monotonic() + 5.0
+        seen: list[bytes] = []
+        while time.monotonic() < deadline and b"hello" not in seen:
+            publisher.put(b"hello")
+            time.sleep(0.1)
+            seen += drain(got)
+        assert b"hello" in seen, f"{sender}'s declared publisher on {key} never reached {reader}"
+    finally:
+        publisher.undeclare()
+        sub.undeclare()
