@@ -616,7 +616,8 @@ def format_summary(s: Summary) -> str:
                          f"{c.get('unlabelled', 0):>5} {c.get('driveable', 0):>5} {c.get('goal', 0):>5} "
                          f"{c.get('pedestrians', 0):>5}")
         frames = [c.get("frames", 0) for c in s.per_hallway.values()]
-        lines.append(f"balance: {len(frames)} hallways, {min(frames)}..{max(frames)} frames each")
+        lines.append(f"balance: {len(frames)} hallways, {min(frames)}..{max(frames)} frames each"
+                     + (" (frames without a hallway label are not in the table)" if s.unlabelled_hallway else ""))
     return "\n".join(lines)
 
 

@@ -181,7 +181,7 @@ class FrameMaker:
         return None
 
     def obstacles_for(self, pose, spec: SampleSpec, rng: np.random.Generator) -> list:
-        """Pedestrians (standing, facing the robot) and sometimes a table with chairs, in front of the robot.
+        """Pedestrians (facing toward, away or across) and sometimes a table with chairs, in front of the robot.
 
         The first pedestrian stands close to the robot's axis, so it cuts the
         driveable boundary (paper A's frames "with pedestrians"); the others
@@ -196,7 +196,10 @@ class FrameMaker:
         for k in range(1 + int(rng.integers(0, 4))):
             spot = self._spot_in_front(crowd, pose, 0.3, rng, near=k == 0, width=width)
             if spot is not None:
-                crowd.spawn_in_front_of(pose, distance=spot[0], lateral=spot[1], walking=False)
+                ped = crowd.spawn_in_front_of(pose, distance=spot[0], lateral=spot[1], walking=False)
+                # Coming toward the robot, walking away from it, or standing at an angle.
+                ped.heading = float(pose[2] + rng.choice([math.pi, 0.0, rng.uniform(-math.pi, math.pi)])
+                                    + rng.normal(0.0, 0.2))
         if rng.random() < 0.3:
             spot = self._spot_in_front(crowd, pose, 1.0, rng, near=rng.random() < 0.5, width=width)
             if spot is not None:
@@ -282,17 +285,31 @@ def labels_dict(labels: Any, camera: Any) -> dict:
 # ------------------------------------------------------------ parallel driver
 
 _WORKER: FrameMaker | None = None
+_WORKER_ERROR: BaseException | None = None
 
 
-def _worker_init(map_path: str, seed: int, camera: dict | None) -> None:
-    global _WORKER
+def _worker_init(map_path: str, seed: int, camera: dict | None, single_thread: bool = False) -> None:
+    """Build this process's world and renderer; a failure is kept and raised by the first task.
+
+    (An initializer that raises makes multiprocessing.Pool respawn workers forever.)
+    """
+    global _WORKER, _WORKER_ERROR
     from hallnav.shared.camera import CameraModel
 
-    _WORKER = FrameMaker(map_path, seed, CameraModel.from_dict(camera) if camera else None)
+    if single_thread:  # K processes x OpenCV's own thread pool would oversubscribe the cores
+        import cv2
+
+        cv2.setNumThreads(1)
+    try:
+        _WORKER = FrameMaker(map_path, seed, CameraModel.from_dict(camera) if camera else None)
+        _WORKER_ERROR = None
+    except Exception as exc:  # noqa: BLE001 - re-raised in _worker_make
+        _WORKER, _WORKER_ERROR = None, exc
 
 
 def _worker_make(spec: SampleSpec) -> tuple[bytes, dict, dict, dict]:
-    assert _WORKER is not None
+    if _WORKER is None:
+        raise _WORKER_ERROR or RuntimeError("frame worker not initialised")
     rgb, labels, meta, pose = _WORKER.make(spec)
     return encode_jpeg(rgb), labels, meta, pose
 
@@ -302,12 +319,15 @@ def make_frames(map_path: str | Path, seed: int, specs: list[SampleSpec], worker
     """Encoded frames in spec order, rendered by ``workers`` processes (1 = in this process)."""
     cam = camera.to_dict() if camera is not None else None
     if workers <= 1:
-        _worker_init(str(map_path), seed, cam)
+        maker = FrameMaker(map_path, seed, camera)
         for spec in specs:
-            yield _worker_make(spec)
+            rgb, labels, meta, pose = maker.make(spec)
+            yield encode_jpeg(rgb), labels, meta, pose
         return
-    ctx = multiprocessing.get_context("fork" if sys.platform.startswith("linux") else "spawn")
-    with ctx.Pool(workers, initializer=_worker_init, initargs=(str(map_path), seed, cam)) as pool:
+    # "spawn", not "fork": a parent that has already used OpenCV has a thread pool that a
+    # forked child inherits half of, and cv2 calls in the child can then hang forever.
+    ctx = multiprocessing.get_context("spawn")
+    with ctx.Pool(workers, initializer=_worker_init, initargs=(str(map_path), seed, cam, True)) as pool:
         # imap keeps spec order whatever worker finishes first: the output is worker-count independent.
         yield from pool.imap(_worker_make, specs, chunksize=4)
 

@@ -110,11 +110,12 @@ def cmd_generate(args: argparse.Namespace) -> int:
         raise CommandError(f"{args.out}: already exists (remove it or pass --overwrite)")
     map_path = _map_path(args.map)
     from hallnav.sim.collect import generate
+    from hallnav.sim.world import WorldError
 
     try:
         out, rate = generate(map_path, args.out, args.n, args.seed, args.pedestrians_share,
                              args.approach_share, args.workers, args.overwrite)
-    except DatasetError as exc:
+    except (DatasetError, WorldError) as exc:
         raise CommandError(str(exc)) from None
     print(f"wrote {args.n} frames to {out} ({rate:.1f} frames/s with {args.workers} worker(s))")
     return 0
