@@ -15,7 +15,10 @@ the edge's ``--record DIR`` all read and write this one format::
          "goal": [0.52, 0.43],               hallway goal point, x/width and y/height
          "pose": {...}, "meta": {...},       optional: where the frame was taken, lighting,
                                              pedestrians, source ...
-         "prediction": {...}, "command": {...}}   optional: what the robot saw and did (recordings)
+         "prediction": {...}, "command": {...}}   optional: what the robot saw and did (recordings);
+                                             prediction uses the Prediction message's names
+                                             (hallway, hallway_conf, hallway_filtered,
+                                             driveable, intersection, goal)
     DIR/manifest.json       {"format": "hallnav-dataset", "version": 1, "map", "map_hash",
                              "camera": CameraModel.to_dict(), "seed", "count",
                              "counts": {task: labelled frames}, "per_hallway": {"7": n},

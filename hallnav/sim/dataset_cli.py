@@ -65,6 +65,8 @@ def register(groups: dict) -> None:
     p.add_argument("dir", type=Path, help="dataset folder")
     p.add_argument("--index", type=int, default=0, metavar="K", help="frame index (default 0)")
     p.add_argument("--birdseye", action="store_true", help="add a bird's-eye panel of the projected boundary")
+    p.add_argument("--prediction", action="store_true",
+                   help="draw the frame's recorded prediction (edge --record) instead of its labels")
     p.add_argument("-o", "--output", type=Path, required=True, help="image to write (.png or .jpg)")
     p.set_defaults(func=cmd_show)
 
@@ -144,9 +146,10 @@ def cmd_show(args: argparse.Namespace) -> int:
         ds = read_dataset(args.dir)
         if not 0 <= args.index < len(ds):
             raise CommandError(f"--index {args.index} out of range: {args.dir} has frames 0..{len(ds) - 1}", 2)
-        img = draw_record(ds.load_image(args.index), ds.records[args.index], ds.camera, birdseye=args.birdseye)
-    except DatasetError as exc:
-        raise CommandError(str(exc)) from None
+        img = draw_record(ds.load_image(args.index), ds.records[args.index], ds.camera, birdseye=args.birdseye,
+                          prediction=args.prediction)
+    except (DatasetError, ValueError) as exc:
+        raise CommandError(f"{args.dir}: {exc}" if not isinstance(exc, DatasetError) else str(exc)) from None
     import cv2
 
     write_image(args.output, cv2.cvtColor(img, cv2.COLOR_RGB2BGR))

@@ -175,14 +175,39 @@ def draw_birdseye(driveable: Sequence[float] | None, camera: Any, goal: Sequence
     return img
 
 
-def draw_record(rgb: np.ndarray, record: dict, camera: Any, birdseye: bool = False) -> np.ndarray:
-    """One dataset record drawn with its labels; with ``birdseye`` the top view sits to the right."""
-    over = draw_overlay(rgb, record.get("driveable"), record.get("goal"), record.get("hallway"),
-                        record.get("intersection"))
+def prediction_fields(pred: dict) -> tuple[Any, Any, Any, Any, Any]:
+    """(driveable 0..1, goal, hallway, intersection, conf) of a recorded prediction dict.
+
+    Accepts the ``Prediction`` message's own convention for ``driveable``
+    (64 values x 255) as well as fractions; prefers ``hallway_filtered``.
+    """
+    d = pred.get("driveable")
+    if d is not None:
+        d = np.asarray(d, float)
+        if d.size and d.max() > 1.0:
+            d = d / 255.0
+    hallway = pred.get("hallway_filtered") or pred.get("hallway")
+    return d, pred.get("goal"), hallway, pred.get("intersection"), pred.get("hallway_conf")
+
+
+def draw_record(rgb: np.ndarray, record: dict, camera: Any, birdseye: bool = False,
+                prediction: bool = False) -> np.ndarray:
+    """One dataset record drawn with its labels (or, with ``prediction``, what the robot predicted).
+
+    With ``birdseye`` the top view sits to the right of the image.
+    """
+    if prediction:
+        if not isinstance(record.get("prediction"), dict):
+            raise ValueError(f"frame {record.get('index')} has no recorded prediction")
+        drive, goal, hallway, inter, conf = prediction_fields(record["prediction"])
+    else:
+        drive, goal, hallway, inter, conf = (record.get("driveable"), record.get("goal"), record.get("hallway"),
+                                             record.get("intersection"), None)
+    over = draw_overlay(rgb, drive, goal, hallway, inter, conf)
     index = record.get("index")
     if index is not None:
         _text(over, f"#{index}", (10, 28), WHITE, 0.6, 1)
     if not birdseye:
         return over
-    top = draw_birdseye(record.get("driveable"), camera, record.get("goal"), size=over.shape[0])
+    top = draw_birdseye(drive, camera, goal, size=over.shape[0])
     return np.concatenate([over, top], axis=1)

@@ -14,6 +14,10 @@ whether the robot has reached the intersection marker. In LabelMe:
   Several are united. Shapes labelled ``not_driveable``, ``exclude`` or
   ``obstacle`` are cut out of them, for regions a single LabelMe polygon
   cannot leave out. No driveable shape = the frame is not labelled for the task.
+* **edges**: annotators click *near* the image border, not on it, so polygon
+  points within ``SNAP_PX`` (4 px at 640x360) of a border are moved onto it;
+  otherwise a polygon drawn to y=357 would leave the bottom rows, and with
+  them every column, "not driveable".
 * **conversion** to the 64 values: the polygons are rasterised at 640x360 (a
   pixel is driveable when its *centre* lies inside, LabelMe's coordinates
   having (0, 0) at the top-left corner of the top-left pixel); each pixel
@@ -55,6 +59,7 @@ EXCLUDE_LABELS = {"not_driveable", "exclude", "obstacle"}
 GOAL_LABELS = {"goal"}
 _HALLWAY_RE = re.compile(r"^hallway[:_ ]?(\d+)$")
 ASPECT_TOLERANCE = 0.02
+SNAP_PX = 4.0  # at 640x360: polygon points this close to a border are put on it
 
 
 class LabelmeError(ValueError):
@@ -81,6 +86,14 @@ def polygon_mask(polygons: Iterable[np.ndarray], width: int, height: int) -> np.
             inside ^= spans & (px < x_cross)
         out |= inside
     return out
+
+
+def snap_to_border(poly: np.ndarray, width: int = WIDTH, height: int = HEIGHT, tol: float = SNAP_PX) -> np.ndarray:
+    """Polygon points within ``tol`` px of an image border moved onto it (and clipped to the image)."""
+    p = np.asarray(poly, float).copy()
+    p[:, 0] = np.where(p[:, 0] < tol, 0.0, np.where(p[:, 0] > width - tol, float(width), p[:, 0]))
+    p[:, 1] = np.where(p[:, 1] < tol, 0.0, np.where(p[:, 1] > height - tol, float(height), p[:, 1]))
+    return p
 
 
 def _shape_points(shape: dict, where: str) -> np.ndarray:
@@ -203,9 +216,9 @@ def convert(doc: Any, path: str | Path, map_: Any = None) -> tuple[np.ndarray, d
         label = str(shape.get("label", "")).strip().lower()
         where = f"{path}: shape {k} ({shape.get('label')!r})"
         if label in DRIVEABLE_LABELS:
-            free.append(_area_polygon(shape, where) * (sx, sy))
+            free.append(snap_to_border(_area_polygon(shape, where) * (sx, sy)))
         elif label in EXCLUDE_LABELS:
-            cut.append(_area_polygon(shape, where) * (sx, sy))
+            cut.append(snap_to_border(_area_polygon(shape, where) * (sx, sy)))
         elif label in GOAL_LABELS:
             pts = _shape_points(shape, where)
             if (shape.get("shape_type") or "point") != "point" or len(pts) != 1:

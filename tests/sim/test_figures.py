@@ -77,3 +77,19 @@ def test_show_command(tmp_path, capsys):
     assert len(err.splitlines()) == 1 and "--index 5 out of range" in err
     assert main(["dataset", "show", str(root), "-o", str(tmp_path / "f.gif")]) == 2
     assert "expected a .png or .jpg" in capsys.readouterr().err
+    assert main(["dataset", "show", str(root), "--prediction", "-o", str(out)]) == 1
+    assert "frame 0 has no recorded prediction" in capsys.readouterr().err
+
+
+def test_show_a_recorded_prediction(tmp_path):
+    root = tmp_path / "rec"
+    with DatasetWriter(root, camera=CameraModel(), source="recorded") as w:
+        w.add(np.full((360, 640, 3), 80, np.uint8), None, meta={"source": "edge"},
+              prediction={"hallway": 4, "hallway_conf": 0.91, "hallway_filtered": 4, "driveable": [64] * 64,
+                          "intersection": 0.2, "goal": [0.5, 0.4]},
+              command={"v": 0.4, "w": 0.0})
+    out = tmp_path / "p.png"
+    assert main(["dataset", "show", str(root), "--prediction", "-o", str(out)]) == 0
+    img = cv2.cvtColor(cv2.imread(str(out)), cv2.COLOR_BGR2RGB)
+    rows = np.flatnonzero(_near(img, YELLOW).any(axis=1))
+    assert abs(np.median(rows) - (360 - 360 * 64 / 255 - 0.5)) <= 2   # bytes x 255 read as fractions

@@ -42,6 +42,16 @@ def test_rectangle_half_height_gives_half(tmp_path):
     assert meta["original_size"] == [640, 360]
 
 
+def test_points_near_the_border_snap_onto_it(tmp_path):
+    # An annotator's polygon stops 2 px short of the bottom and sides (and 1 px past the top).
+    doc = _doc([_poly("driveable", [(2, -1), (637, -1), (637, 358), (2, 358)])])
+    _, labels, _ = convert(doc, tmp_path / "s.json")
+    assert labels["driveable"] == pytest.approx([1.0] * 64)
+    doc = _doc([_poly("driveable", [(0, 180), (640, 180), (640, 350), (0, 350)])])  # 10 px short: not snapped
+    _, labels, _ = convert(doc, tmp_path / "t.json")
+    assert labels["driveable"] == pytest.approx([0.0] * 64)
+
+
 def test_known_polygon_columns_and_exclusions(tmp_path):
     # Left half free to y=90 (3/4 of the height), right half free to y=270 (1/4);
     # a table cut out of slices 20..24 (x 200..250) down to y=300 (1/6 of the height).
