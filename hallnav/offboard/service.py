@@ -33,6 +33,9 @@ Mission states per robot::
   fails the mission; an edge ``estop`` event fails it too.
 - resume sends ``resume``; if the edge refuses (it lost the route, e.g.
   after a reboot) the route is re-planned to the same destination and sent.
+- The edge's own ``canceled`` event does not change the mission: the edge
+  sends it when a new route replaces the old one, which is what a replan
+  with the same mission id does; a mission is canceled by ``cancel`` (Ack).
 """
 
 from __future__ import annotations
@@ -422,11 +425,11 @@ class MissionService:
             self._set_state(r, "underway")
         if kind == "turn_done" and event.hallway:
             self._track(r, event.hallway, 1.0, time.monotonic())
-        elif kind == "arrived" and event.mission == m.id:
+        elif kind == "arrived":
             m.step = len(m.steps) - 1
             self._set_state(r, "arrived", "")
         elif kind == "off_route" and m.state in ("dispatched", "underway") and not m.inflight:
-            start = event.hallway or r.hallway
+            start = r.hallway or event.hallway  # the event's hallway is the step it expected
             if start:
                 self._replan(r, m, start, "off_route event")
         elif kind == "estop":
@@ -437,8 +440,6 @@ class MissionService:
             self._set_state(r, "paused", event.detail or "paused on the robot")
         elif kind == "resumed" and m.state == "paused" and not m.resume_on_alive:
             self._set_state(r, "underway", "")
-        elif kind == "canceled" and event.mission == m.id:
-            self._set_state(r, "canceled", event.detail or "canceled on the robot")
 
     def _on_alive(self, robot: str, alive: bool) -> None:
         r = self._robot(robot)

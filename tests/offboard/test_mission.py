@@ -55,6 +55,8 @@ def test_goto_underway_replan_arrived(service, make_robot, operator_session, sma
     assert [s.hallway for s in replan.steps] == [4, 3, 5]
     mission = telemetry(operator_session, "r1", "mission")
     assert mission["replans"] == 1 and mission["id"] == reply.mission and mission["dest"] == "5"
+    # The edge reports the old route "canceled" (replaced by the new one): the mission goes on.
+    robot.event("canceled", detail=f"mission {reply.mission} replaced by {reply.mission}")
 
     # Back on route to the destination, and arrived.
     robot.hallway = 5
@@ -67,7 +69,7 @@ def test_goto_underway_replan_arrived(service, make_robot, operator_session, sma
     db = sqlite3.connect(service.store.path)
     assert db.execute("SELECT state, replans FROM missions WHERE id = ?", (reply.mission,)).fetchone() == ("arrived", 1)
     kinds = [row[0] for row in db.execute("SELECT kind FROM events WHERE robot = 'r1' ORDER BY n")]
-    assert kinds == ["turn_done", "arrived"]
+    assert kinds == ["turn_done", "canceled", "arrived"]
     ops = [row[0] for row in db.execute("SELECT op FROM commands WHERE robot = 'r1'")]
     assert ops == ["goto"]
 
@@ -213,3 +215,17 @@ def test_prediction_latency_counts(service, make_robot, operator_session):
     health = telemetry(operator_session, "r1", "health")
     assert health["predictions"] == 30 and health["seq_gaps"] == 0
     assert 0.0 <= health["latency_p50_ms"] <= health["latency_p99_ms"] < 1000.0
+
+
+def test_off_route_event_replans_from_the_localisation(service, make_robot, operator_session):
+    robot = make_robot("r1", hallway=1)
+    wait_alive(service, "r1")
+    reply = request(operator_session, "r1", "goto", dest="5")
+    assert reply.ok
+    robot.conf = 0.5  # not confident enough for the service's own off-route rule: the event must do it
+    robot.hallway = 2  # turned back: the localisation says 2 ...
+    wait_until(lambda: service.robots["r1"].hallway == 2, 3.0, "hallway 2")
+    robot.event("off_route", hallway=1, detail="localised in hallway 2, route step 0 expects 1")  # ... the step says 1
+    again = robot.wait_command("route", count=2, timeout=3.0)
+    assert again.mission == reply.mission and again.steps[0].hallway == 2
+    assert [s.hallway for s in again.steps] in ([2, 8, 6, 5], [2, 1, 3, 5])
