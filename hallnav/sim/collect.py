@@ -44,7 +44,6 @@ from hallnav.shared.dataset import DatasetWriter, encode_jpeg
 
 ROBOT_RADIUS_M = 0.30
 MAX_HEADING_DEG = 30.0          # paper A: images more than 30 degrees off-axis are not collected
-BUFFER_M = 0.40                 # paper A: 40 cm before the marker is "not yet", between is unlabelled
 APPROACH_BEFORE_M = 1.2         # approach zone: this far before the marker ...
 APPROACH_AFTER_M = 0.8          # ... to this far past it ("slightly after that location")
 APPROACH_SHARE = 0.35
@@ -142,8 +141,8 @@ class FrameMaker:
         self.world = World.from_map(self.map, seed=seed)
         self.renderer = Renderer(self.world, self.camera)
 
-    def pose_of(self, spec: SampleSpec, rng: np.random.Generator):
-        """The robot pose of a spec, nudged toward the centre line if it would stand in an obstacle."""
+    def pose_of(self, spec: SampleSpec) -> tuple[tuple[float, float, float], float]:
+        """(pose, lateral used) of a spec, nudged toward the centre line if it would stand in an obstacle."""
         dh = self.map.directed[spec.hallway]
         lateral = spec.lateral
         for _ in range(8):
@@ -155,7 +154,7 @@ class FrameMaker:
                 break
             lateral *= 0.5
         theta = axis + math.radians(spec.heading_offset_deg)
-        return (x, y, math.atan2(math.sin(theta), math.cos(theta)))
+        return (x, y, math.atan2(math.sin(theta), math.cos(theta))), lateral
 
     def _ahead(self, pose, distance: float, lateral: float) -> np.ndarray:
         x, y, th = pose
@@ -220,7 +219,7 @@ class FrameMaker:
         from hallnav.sim.render import Lighting
 
         rng = np.random.default_rng(spec.seed)
-        pose = self.pose_of(spec, rng)
+        pose, lateral = self.pose_of(spec)
         obstacles = self.obstacles_for(pose, spec, rng)
         lighting = Lighting.random(rng)
         # Renderer._sky caches the sky by rounded sun elevation but paints it with the exact
@@ -231,13 +230,13 @@ class FrameMaker:
         if isinstance(sky_cache, dict):
             sky_cache.clear()
         frame = self.renderer.render(pose, obstacles=obstacles, lighting=lighting, rng=rng)
-        labels = labels_dict(frame.labels, self.camera)
+        labels = labels_dict(frame.labels)
         meta = {
             "source": "sim",
             "zone": spec.zone,
             "planned_hallway": spec.hallway,
             "heading_offset_deg": round(spec.heading_offset_deg, 2),
-            "lateral_m": round(spec.lateral, 3),
+            "lateral_m": round(lateral, 3),
             "pedestrians": sum(1 for o in obstacles if _kind(o) == "pedestrian"),
             "furniture": sum(1 for o in obstacles if _kind(o) != "pedestrian"),
             "lighting": _plain(lighting),
@@ -252,12 +251,14 @@ def _kind(obstacle: Any) -> str:
 
 
 def _plain(obj: Any) -> Any:
-    """A JSON-able description of a small dataclass-like object (lighting)."""
+    """A compact JSON-able description of a small dataclass-like object (lighting)."""
     if hasattr(obj, "to_dict"):
-        return obj.to_dict()
-    if hasattr(obj, "__dataclass_fields__"):
-        return {k: (round(v, 4) if isinstance(v, float) else v) for k, v in asdict(obj).items()}
-    return str(obj)
+        d = obj.to_dict()
+    elif hasattr(obj, "__dataclass_fields__"):
+        d = asdict(obj)
+    else:
+        return str(obj)
+    return {k: (round(v, 4) if isinstance(v, float) else v) for k, v in d.items()}
 
 
 def _pose_dict(pose: Any) -> dict:
@@ -265,20 +266,14 @@ def _pose_dict(pose: Any) -> dict:
     return {"x": round(x, 4), "y": round(y, 4), "theta": round(theta, 5)}
 
 
-def labels_dict(labels: Any, camera: Any) -> dict:
-    """The renderer's ``Labels`` as the dataset's label dict (goal normalised to 0..1)."""
-    goal = labels.goal
-    if goal is not None:
-        gx, gy = float(goal[0]), float(goal[1])
-        if gx > 2.0 or gy > 2.0:  # pixels, not fractions
-            gx, gy = gx / camera.width, gy / camera.height
-        goal = [gx, gy]
-    driveable = labels.driveable
+def labels_dict(labels: Any) -> dict:
+    """The renderer's ``Labels`` (goal already normalised) as the dataset's label dict."""
+    driveable, goal = labels.driveable, labels.goal
     return {
         "hallway": labels.hallway,
         "driveable": None if driveable is None else np.clip(np.asarray(driveable, float), 0.0, 1.0),
         "intersection": labels.intersection,
-        "goal": goal,
+        "goal": None if goal is None else [float(goal[0]), float(goal[1])],
     }
 
 
@@ -349,11 +344,6 @@ class Progress:
         if now - self._last >= (0.25 if self._tty else 5.0) or self.done >= self.total:
             self._last = now
             self._draw(now)
-
-    @property
-    def rate(self) -> float:
-        elapsed = time.monotonic() - self.t0
-        return self.done / elapsed if elapsed > 0 else 0.0
 
     def _draw(self, now: float) -> None:
         elapsed = now - self.t0
