@@ -550,15 +550,25 @@ def summarise(ds: Dataset) -> Summary:
         driveable_mean=float(np.mean(drive_vals)) if drive_vals else None)
 
 
-def check_dataset(root: str | Path, images: bool = True) -> Summary:
+def check_dataset(root: str | Path, images: bool = True, map_: Any = None) -> Summary:
     """Validate everything (records, manifest tallies, image files) and summarise.
 
     With ``images`` every JPEG is decoded and its size checked (about 2 ms a
-    frame); raises ``DatasetError`` naming the first bad record or field.
+    frame). With ``map_`` (a ``Map``) the dataset must have been made for that
+    map (same hash) and every hallway label must be one of its directed IDs.
+    Raises ``DatasetError`` naming the first bad record or field.
     """
     ds = read_dataset(root)
     s = summarise(ds)
     mpath = ds.root / MANIFEST
+    if map_ is not None:
+        if ds.manifest.get("map_hash") not in (None, map_.hash):
+            raise DatasetError(f"{mpath}: made for map {ds.manifest.get('map')!r} ({ds.manifest.get('map_hash')}), "
+                               f"not {map_.name!r} ({map_.hash})")
+        for i, r in enumerate(ds.records):
+            if r["hallway"] is not None and r["hallway"] not in map_.directed:
+                raise DatasetError(f"{ds.root / LABELS}:{i + 1}: field 'hallway' is {r['hallway']}, "
+                                   f"not a directed hallway of map {map_.name!r}")
     mc = ds.manifest.get("counts")
     if mc is not None:
         if not isinstance(mc, dict):

@@ -54,6 +54,8 @@ def register(groups: dict) -> None:
                      "one line naming the bad record or field.\n\nexample:\n  hallnav dataset check data/sim"))
     p.add_argument("dir", type=Path, help="dataset folder")
     p.add_argument("--no-images", action="store_true", help="skip decoding the images (only check they exist)")
+    p.add_argument("--map", type=Path, default=None,
+                   help="also require the dataset to match this map (hash and hallway IDs)")
     p.set_defaults(func=cmd_check)
 
     p = sub.add_parser(
@@ -126,8 +128,13 @@ def cmd_generate(args: argparse.Namespace) -> int:
 def cmd_check(args: argparse.Namespace) -> int:
     from hallnav.shared.dataset import DatasetError, check_dataset, format_summary
 
+    map_ = None
+    if args.map is not None:
+        from hallnav.shared.mapfile import load_map
+
+        map_ = load_map(_map_path(args.map))
     try:
-        summary = check_dataset(args.dir, images=not args.no_images)
+        summary = check_dataset(args.dir, images=not args.no_images, map_=map_)
     except DatasetError as exc:
         raise CommandError(f"invalid dataset: {exc}") from None
     print(format_summary(summary))

@@ -39,8 +39,8 @@ def test_plan_balances_hallways_and_stays_in_the_walkway(default_map_path):
     assert len({s.seed for s in specs}) == len(specs)  # every frame has its own random stream
 
 
-def test_plan_gives_the_intersection_task_both_classes_and_the_buffer(default_map_path):
-    m = load_map(default_map_path)
+def test_plan_gives_the_intersection_task_both_classes_and_the_buffer(small_map_path):
+    m = load_map(small_map_path)
     world = World.from_map(m, seed=0)
     flags = Counter()
     for s in plan_samples(m, 240, seed=1):
@@ -139,6 +139,15 @@ def test_check_command_reports_and_rejects(tmp_path, small_map_path, capsys):
 
     assert main(["dataset", "check", str(tmp_path / "missing")]) == 1
     assert "dataset folder not found" in capsys.readouterr().err
+
+
+def test_check_against_a_map(tmp_path, small_map_path, default_map_path, capsys):
+    out, _ = generate(small_map_path, tmp_path / "ds", 3, seed=2, progress=False)
+    assert main(["dataset", "check", "--map", str(small_map_path), str(out)]) == 0
+    capsys.readouterr()
+    assert main(["dataset", "check", "--map", str(default_map_path), str(out)]) == 1
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "made for map 'small'" in err and "not 'cs-building'" in err
 
 
 def test_plan_rejects_bad_shares(small_map_path):
