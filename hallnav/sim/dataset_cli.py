@@ -33,7 +33,8 @@ def register(groups: dict) -> None:
             "Render N labelled frames: poses along every directed hallway (uniform arclength,\n"
             "lateral offset within the walkway, heading within +-30 degrees of the axis), a share\n"
             "near the intersection markers, with and without pedestrians, random lighting.\n"
-            "Hallways are balanced; the same --seed gives the same bytes whatever --workers.\n\n"
+            "Hallways are balanced; the same --seed gives the same bytes whatever --workers.\n"
+            "One worker already uses every core through OpenCV; more workers pay off on big machines.\n\n"
             "example:\n  hallnav dataset generate --map deploy/maps/default.yaml --n 6000 --seed 1 --out data/sim"))
     p.add_argument("--map", type=Path, default=None, help="map file (default: deploy/maps/default.yaml)")
     p.add_argument("--n", type=int, required=True, help="number of frames")
@@ -79,6 +80,8 @@ def register(groups: dict) -> None:
             "Convert LabelMe JSON files: a polygon labelled 'driveable' (or 'free') becomes the 64\n"
             "column boundaries, a point labelled 'goal' the goal; the hallway from flags or a label\n"
             "'hallway:ID', the intersection from the flag 'intersection' (or 'no_intersection').\n"
+            "Shapes labelled 'not_driveable', 'exclude' or 'obstacle' are cut out of the polygons;\n"
+            "each 10-px slice takes the lowest of its columns.\n"
             "Images are resized to 640x360. See hallnav/training/labelme.py for the exact rules.\n\n"
             "example:\n  hallnav dataset import-labelme --map deploy/maps/default.yaml --out data/real labelme/"))
     p.add_argument("--map", type=Path, default=None, help="map file the hallway IDs refer to (default map)")

@@ -194,3 +194,17 @@ def test_driveable_from_mask():
     assert np.allclose(d[60:], 270 / 360)
     with pytest.raises(ValueError, match="multiple of 64"):
         driveable_from_mask(np.ones((10, 100), bool))
+
+
+def test_label_arrays_mark_unlabelled_frames(tmp_path):
+    from hallnav.shared.dataset import iter_label_arrays
+
+    root = _write(tmp_path / "ds", 3)
+    a = iter_label_arrays(read_dataset(root))
+    assert a["hallway"].tolist() == [1, 2, 3]
+    assert a["intersection"][:2].tolist() == [0.0, 1.0] and np.isnan(a["intersection"][2])
+    assert a["driveable"].shape == (3, 64) and a["goal"].shape == (3, 2)
+    with DatasetWriter(tmp_path / "rec", source="recorded") as w:
+        w.add(_frame(0), None)
+    b = iter_label_arrays(read_dataset(tmp_path / "rec"))
+    assert b["hallway"].tolist() == [-1] and np.isnan(b["driveable"]).all() and np.isnan(b["goal"]).all()
