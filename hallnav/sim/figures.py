@@ -179,7 +179,8 @@ def prediction_fields(pred: dict) -> tuple[Any, Any, Any, Any, Any]:
     """(driveable 0..1, goal, hallway, intersection, conf) of a recorded prediction dict.
 
     Accepts the ``Prediction`` message's own convention for ``driveable``
-    (64 values x 255) as well as fractions; prefers ``hallway_filtered``.
+    (64 values x 255) as well as fractions, ``hallway_conf`` or ``conf`` (what
+    hallnav/edge/record.py writes); prefers ``hallway_filtered``.
     """
     d = pred.get("driveable")
     if d is not None:
@@ -187,7 +188,8 @@ def prediction_fields(pred: dict) -> tuple[Any, Any, Any, Any, Any]:
         if d.size and d.max() > 1.0:
             d = d / 255.0
     hallway = pred.get("hallway_filtered") or pred.get("hallway")
-    return d, pred.get("goal"), hallway, pred.get("intersection"), pred.get("hallway_conf")
+    conf = pred.get("hallway_conf", pred.get("conf"))
+    return d, pred.get("goal"), hallway, pred.get("intersection"), conf
 
 
 def draw_record(rgb: np.ndarray, record: dict, camera: Any, birdseye: bool = False,

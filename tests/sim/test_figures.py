@@ -9,7 +9,9 @@ import pytest
 from hallnav.cli import main
 from hallnav.shared.camera import CameraModel
 from hallnav.shared.dataset import DatasetWriter
-from hallnav.sim.figures import MAGENTA, YELLOW, boundary_pixels, draw_birdseye, draw_overlay, ground_boundary
+from hallnav.sim.figures import (
+    MAGENTA, YELLOW, boundary_pixels, draw_birdseye, draw_overlay, ground_boundary, prediction_fields,
+)
 
 
 def _near(img: np.ndarray, colour, tol: int = 40) -> np.ndarray:
@@ -93,3 +95,4 @@ def test_show_a_recorded_prediction(tmp_path):
     img = cv2.cvtColor(cv2.imread(str(out)), cv2.COLOR_BGR2RGB)
     rows = np.flatnonzero(_near(img, YELLOW).any(axis=1))
     assert abs(np.median(rows) - (360 - 360 * 64 / 255 - 0.5)) <= 2   # bytes x 255 read as fractions
+    assert prediction_fields({"hallway": 4, "conf": 0.5, "driveable": [0.2] * 64})[4] == 0.5  # edge/record.py
