@@ -68,11 +68,15 @@ def zenoh_hub(port):
 
 @pytest.fixture
 def zenoh_client(zenoh_hub):
-    """A second session connected to ``zenoh_hub``: the two ends of a real link."""
+    """A client session of ``zenoh_hub``: the two ends of a real link.
+
+    A client, not a peer: in zenoh 1.x two peers that only connect to a hub
+    never reach each other, while any number of clients do.
+    """
     from hallnav.shared.session import SessionConfig, open_session
 
     _, port = zenoh_hub
-    session = open_session(SessionConfig.loopback(port))
+    session = open_session(SessionConfig.loopback(port, mode="client"))
     try:
         yield session
     finally:

@@ -22,6 +22,7 @@ import hashlib
 import json
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -91,12 +92,12 @@ class DirectedHallway:
     polyline: np.ndarray  # (k, 2) metres, from start to end intersection centre
     hallway_index: int
 
-    @property
+    @cached_property
     def cumulative(self) -> np.ndarray:
         seg = np.linalg.norm(np.diff(self.polyline, axis=0), axis=1)
         return np.concatenate([[0.0], np.cumsum(seg)])
 
-    @property
+    @cached_property
     def length(self) -> float:
         return float(self.cumulative[-1])
 
@@ -118,11 +119,11 @@ class DirectedHallway:
         d = self.polyline[i + 1] - self.polyline[i]
         return math.atan2(d[1], d[0])
 
-    @property
+    @cached_property
     def start_heading(self) -> float:
         return self.heading_at(0.0)
 
-    @property
+    @cached_property
     def end_heading(self) -> float:
         return self.heading_at(self.length)
 
@@ -164,9 +165,8 @@ class Map:
     directed: dict[int, DirectedHallway]
     places: dict[str, Place]
     source: str = ""
-    _raw: dict[str, Any] = field(default_factory=dict, repr=False)
 
-    @property
+    @cached_property
     def hash(self) -> str:
         """Short content hash; predictions and model checkpoints carry it."""
         canon = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"))
@@ -174,12 +174,15 @@ class Map:
 
     def successors(self, directed_id: int) -> list[tuple[int, str]]:
         """Directed hallways leaving the end of ``directed_id``, each with its turn."""
-        here = self.directed[directed_id]
-        out = []
-        for nxt in self.directed.values():
-            if nxt.start == here.end:
-                out.append((nxt.id, classify_turn(here.end_heading, nxt.start_heading)))
-        return sorted(out)
+        return self._successors[directed_id]
+
+    @cached_property
+    def _successors(self) -> dict[int, list[tuple[int, str]]]:
+        table: dict[int, list[tuple[int, str]]] = {}
+        for here in self.directed.values():
+            table[here.id] = sorted((nxt.id, classify_turn(here.end_heading, nxt.start_heading))
+                                    for nxt in self.directed.values() if nxt.start == here.end)
+        return table
 
     def turn_between(self, from_id: int, to_id: int) -> str:
         """The turn at the intersection between two consecutive directed hallways."""
