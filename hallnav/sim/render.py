@@ -385,12 +385,12 @@ class Renderer:
         gains = colour_gains(lighting.colour_temperature_k) * np.float32(lighting.brightness)
         if lighting.vignette > 0:
             shade *= self._vignette(lighting.vignette)
-        img = cv2.multiply(rgb, cv2.merge([shade * gains[0], shade * gains[1], shade * gains[2]]), dtype=cv2.CV_32F)
+        img = cv2.multiply(rgb, cv2.merge([shade, shade, shade]), dtype=cv2.CV_32F)
+        img = cv2.multiply(img, (float(gains[0]), float(gains[1]), float(gains[2]), 0.0))
         if lighting.noise_sigma > 0:
             oy, ox = int(rng.integers(0, 64)), int(rng.integers(0, 64))
             img = cv2.scaleAdd(self._noise_bank[oy:oy + H, ox:ox + W], lighting.noise_sigma / 32.0, img)
-        np.clip(img, 0, 255, out=img)
-        out = img.astype(np.uint8)
+        out = cv2.convertScaleAbs(np.maximum(img, 0.0, out=img))  # rounds and saturates to uint8
 
         labels, info = self._labels((x, y, th), sem)
         depth = scene.full() if with_depth else None
