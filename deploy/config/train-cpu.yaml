@@ -16,17 +16,17 @@ val_fraction: 0.1
 batch_size: 32
 lr: 0.003                 # paper A
 weight_decay: 0.01
-backbone_lr_scale: 0.3    # the unfrozen ImageNet layers move slower than the fresh heads
-head_epochs: 40           # phase 1 on cached pooled features (seconds per epoch)
-head_restart_epochs: 10
-finetune_steps: 1500      # phase 2: 375 steps per task; cosine cycles 100+200+400+800 (ends at a trough)
-restart_steps: 100
+backbone_lr_scale: 1.0    # one learning rate for all, as in the paper
+head_epochs: 3            # phase 1 on cached pooled features; the heads settle within 2 epochs
+head_restart_epochs: 3
+finetune_steps: 2400      # phase 2: 600 steps per task; cosine cycles 160+320+640+1280 (ends at a trough)
+restart_steps: 160
 train_from_block: 15
 copies_photo: 1           # brightness/noise copy (all tasks)
 copies_geo: 2             # + geometric distortion (localisation and goal only)
 checkpoint_every: 100
-eval_every: 250
-time_budget_min: 45       # phase 2 stops here whatever the step (the hour includes caching)
+eval_every: 300
+time_budget_min: 50       # phase 2 stops here whatever the step (counted from the start, caching included)
 augment:
   brightness: 0.35
   offset: 20

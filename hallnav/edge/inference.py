@@ -7,7 +7,10 @@ Usage:
     pred.hallway_probs.argmax(), pred.goal
 
 Backends: ``onnxruntime`` (the fast one, used when installed) and ``torch``
-(eager PyTorch, the fallback). A ``.pt`` checkpoint is exported to ONNX once and
+(eager PyTorch, the fallback). ONNX Runtime uses the best execution provider it
+has: TensorRT (fp16, engines cached next to the ONNX cache) or CUDA with
+NVIDIA's onnxruntime-gpu wheel on a Jetson, the CPU otherwise;
+``HALLNAV_ORT_PROVIDERS=CPUExecutionProvider`` forces one. A ``.pt`` checkpoint is exported to ONNX once and
 cached as ``$HALLNAV_CACHE_DIR/<model_hash>.onnx`` (default ``~/.cache/hallnav``),
 written atomically; later loads, and any ``.onnx`` path, need no torch at all —
 this module imports torch only inside the torch and export paths.
@@ -170,6 +173,27 @@ def _has_onnxruntime() -> bool:
     return True
 
 
+# Fastest first; on a Jetson with NVIDIA's onnxruntime-gpu wheel this picks TensorRT (fp16).
+_PREFERRED = ("TensorrtExecutionProvider", "CUDAExecutionProvider", "CPUExecutionProvider")
+
+
+def _providers(ort) -> list:
+    """Execution providers to try, best first; HALLNAV_ORT_PROVIDERS (comma list) overrides."""
+    wanted = os.environ.get("HALLNAV_ORT_PROVIDERS")
+    available = ort.get_available_providers()
+    names = wanted.split(",") if wanted else [p for p in _PREFERRED if p in available]
+    out: list = []
+    for name in names:
+        if name == "TensorrtExecutionProvider":
+            engine_dir = cache_dir() / "trt"
+            engine_dir.mkdir(parents=True, exist_ok=True)
+            out.append((name, {"trt_fp16_enable": True, "trt_engine_cache_enable": True,
+                               "trt_engine_cache_path": str(engine_dir)}))
+        else:
+            out.append(name)
+    return out or ["CPUExecutionProvider"]
+
+
 def _open_onnx(path: Path, threads: int | None):
     import onnxruntime as ort
 
@@ -178,7 +202,7 @@ def _open_onnx(path: Path, threads: int | None):
     if threads:
         opts.intra_op_num_threads = threads
     try:
-        session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+        session = ort.InferenceSession(str(path), opts, providers=_providers(ort))
     except Exception as exc:
         raise ModelError(f"{path}: not a loadable ONNX model (corrupt or truncated?): "
                          f"{str(exc).splitlines()[0][:160]}") from None
@@ -212,11 +236,12 @@ def _cached_onnx(path: Path) -> tuple[Path, dict]:
         target.unlink(missing_ok=True)   # damaged, or same weights with other metadata: re-export
     from hallnav.training.export import export_onnx
 
-    export_onnx(_torch_net(ckpt), meta, target)
+    export_onnx(torch_net(ckpt), meta, target)
     return target, meta
 
 
-def _torch_net(ckpt: dict):
+def torch_net(ckpt: dict):
+    """The checkpoint's network as fp32 torch module in eval mode (needs hallnav.training)."""
     from hallnav.training.model import build_model
 
     net = build_model(ckpt["arch"], pretrained=False)
@@ -235,7 +260,7 @@ def _open_torch(ckpt: dict, threads: int | None):
 
     if threads:
         torch.set_num_threads(threads)
-    wrapper = RuntimeWrapper(_torch_net(ckpt)).eval()
+    wrapper = RuntimeWrapper(torch_net(ckpt)).eval()
 
     def run(batch: np.ndarray):
         with torch.inference_mode():

@@ -94,7 +94,7 @@ def run_bench(model_path: str | Path, threads: int | None, runs: int, int8: bool
               calib_dir: str | None = None) -> dict:
     import torch
 
-    from hallnav.edge.inference import PerceptionModel, read_checkpoint
+    from hallnav.edge.inference import PerceptionModel, read_checkpoint, torch_net
     from hallnav.training.export import export_onnx, quantize_int8
 
     threads = threads or os.cpu_count() or 1
@@ -107,19 +107,15 @@ def run_bench(model_path: str | Path, threads: int | None, runs: int, int8: bool
            "torch": torch.__version__}
     timings = {"torch eager": _time(eager.infer, frame, runs), "onnxruntime": _time(fast.infer, frame, runs)}
     if int8:
-        from hallnav.edge.inference import _torch_net
-
         ckpt = read_checkpoint(model_path)
         with tempfile.TemporaryDirectory() as tmp:
-            fp32 = export_onnx(_torch_net(ckpt), ckpt["meta"], Path(tmp) / "fp32.onnx")
+            fp32 = export_onnx(torch_net(ckpt), ckpt["meta"], Path(tmp) / "fp32.onnx")
             calib = _calibration_frames(calib_dir, frame)
             q = quantize_int8(fp32, Path(tmp) / "int8.onnx", calib)
             qmodel = PerceptionModel.load(q, threads=threads)
             timings["onnxruntime int8"] = _time(qmodel.infer, frame, runs)
     res["ms"] = {k: statistics.median(v) for k, v in timings.items()}
-    from hallnav.edge.inference import _torch_net as tn
-
-    res["gflop_per_frame"] = count_flops(tn(read_checkpoint(model_path))) / 1e9
+    res["gflop_per_frame"] = count_flops(torch_net(read_checkpoint(model_path))) / 1e9
     res["matmul_gflops"] = matmul_gflops(threads)
     return res
 

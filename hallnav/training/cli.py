@@ -74,7 +74,7 @@ def _eval(args) -> int:
 
 def _export(args) -> int:
     with _user_errors():
-        from hallnav.edge.inference import _torch_net, read_checkpoint
+        from hallnav.edge.inference import torch_net, read_checkpoint
         from hallnav.training.export import export_onnx, quantize_int8
 
         ckpt = read_checkpoint(args.model)
@@ -85,13 +85,13 @@ def _export(args) -> int:
             if args.calib is None:
                 raise CommandError("--int8 needs --calib DIR (a dataset to calibrate activations on)", 2)
             tmp = out.with_name(f".{out.stem}.fp32.onnx")
-            export_onnx(_torch_net(ckpt), ckpt["meta"], tmp)
+            export_onnx(torch_net(ckpt), ckpt["meta"], tmp)
             try:
                 quantize_int8(tmp, out, _calibration_frames(args.calib, None, n=args.calib_frames))
             finally:
                 tmp.unlink(missing_ok=True)
         else:
-            export_onnx(_torch_net(ckpt), ckpt["meta"], out)
+            export_onnx(torch_net(ckpt), ckpt["meta"], out)
         if not args.no_check:
             from hallnav.training.export_check import parity
 

@@ -7,29 +7,24 @@ A dataset is a folder written by ``hallnav dataset generate`` (or an importer)::
                          "intersection", "goal"}; null = not labelled for that task
     DIR/images/...       640x360 RGB images
 
-manifest.json is written last, so a folder without it is an incomplete dataset
-and is refused. Labels become dense arrays plus a per-task mask, so a frame
+Reading and validation are hallnav.shared.dataset's (the one reader of the
+format); here the labels become dense arrays plus a per-task mask, so a frame
 that lacks one label still trains the others.
 """
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from hallnav.training.model import INPUT_SIZE, NUM_COLUMNS
-
-FORMAT = "hallnav-dataset"
-VERSION = 1
+from hallnav.shared.dataset import DatasetError, iter_label_arrays, load_image_file, read_dataset
 
 
-class DatasetError(ValueError):
-    """A dataset folder or frame that cannot be used; the message is one line."""
-
+__all__ = ["DatasetError", "Dataset", "Labels", "open_dataset", "load_image", "AugmentConfig",
+           "photometric", "geometric"]
 
 @dataclass
 class Labels:
@@ -66,89 +61,21 @@ class Dataset:
 
 def load_image(path: Path) -> np.ndarray:
     """Read one frame as (360,640,3) uint8 RGB; any other size is an error, not a resize."""
-    import cv2
-
-    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if bgr is None:
-        raise DatasetError(f"{path}: missing or unreadable image")
-    w, h = INPUT_SIZE
-    if bgr.shape[:2] != (h, w):
-        raise DatasetError(f"{path}: image is {bgr.shape[1]}x{bgr.shape[0]}, expected {w}x{h}")
-    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+    return load_image_file(path)
 
 
 def open_dataset(root: str | Path) -> Dataset:
-    """Read manifest and labels of a complete dataset; raises DatasetError naming the fault."""
-    root = Path(root)
-    manifest_path = root / "manifest.json"
-    if not root.is_dir():
-        raise DatasetError(f"{root}: dataset folder not found")
-    if not manifest_path.is_file():
-        raise DatasetError(f"{root}: no manifest.json — not a dataset, or still being written")
-    try:
-        manifest = json.loads(manifest_path.read_text())
-    except json.JSONDecodeError as exc:
-        raise DatasetError(f"{manifest_path}: not valid JSON ({exc.msg}, line {exc.lineno})") from None
-    if manifest.get("format") != FORMAT or manifest.get("version") != VERSION:
-        raise DatasetError(f"{manifest_path}: expected format {FORMAT!r} version {VERSION}, "
-                           f"got {manifest.get('format')!r} version {manifest.get('version')!r}")
-    images, rows = [], []
-    labels_path = root / "labels.jsonl"
-    try:
-        lines = labels_path.read_text().splitlines()
-    except OSError:
-        raise DatasetError(f"{labels_path}: cannot read labels") from None
-    for n, line in enumerate(lines, 1):
-        if not line.strip():
-            continue
-        try:
-            row = json.loads(line)
-        except json.JSONDecodeError as exc:
-            raise DatasetError(f"{labels_path}:{n}: not valid JSON ({exc.msg})") from None
-        if not isinstance(row, dict) or not isinstance(row.get("image"), str):
-            raise DatasetError(f"{labels_path}:{n}: expected an object with an 'image' path")
-        images.append(row["image"])
-        rows.append((n, row))
-    if not rows:
-        raise DatasetError(f"{labels_path}: no frames")
-    return Dataset(root, manifest, images, _dense_labels(rows, labels_path))
-
-
-def _dense_labels(rows: list[tuple[int, dict]], where: Path) -> Labels:
-    n = len(rows)
-    hallway = np.full(n, -1, np.int64)
-    drive = np.zeros((n, NUM_COLUMNS), np.float32)
-    inter = np.full(n, -1.0, np.float32)
-    goal = np.zeros((n, 2), np.float32)
-    mask = {t: np.zeros(n, bool) for t in ("hallway", "driveable", "intersection", "goal")}
-    for i, (line, row) in enumerate(rows):
-        def bad(field: str, expected: str) -> DatasetError:
-            return DatasetError(f"{where}:{line}: field {field!r} is {row.get(field)!r}, expected {expected} or null")
-
-        if row.get("hallway") is not None:
-            v = row["hallway"]
-            if not isinstance(v, int) or not 1 <= v <= 63:
-                raise bad("hallway", "a directed hallway ID 1..63")
-            hallway[i], mask["hallway"][i] = v, True
-        if row.get("driveable") is not None:
-            v = row["driveable"]
-            if not isinstance(v, list) or len(v) != NUM_COLUMNS:
-                raise bad("driveable", f"{NUM_COLUMNS} floats 0..1")
-            arr = np.asarray(v, np.float32)
-            if not np.all(np.isfinite(arr)) or arr.min() < -1e-6 or arr.max() > 1 + 1e-6:
-                raise bad("driveable", f"{NUM_COLUMNS} floats 0..1")
-            drive[i], mask["driveable"][i] = np.clip(arr, 0, 1), True
-        if row.get("intersection") is not None:
-            v = row["intersection"]
-            if v not in (0, 1):
-                raise bad("intersection", "0 or 1")
-            inter[i], mask["intersection"][i] = float(v), True
-        if row.get("goal") is not None:
-            v = row["goal"]
-            if not isinstance(v, list) or len(v) != 2 or not all(isinstance(c, (int, float)) and math.isfinite(c) for c in v):
-                raise bad("goal", "[x, y] normalised")
-            goal[i], mask["goal"][i] = v, True
-    return Labels(hallway, drive, inter, goal, mask)
+    """Read a complete dataset (hallnav.shared.dataset validates it) into dense arrays + masks."""
+    ds = read_dataset(root)
+    arrays = iter_label_arrays(ds)
+    mask = {"hallway": arrays["hallway"] >= 0, "driveable": ~np.isnan(arrays["driveable"]).any(axis=1),
+            "intersection": ~np.isnan(arrays["intersection"]), "goal": ~np.isnan(arrays["goal"]).any(axis=1)}
+    labels = Labels(hallway=arrays["hallway"], driveable=np.nan_to_num(arrays["driveable"], nan=0.0),
+                    intersection=np.where(mask["intersection"], arrays["intersection"], -1.0).astype(np.float32),
+                    goal=np.nan_to_num(arrays["goal"], nan=0.0), mask=mask)
+    if len(ds) == 0:
+        raise DatasetError(f"{ds.root}: dataset has no frames")
+    return Dataset(ds.root, ds.manifest, [r["image"] for r in ds.records], labels)
 
 
 # ---------------------------------------------------------------- augmentation

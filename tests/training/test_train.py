@@ -32,15 +32,15 @@ def test_incomplete_or_bad_dataset_is_refused(tmp_path, toy_data):
         open_dataset(tmp_path)
     bad = tmp_path / "bad"
     bad.mkdir()
-    (bad / "manifest.json").write_text(json.dumps({"format": "hallnav-dataset", "version": 1}))
-    (bad / "labels.jsonl").write_text(json.dumps({"image": "a.jpg", "hallway": 99}) + "\n")
+    manifest = {"format": "hallnav-dataset", "version": 1, "source": "sim", "count": 1, "map_hash": "0badc0de"}
+    (bad / "manifest.json").write_text(json.dumps(manifest))
+    rec = {"index": 0, "image": "a.jpg", "hallway": 99, "driveable": None, "intersection": None, "goal": None}
+    (bad / "labels.jsonl").write_text(json.dumps(rec) + "\n")
     with pytest.raises(DatasetError, match=r"labels.jsonl:1: field 'hallway' is 99, expected a directed hallway ID"):
         open_dataset(bad)
-    (bad / "labels.jsonl").write_text(json.dumps({"image": "a.jpg", "driveable": [0.5] * 10}) + "\n")
-    with pytest.raises(DatasetError, match="'driveable'.*expected 64 floats"):
-        open_dataset(bad)
-    (bad / "labels.jsonl").write_text(json.dumps({"image": "a.jpg"}) + "\n")
-    with pytest.raises(DatasetError, match="a.jpg: missing or unreadable image"):
+    rec.update(hallway=None)
+    (bad / "labels.jsonl").write_text(json.dumps(rec) + "\n")
+    with pytest.raises(DatasetError, match="a.jpg: image missing or unreadable"):
         open_dataset(bad).load_image(0)
     cv2.imwrite(str(bad / "a.jpg"), np.zeros((100, 200, 3), np.uint8))
     with pytest.raises(DatasetError, match="image is 200x100, expected 640x360"):

@@ -49,7 +49,7 @@ def write_toy_dataset(root: Path, n: int = 48, seed: int = 0, map_name: str = "t
     (root / "labels.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
     counts = {t: sum(r[t] is not None for r in rows) for t in ("hallway", "driveable", "intersection", "goal")}
     manifest = {"format": "hallnav-dataset", "version": 1, "map": map_name, "map_hash": map_hash,
-                "camera": {"width": 640, "height": 360}, "seed": seed, "count": n, "counts": counts,
+                "source": "sim", "seed": seed, "count": n, "counts": counts,
                 "per_hallway": {str(h): sum(r["hallway"] == h for r in rows) for h in hallways}}
     (root / "manifest.json").write_text(json.dumps(manifest))
     return root
