@@ -44,6 +44,7 @@ class Pedestrian:
     s: float = 0.0
     lateral: float = 0.0
     waiting: float = 0.0
+    blocked: int = 0  # consecutive times it had to wait; it turns back after a few
     kind: str = "person"
 
     @property
@@ -236,8 +237,16 @@ class Crowd:
                             break
             if blocked:
                 ped.waiting = float(self.rng.uniform(0.3, 1.0))
+                ped.blocked += 1
+                if ped.blocked >= 5:  # stuck behind something: walk back the other way
+                    back = m.directed[ped.hallway]
+                    ped.hallway, ped.s, ped.lateral = back.reverse_id, back.length - ped.s, -ped.lateral
+                    ped.heading += math.pi
+                    ped.blocked = 0
+                    continue
                 if crowded:  # sidestep so two walkers facing each other do not wait forever
                     limit = max(0.0, d.width / 2 - ped.radius - 0.1)
                     ped.lateral = float(np.clip(ped.lateral + self.rng.choice([-0.4, 0.4]), -limit, limit))
                 continue
             ped.hallway, ped.s, ped.xy, ped.heading = hid, s_new, p, h
+            ped.blocked = 0
