@@ -32,6 +32,8 @@ class Simulation:
         m = map if isinstance(map, Map) else load_map(map)
         if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
             raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+        if isinstance(pedestrians, bool) or not isinstance(pedestrians, (int, np.integer)) or pedestrians < 0:
+            raise ValueError(f"pedestrians must be a non-negative integer, got {pedestrians!r}")
         self.rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0xC0DE]))
         self.world = world if world is not None else World.from_map(m, seed)
         if lighting == "random":

@@ -119,6 +119,8 @@ def test_simulation_lockstep_and_reproducible():
     assert a.ground_truth().hallway == 1 and fa.labels.hallway == 1
     with pytest.raises(ValueError, match="seed"):
         Simulation(m, seed=-2)
+    with pytest.raises(ValueError, match="pedestrians"):
+        Simulation(m, pedestrians=-1)
     with pytest.raises(Exception, match="start hallway 7"):
         Simulation(m, start=(7, 0.5))
 
