@@ -233,3 +233,19 @@ def test_other_camera_and_uyvy(corridor):
     f = r.render((4.0, 0.0, 0.0), (), CLEAN)
     assert f.rgb.shape == (180, 320, 3) and f.labels.driveable.shape == (N_SLICES,)
     assert len(rgb_to_uyvy_1080p(np.zeros((360, 640, 3), np.uint8))) == 1920 * 1080 * 2
+
+
+def test_semantic_floor_projects_onto_walkway_and_labels_come_from_it(default):
+    w, r = default
+    cam = r.camera
+    pose = w.pose_at(26, 0.4, 0.3, 0.2)  # the curved hallway, off-centre, turned
+    f = r.render(pose, (), CLEAN)
+    v, u = np.nonzero(f.semantic == SEM_FLOOR)
+    gx, gy = cam.pixel_to_ground(u.astype(float), v.astype(float))
+    x, y, th = pose
+    wx = x + math.cos(th) * gx - math.sin(th) * gy
+    wy = y + math.sin(th) * gx + math.cos(th) * gy
+    assert w.is_walkable(np.stack([wx, wy], -1)).mean() > 0.995
+    drive = (f.semantic == SEM_FLOOR)[::-1]
+    n = np.where(drive.all(axis=0), cam.height, np.argmin(drive, axis=0))
+    assert np.allclose(f.labels.driveable, n.reshape(N_SLICES, -1).min(axis=1) / cam.height)
