@@ -69,12 +69,14 @@ edge:
     clearance_ref_m: 0.5
     clearance_weight: 0.6
     approach_m: null                   # after an intersection detection; null: marker-to-centre from the map
-    approach_offset_m: 0.15
+    approach_offset_m: 0.0
+    approach_decel_mps2: 0.6           # brake to stop at the intersection centre
     min_leg_m: 1.5
     turn_confirm_frames: 3
-    turn_confirm_window_deg: 35.0
+    turn_confirm_window_deg: 10.0      # a confirmed turn ends within this of the map's angle
     turn_by_odometry: true
-    blocked_recover_s: 6.0
+    blocked_recover_s: 6.0             # blocked this long: look for a way around (turn in place)
+    recover_sweep_deg: 50.0            # ...at most this far either side
 
   drive:
     type: sim                          # sim | zenoh (CmdVel on hallnav/<robot>/drive/cmd_vel)

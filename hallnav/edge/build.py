@@ -43,7 +43,7 @@ def make_source(cfg: C.EdgeConfig, map_: Map):
     pc = cfg.perception
     if isinstance(pc, C.SimOraclePerceptionConfig):
         if not isinstance(cfg.camera, C.SimCameraConfig):
-            raise CommandError("perception sim_oracle needs camera type sim (it reads the simulator's labels)")
+            raise CommandError("perception sim_oracle needs camera type sim (it reads the simulator's labels)", 2)
         return SimOraclePerception(map_)
     if isinstance(pc, C.NetworkPerceptionConfig):
         from hallnav.edge.inference import ModelError
@@ -51,8 +51,8 @@ def make_source(cfg: C.EdgeConfig, map_: Map):
         try:
             return NetworkPerception(pc.model, pc.backend, map_.hash, pc.threads)
         except ModelError as exc:
-            raise CommandError(f"perception: {exc}") from None
-    raise CommandError(f"perception: no implementation for {type(pc).__name__}")
+            raise CommandError(f"perception: {exc}", 2) from None
+    raise CommandError(f"perception: no implementation for {type(pc).__name__}", 2)
 
 
 def make_parts(cfg: C.EdgeConfig, map_: Map, publish_cmd_vel: Callable[[bytes], None] | None = None,
@@ -68,8 +68,8 @@ def make_parts(cfg: C.EdgeConfig, map_: Map, publish_cmd_vel: Callable[[bytes], 
         drive: Drive = SimDrive(sim)
     elif isinstance(cfg.drive, C.ZenohDriveConfig):
         if publish_cmd_vel is None:
-            raise CommandError("drive zenoh: needs the node's Zenoh session (run 'hallnav edge')")
+            raise CommandError("drive zenoh: needs the node's Zenoh session (run 'hallnav edge')", 2)
         drive = CmdVelDrive(cfg.robot, publish_cmd_vel)
     else:
-        raise CommandError(f"drive: no implementation for {type(cfg.drive).__name__}")
+        raise CommandError(f"drive: no implementation for {type(cfg.drive).__name__}", 2)
     return Parts(sim, camera, source, drive, getattr(source, "model_hash", "none"))

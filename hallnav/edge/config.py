@@ -249,11 +249,13 @@ class ControlConfig:
     # Added to the map-derived distance (marker -> intersection centre): the
     # robot's front crosses the marker half a robot ahead of its centre, minus
     # the detection lag of the intersection filter.
-    approach_offset_m: float = 0.15
+    approach_offset_m: float = 0.0
+    approach_decel_mps2: float = 0.6  # brakes to stop at the end of the approach
     min_leg_m: float = 1.5  # an intersection is not detected closer than this after a turn
     turn_confirm_frames: int = 3  # confident frames of the next hallway that end a turn
-    turn_confirm_window_deg: float = 35.0  # ...once the turn is within this of the map's angle
-    blocked_recover_s: float = 6.0  # blocked this long (a wall, not a passer-by): turn toward free space
+    turn_confirm_window_deg: float = 10.0  # ...once the turn is within this of the map's angle
+    blocked_recover_s: float = 6.0  # blocked this long (a chair, not a passer-by): look for a way around
+    recover_sweep_deg: float = 50.0  # ...turning in place at most this far either side of where it stopped
     # Also end a turn once odometry says the map's turn angle is done; the
     # filtered localisation then confirms the hallway on the way out.
     turn_by_odometry: bool = True

@@ -95,12 +95,17 @@ class LocalPlanner:
             cost = (abs(th - goal_bearing) / (math.pi / 2)
                     + max(0.0, 1.0 - free / self.comfort_m)
                     + self.cfg.clearance_weight * (1.0 - clear / self.clearance_ref_m))
+            if free * math.cos(th) < self.min_free_m:
+                cost += 100.0  # blocked: only if every heading is
             if best is None or cost < best[0]:
                 best = (cost, float(th), free, v, w)
         _, th, free, v, w = best
-        if free < self.min_free_m:
+        if free * math.cos(th) < self.min_free_m:  # no heading makes progress: stop and wait
             return Plan(0.0, 0.0, True, free, th)
-        v = min(v, max(self.safety.creep_mps, max_safe_speed(free, self.safety, self.safety.slow_zone_m)))
+        v_safe = min(v, max(self.safety.creep_mps, max_safe_speed(free, self.safety, self.safety.slow_zone_m)))
+        if v_safe < v:  # slower on the same arc (the one checked above): scale the turn rate too
+            w *= v_safe / v
+            v = v_safe
         return Plan(v, w, False, free, th)
 
     def _command(self, heading: float, v_des: float) -> tuple[float, float]:
@@ -112,6 +117,56 @@ class LocalPlanner:
 def path_curvature(v: float, w: float, safety: SafetyConfig) -> float:
     """Curvature of the path a (v, w) command sweeps; below creep speed it counts as creeping."""
     return w / max(v, safety.creep_mps)
+
+
+class ObstacleMemory:
+    """A short memory of obstacles that left the camera's view (paper A's small local costmap).
+
+    The camera sees a wedge of floor that starts ~0.5 m ahead; a chair the
+    robot is passing leaves that wedge long before the robot is past it, and a
+    turn toward it would hit it. Each frame the scan's obstacle points are
+    stored in the odometry frame; a stored point that no longer projects into
+    the image (beside or under the camera) is kept for ``memory_s`` while
+    within ``radius_m``; a point that still projects into the image is
+    replaced by the new scan, which also forgets a pedestrian who walked off.
+    """
+
+    def __init__(self, camera, memory_s: float = 30.0, radius_m: float = 2.5, max_points: int = 4000) -> None:
+        self.camera = camera
+        self.memory_s = memory_s
+        self.radius_m = radius_m
+        self.max_points = max_points
+        self.points = np.zeros((0, 2))  # odometry frame
+        self.stamps = np.zeros(0)
+
+    def visible(self, local: np.ndarray) -> np.ndarray:
+        """Which robot-frame floor points the camera sees (project inside the image)."""
+        u, v = self.camera.ground_to_pixel(local[:, 0], local[:, 1])
+        with np.errstate(invalid="ignore"):
+            return np.isfinite(u) & np.isfinite(v) & (u >= 0) & (u < self.camera.width) & (v >= 0) & \
+                (v < self.camera.height)
+
+    def update(self, now: float, pose: tuple[float, float, float], hits: np.ndarray) -> np.ndarray:
+        """Remember ``hits`` (robot frame); return them plus the remembered out-of-view points (robot frame)."""
+        x, y, th = pose
+        c, s = math.cos(th), math.sin(th)
+        hits = np.asarray(hits, dtype=float).reshape(-1, 2)
+        kept = np.zeros((0, 2))
+        if self.points.size:
+            d = self.points - np.array([x, y])
+            local = np.stack([d[:, 0] * c + d[:, 1] * s, -d[:, 0] * s + d[:, 1] * c], axis=1)
+            rng = np.hypot(local[:, 0], local[:, 1])
+            keep = ~self.visible(local) & (rng < self.radius_m) & (now - self.stamps <= self.memory_s)
+            self.points, self.stamps = self.points[keep], self.stamps[keep]
+            kept = local[keep]
+        if hits.size:
+            world = np.stack([x + hits[:, 0] * c - hits[:, 1] * s, y + hits[:, 0] * s + hits[:, 1] * c], axis=1)
+            self.points = np.concatenate([self.points, world])[-self.max_points:]
+            self.stamps = np.concatenate([self.stamps, np.full(len(world), now)])[-self.max_points:]
+        return np.concatenate([hits, kept]) if kept.size else hits
+
+    def clear(self) -> None:
+        self.points, self.stamps = np.zeros((0, 2)), np.zeros(0)
 
 
 def recovery_turn(scan) -> float:
@@ -166,6 +221,8 @@ class Intent:
     mode: str = "idle"  # EdgeStatus mode
     reason: str = ""
     events: list[tuple[str, str]] = field(default_factory=list)
+    hold_yaw: float | None = None  # for "follow": steer to this odometry heading instead of the goal point
+    v_limit: float | None = None  # for "follow": at most this speed
 
 
 @dataclass(frozen=True)
@@ -196,6 +253,7 @@ class RouteExecutor:
         self._armed = False
         self._off_route_sent = False
         self._first_leg = False
+        self._hold_yaw: float | None = None
         self._hold_then: str | None = None  # what follows a finish-hallway hold
         self.finish_hallway = False
 
@@ -298,23 +356,26 @@ class RouteExecutor:
                     self.phase, self._hold_then = HOLD, "approach"
                     self.hold_reason = "offboard link lost: finished the hallway, waiting for resume"
                     return Intent("stop", mode="stopped", reason=self.hold_reason, events=events)
-            return Intent("follow", mode="following", events=events)
+            return self._follow(inp, events)
 
         if self.phase == APPROACH:
-            if inp.odometry_m - self._approach_from >= self._approach_m:
+            left = self._approach_m - (inp.odometry_m - self._approach_from)
+            if left <= 0.0:
                 nxt = self.steps[self.index + 1]
                 turn = self.map.turn_between(step.hallway, nxt.hallway)
                 events.append(("turn_start", f"{turn} from hallway {step.hallway} to {nxt.hallway}"))
                 if turn == "straight":
                     events.append(("turn_done", f"straight into hallway {nxt.hallway}"))
                     self._next_step(inp)
-                    return Intent("follow", mode="following", events=events)
+                    return self._follow(inp, events)
                 self.phase = TURN
                 self._turn_from_yaw = inp.yaw_rad
                 self._turn_sign = -1.0 if turn == "right" else 1.0
                 self._turn_expected = self._turn_angle(step.hallway, nxt.hallway)
                 return Intent("turn", w=self._turn_sign * self.cfg.turn_rate_radps, mode="turning", events=events)
-            return Intent("follow", mode="following", events=events)
+            # Brake so as to stop at the intersection centre, not a braking distance past it.
+            return Intent("follow", mode="following", events=events,
+                          v_limit=math.sqrt(2.0 * self.cfg.approach_decel_mps2 * left))
 
         if self.phase == TURN:
             nxt = self.steps[self.index + 1]
@@ -323,13 +384,13 @@ class RouteExecutor:
             confirmed = len(recent) == self.cfg.turn_confirm_frames and all(h == nxt.hallway for h in recent)
             if confirmed and turned >= self._turn_expected - math.radians(self.cfg.turn_confirm_window_deg):
                 events.append(("turn_done", f"into hallway {nxt.hallway} after {math.degrees(turned):.0f} deg"))
-                self._next_step(inp)
-                return Intent("follow", mode="following", events=events)
+                self._next_step(inp, self._turn_target())
+                return self._follow(inp, events)
             if self.cfg.turn_by_odometry and turned >= self._turn_expected:
                 events.append(("turn_done", f"into hallway {nxt.hallway} after {math.degrees(turned):.0f} deg "
                                             "(by odometry; localisation to confirm)"))
-                self._next_step(inp)
-                return Intent("follow", mode="following", events=events)
+                self._next_step(inp, self._turn_target())
+                return self._follow(inp, events)
             if turned > self._turn_expected + math.pi:
                 self.phase = HOLD
                 self.hold_reason = f"turn: hallway {nxt.hallway} not recognised after {math.degrees(turned):.0f} deg"
@@ -347,10 +408,33 @@ class RouteExecutor:
         self._armed = False
         self._off_route_sent = False
 
-    def _next_step(self, inp: ControlInputs) -> None:
+    def _next_step(self, inp: ControlInputs, hold_yaw: float | None = None) -> None:
         self.index += 1
         self._first_leg = False
         self._enter_step(inp.odometry_m)
+        self._hold_yaw = hold_yaw
+
+    def _turn_target(self) -> float:
+        """The odometry heading the map says the new hallway leaves in."""
+        return self._turn_from_yaw + self._turn_sign * self._turn_expected
+
+    def _follow(self, inp: ControlInputs, events: list[tuple[str, str]]) -> Intent:
+        """Follow the goal point -- except on the way out of an intersection after a turn.
+
+        Inside the intersection square the view is of the square, not yet of a
+        hallway, and a goal point there is unreliable (the simulator does not
+        even label one). Until the robot has driven out of it, it holds the
+        heading the turn ended on.
+        """
+        hold = None
+        if self._hold_yaw is not None:
+            step = self.steps[self.index]
+            exit_m = self.map.intersection_radius(self.map.directed[step.hallway].start) + self.cfg.min_leg_m * 0.5
+            if self._travelled(inp) < exit_m:
+                hold = self._hold_yaw
+            else:
+                self._hold_yaw = None
+        return Intent("follow", mode="following", events=events, hold_yaw=hold)
 
     def _arrive(self, events: list[tuple[str, str]]) -> Intent:
         self._finish()

@@ -82,6 +82,12 @@ class Drive:
     def __init__(self) -> None:
         self.odometry_m = 0.0
         self.yaw_rad = 0.0
+        self.pose = (0.0, 0.0, 0.0)  # dead-reckoned (x, y, yaw) in the odometry frame
+
+    def _integrate(self, ds: float, dyaw: float) -> None:
+        x, y, th = self.pose
+        mid = th + dyaw / 2.0
+        self.pose = (x + ds * math.cos(mid), y + ds * math.sin(mid), th + dyaw)
 
     def send(self, v: float, w: float, dt: float) -> DriveFeedback:
         raise NotImplementedError
@@ -107,9 +113,12 @@ class SimDrive(Drive):
     def send(self, v: float, w: float, dt: float) -> DriveFeedback:
         result = self.sim.step(v, w, dt)
         theta = _theta(self.sim.body.pose)
-        self.yaw_rad += math.atan2(math.sin(theta - self._last_theta), math.cos(theta - self._last_theta))
+        dyaw = math.atan2(math.sin(theta - self._last_theta), math.cos(theta - self._last_theta))
+        self.yaw_rad += dyaw
         self._last_theta = theta
-        self.odometry_m = float(self.sim.body.odometry_m)
+        odometry = float(self.sim.body.odometry_m)
+        self._integrate(math.copysign(odometry - self.odometry_m, v), dyaw)
+        self.odometry_m = odometry
         collision = bool(getattr(result, "collision", False))
         self.collisions += collision
         return DriveFeedback(collision, str(getattr(result, "what", "") or ""))
@@ -141,6 +150,7 @@ class CmdVelDrive(Drive):
         self._put(v, w)
         self.odometry_m += abs(v) * dt
         self.yaw_rad += w * dt
+        self._integrate(v * dt, w * dt)
         return DriveFeedback()
 
     def stop(self) -> None:

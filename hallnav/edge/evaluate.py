@@ -171,11 +171,17 @@ def _blocker_odometry(map_: Map, spec: RouteSpec) -> tuple[int, float]:
     return 0, 0.5
 
 
-def _place_blocker(sim) -> None:
+def _place_blocker(sim, wait_s: float = 6.0) -> None:
+    """Someone steps into the path 3.5 m ahead, stands ``wait_s``, then walks on the way the robot goes."""
+    x, y, th = sim.body.pose
     try:
-        sim.crowd.spawn_in_front_of(sim.body.pose, distance=3.5, lateral=0.0, walking=False)
+        ped = sim.crowd.spawn_in_front_of(sim.body.pose, distance=3.5, lateral=0.0, walking=False)
     except Exception:  # a spot in a wall: no blocker this route
-        pass
+        return
+    info = sim.world.locate((float(ped.xy[0]), float(ped.xy[1]), th))
+    if info.hallway is not None:
+        ped.hallway, ped.s, ped.lateral = info.hallway, float(info.s), float(info.lateral)
+        ped.heading, ped.walking, ped.waiting = th, True, wait_s
 
 
 def _track_intrusions(sim, body_r: float, half: float, v: float, episodes: dict, done: list) -> None:

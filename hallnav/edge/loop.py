@@ -28,7 +28,7 @@ from typing import Callable, Protocol
 import numpy as np
 
 from hallnav.edge.config import EdgeConfig
-from hallnav.edge.control import ControlInputs, Intent, LocalPlanner, RouteExecutor, recovery_turn
+from hallnav.edge.control import ControlInputs, Intent, LocalPlanner, ObstacleMemory, RouteExecutor, recovery_turn
 from hallnav.edge.drive import Drive, VelocityLimiter
 from hallnav.edge.perception import InferenceWorker, Perceived, PerceptionPipeline
 from hallnav.edge.safety import ESTOP, STOP, Safety
@@ -113,6 +113,8 @@ class EdgeLoop:
         self.planner = LocalPlanner(cfg.control, cfg.safety)
         self.executor = RouteExecutor(map_, cfg.control)
         self.limiter = VelocityLimiter(cfg.drive)
+        self.memory = ObstacleMemory(cfg.geometry.model())
+        self.obstacles = np.zeros((0, 2))
         # Inline: inference on the loop thread (lockstep, benchmark). Otherwise a
         # worker thread, so a hung model is a stale-perception stop, not a hung loop.
         self.inline = lockstep if inline_inference is None else inline_inference
@@ -136,6 +138,9 @@ class EdgeLoop:
         self.collisions = 0
         self.iterations = 0
         self._blocked_since: float | None = None
+        self._recover_sign = 0.0
+        self._recover_from = 0.0
+        self._touching = False
 
     # -- inputs from other threads (enqueue only) ------------------------------------
 
@@ -167,6 +172,7 @@ class EdgeLoop:
                 perceived = self.pipeline.process(raw, self.seq, pframe.t_capture_ns, infer_ms, self.now())
                 self.last = perceived
                 self.last_prediction_at = perceived.at
+                self.obstacles = self.memory.update(perceived.at, self.drive.pose, perceived.scan.obstacles)
                 timer.add("convert", pframe.convert_ms)
         if perceived is not None:
             with timer.stage("publish"):  # first, so subscribers see it before control has run
@@ -176,9 +182,11 @@ class EdgeLoop:
             v, w, intent, decision, control_events = self._control()
             events += control_events
             feedback = self._drive(v, w)
-            if feedback is not None and feedback.collision:
+            touching = feedback is not None and feedback.collision
+            if touching and not self._touching:  # one event per contact, not one per frame of it
                 self.collisions += 1
                 events.append(("collision", f"hit {feedback.what or 'something'}"))
+            self._touching = touching
         with timer.stage("publish"):
             if perceived is not None:
                 self.e2e_ms = (time.time_ns() - perceived.t_capture_ns) / 1e6
@@ -318,7 +326,7 @@ class EdgeLoop:
             yaw_rad=self.drive.yaw_rad,
         )
         teleop = self.safety.teleop.current(now)
-        obstacles = p.scan.obstacles if p is not None else np.zeros((0, 2))
+        obstacles = self.obstacles
         reason = ""
         if teleop is not None:
             intent = Intent("teleop", mode="teleop")
@@ -329,16 +337,14 @@ class EdgeLoop:
                 if p is None:
                     v, w = 0.0, 0.0
                 else:
-                    plan = self.planner.plan(p.goal_bearing, obstacles)
+                    bearing = p.goal_bearing
+                    if intent.hold_yaw is not None:
+                        bearing = math.remainder(intent.hold_yaw - self.drive.yaw_rad, 2 * math.pi)
+                    plan = self.planner.plan(bearing, obstacles, v_des=min(self.cfg.control.cruise_mps,
+                                                                           intent.v_limit or math.inf))
                     v, w = plan.v, plan.w
                     if plan.blocked:
                         reason = f"blocked: free {plan.free_m:.2f} m, waiting for the way to clear"
-                        self._blocked_since = now if self._blocked_since is None else self._blocked_since
-                        if now - self._blocked_since >= self.cfg.control.blocked_recover_s:
-                            w = recovery_turn(p.scan) * self.cfg.control.turn_rate_radps
-                            reason = f"blocked for {now - self._blocked_since:.0f} s: turning toward free space"
-                    else:
-                        self._blocked_since = None
             elif intent.action == "turn":
                 v, w = 0.0, intent.w
             else:
@@ -348,6 +354,8 @@ class EdgeLoop:
         decision, safety_events = self.safety.evaluate(now, free, self.limiter.v, self.last_prediction_at,
                                                        moving=self._moving())
         v, w = decision.apply(v, w)
+        if intent.action == "follow" and teleop is None:
+            v, w, reason = self._unstick(now, v, w, reason, p)
         self._last_intent = intent
         mode = intent.mode
         if self.safety.estop.active:
@@ -359,6 +367,24 @@ class EdgeLoop:
         self.mode = mode
         self._reason = decision.reason if decision.state in (STOP, ESTOP) else (reason or decision.reason)
         return v, w, intent, decision, intent.events + safety_events
+
+    def _unstick(self, now: float, v: float, w: float, reason: str, p):
+        """Waiting is right for a passer-by, wrong for a chair: after ``blocked_recover_s`` without
+        forward progress, turn in place toward the freer side until a way opens."""
+        if v > 0.0 or p is None or self.safety.stopping_rules not in ([], ["obstacle"]):
+            self._blocked_since, self._recover_sign = None, 0.0
+            return v, w, reason
+        self._blocked_since = now if self._blocked_since is None else self._blocked_since
+        waited = now - self._blocked_since
+        if waited < self.cfg.control.blocked_recover_s:
+            return v, w, reason
+        yaw = self.drive.yaw_rad
+        if not self._recover_sign:
+            self._recover_sign, self._recover_from = recovery_turn(p.scan), yaw
+        elif (yaw - self._recover_from) * self._recover_sign > math.radians(self.cfg.control.recover_sweep_deg):
+            self._recover_sign = -self._recover_sign  # sweep back: never turn away from the hallway
+        return 0.0, self._recover_sign * self.cfg.control.turn_rate_radps * 0.5, \
+            f"no way forward for {waited:.0f} s: looking for a way around"
 
     def _fresh(self, now: float) -> bool:
         return self.last_prediction_at is not None and now - self.last_prediction_at <= self.safety.cfg.stale_frames * self.period_s
