@@ -1,8 +1,12 @@
 # CPU training configuration for the shipped model (2 cores, < 60 min from a fresh dataset).
 #
-#   hallnav dataset generate --map deploy/maps/default.yaml --n 3000 --seed 1 --out data/train
+#   hallnav dataset generate --map deploy/maps/default.yaml --n 4000 --seed 0 --out data/train --workers 2
 #   hallnav train --data data/train --config deploy/config/train-cpu.yaml --map deploy/maps/default.yaml \
 #       --run runs/cpu --out models/default.pt --fp16
+#
+# --seed 0 is the world the demo and `hallnav sim` build (the sim's --seed also picks the
+# building's look); test on new poses in that same world with
+#   hallnav dataset generate-test --n 600 --seed 9001 --out data/test
 #
 # Paper A's schedule with one CPU concession: in phase 2 only the last stage
 # (block 15) and the head convolution of each backbone are unfrozen. The frozen
@@ -16,14 +20,15 @@ val_fraction: 0.1
 batch_size: 32
 lr: 0.003                 # paper A
 weight_decay: 0.01
-backbone_lr_scale: 1.0    # one learning rate for all, as in the paper
+backbone_lr_scale: 0.1    # heads at 3e-3 (paper); the unfrozen ImageNet layers at 3e-4 (3e-3 wrecked them)
+freeze_bn: true           # unfrozen BatchNorms keep their running statistics
 head_epochs: 3            # phase 1 on cached pooled features; the heads settle within 2 epochs
 head_restart_epochs: 3
-finetune_steps: 2400      # phase 2: 600 steps per task; cosine cycles 160+320+640+1280 (ends at a trough)
-restart_steps: 160
+finetune_steps: 1500      # phase 2: 375 steps per task; cosine cycles 100+200+400+800 (ends at a trough)
+restart_steps: 100
 train_from_block: 15
 copies_photo: 1           # brightness/noise copy (all tasks)
-copies_geo: 2             # + geometric distortion (localisation and goal only)
+copies_geo: 1             # + geometric distortion (localisation and goal only)
 checkpoint_every: 100
 eval_every: 300
 time_budget_min: 50       # phase 2 stops here whatever the step (counted from the start, caching included)

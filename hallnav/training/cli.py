@@ -113,6 +113,16 @@ def _select(args) -> int:
     return 0
 
 
+def _generate_test(args) -> int:
+    with _user_errors():
+        from hallnav.training.simdata import generate_heldout
+
+        out, fps = generate_heldout(args.map, args.out, args.n, args.seed, args.world_seed, args.workers,
+                                    args.overwrite)
+    print(f"wrote {args.n} frames to {out} (world seed {args.world_seed}, pose seed {args.seed}, {fps:.1f} frames/s)")
+    return 0
+
+
 def _bench(args) -> int:
     with _user_errors():
         from hallnav.training.bench import format_bench, run_bench
@@ -166,6 +176,17 @@ def register(groups) -> None:
     p.add_argument("--out", required=True, help="JSON file with the selected frames and their scores")
     p.add_argument("--all", action="store_true", help="rank labelled frames too")
     p.set_defaults(func=_select)
+
+    p = groups["dataset"].add_parser("generate-test", help="held-out sim frames: new poses, same building",
+                                     description=_doc("simdata"), **raw)
+    p.add_argument("--map", default=str(Path(__file__).resolve().parents[2] / "deploy" / "maps" / "default.yaml"))
+    p.add_argument("--n", type=int, required=True, help="number of frames")
+    p.add_argument("--seed", type=int, required=True, help="seed of poses, crowds and lighting")
+    p.add_argument("--world-seed", type=int, default=0, help="seed of the building's appearance (default 0)")
+    p.add_argument("--out", required=True, help="dataset folder to create")
+    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--overwrite", action="store_true")
+    p.set_defaults(func=_generate_test)
 
     p = groups["bench"].add_parser("inference", help="ms per frame: torch eager vs fast runtime, FLOPs, matmul",
                                    description=_doc("bench"), **raw)

@@ -69,6 +69,7 @@ class TrainConfig:
     lr: float = 3e-3                     # paper A
     weight_decay: float = 0.01
     backbone_lr_scale: float = 1.0       # 1.0 = one lr for all, as in the paper
+    freeze_bn: bool = True               # unfrozen BatchNorms keep running stats (see _set_modes)
     head_epochs: int = 30                # phase 1, on frozen features
     head_restart_epochs: int = 10        # cosine restart period of phase 1
     finetune_steps: int = 1200           # phase 2, round-robin steps (one task each)
@@ -194,17 +195,24 @@ def _trainable_params(backbone, start: int) -> list[torch.nn.Parameter]:
     return [p for m in mods for p in m.parameters()]
 
 
-def _set_modes(net: HallNet, start: int, train: bool) -> None:
-    """Frozen layers always run in eval mode (BatchNorm keeps its ImageNet statistics)."""
+def _set_modes(net: HallNet, start: int, train: bool, freeze_bn: bool = True) -> None:
+    """Frozen layers always run in eval mode. With ``freeze_bn`` the unfrozen layers'
+    BatchNorms also keep their running statistics (their scale and shift still
+    learn): switching them to batch statistics at the start of phase 2 would
+    shift every feature the phase-1 heads were fitted to."""
     net.eval()
     if not train:
         return
     for bb in (net.backbone_a, net.backbone_b):
-        for m in list(bb._blocks[start:]) + [bb._conv_head, bb._bn1]:
-            m.train()
+        mods = list(bb._blocks[start:]) + [bb._conv_head, bb._bn1]
         if start == 0:
-            bb._conv_stem.train()
-            bb._bn0.train()
+            mods += [bb._conv_stem, bb._bn0]
+        for m in mods:
+            m.train()
+            if freeze_bn:
+                for sub in m.modules():
+                    if isinstance(sub, torch.nn.BatchNorm2d):
+                        sub.eval()
     for head in net.heads().values():
         head.train()
 
@@ -479,7 +487,7 @@ class Trainer:
         while self.state["step"] < cfg.finetune_steps:
             step = self.state["step"]
             task = order[step % len(order)]
-            _set_modes(self.net, self.start, train=True)
+            _set_modes(self.net, self.start, train=True, freeze_bn=cfg.freeze_bn)
             pool = rows[task]
             pick = pool[self.rng.integers(0, len(pool), min(cfg.batch_size, len(pool)))]
             self.opt.zero_grad(set_to_none=True)
