@@ -64,6 +64,7 @@ edge:
     max_turn_rate_radps: 1.0
     candidates: 21                     # candidate headings within +-max_heading_deg
     max_heading_deg: 60.0
+    max_goal_deviation_deg: 60.0       # never head further than this from the goal point
     heading_gain: 1.5                  # rad/s of turn per rad of heading error
     comfort_m: 3.0                     # headings free for less than this cost more (swerve early)
     clearance_ref_m: 0.5

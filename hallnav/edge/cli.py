@@ -99,8 +99,10 @@ def cmd_eval_routes(args) -> int:
     cfg, map_ = _load(args)
     from hallnav.edge.evaluate import eval_routes, summary_json
 
+    if args.threads:
+        cfg.perception.threads = args.threads
     summary = eval_routes(cfg, map_, n=args.n, seed=args.seed, max_steps=args.max_steps, min_steps=args.min_steps,
-                          pedestrians=args.pedestrians, verbose=args.verbose)
+                          pedestrians=args.pedestrians, verbose=args.verbose, workers=args.workers)
     for r in summary.results:
         mark = "PASS" if r.passed else "FAIL"
         extra = "" if r.passed else f"  [{r.failure or ''}{'; ' + r.collisions[0] if r.collisions else ''}" \
@@ -171,6 +173,8 @@ def register(groups) -> None:
     e.add_argument("--min-steps", type=int, default=2, help="fewest route steps (default 2)")
     e.add_argument("--max-steps", type=int, default=4, help="most route steps (default 4)")
     e.add_argument("--allow-failures", type=int, default=1, help="routes that may fail (default 1: 19/20)")
+    e.add_argument("--workers", type=int, default=1, help="routes run in parallel processes (default 1)")
+    e.add_argument("--threads", type=int, default=0, help="inference threads per process (default: runtime's)")
     e.add_argument("--json", metavar="FILE", help="write the full results as JSON")
     e.add_argument("--verbose", action="store_true", help="print every event")
     e.set_defaults(func=cmd_eval_routes)

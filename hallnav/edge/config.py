@@ -241,6 +241,7 @@ class ControlConfig:
     max_turn_rate_radps: float = 1.0  # while following
     candidates: int = 21  # candidate headings (odd: straight ahead is one of them)
     max_heading_deg: float = 60.0  # candidates span +- this
+    max_goal_deviation_deg: float = 60.0  # ...and stay within this of the goal: around a person, not away
     heading_gain: float = 1.5  # turn rate (rad/s) per rad of heading error
     comfort_m: float = 3.0  # a heading free for less than this costs more: swerve early
     clearance_ref_m: float = 0.5  # clearance beyond the corridor that costs nothing

@@ -74,11 +74,15 @@ class LocalPlanner:
         # Blocked: the best heading cannot even fit a creep-speed stop.
         self.min_free_m = stopping_distance(safety.creep_mps, safety) + 0.1
 
-    def plan(self, goal_bearing: float, obstacles: np.ndarray, v_des: float | None = None) -> Plan:
+    def plan(self, goal_bearing: float, obstacles: np.ndarray, v_des: float | None = None,
+             spread: float | None = None) -> Plan:
+        """``spread``: only consider headings within this of the goal bearing (rad)."""
         v_des = self.cfg.cruise_mps if v_des is None else v_des
         pts = np.asarray(obstacles, dtype=float).reshape(-1, 2)
         goal_bearing = float(np.clip(goal_bearing, self.headings[0], self.headings[-1]))
         candidates = np.append(self.headings, goal_bearing)
+        if spread is not None:
+            candidates = candidates[np.abs(candidates - goal_bearing) <= spread]
         best = None
         for th in candidates:
             c, s_ = math.cos(th), math.sin(th)
@@ -223,6 +227,7 @@ class Intent:
     events: list[tuple[str, str]] = field(default_factory=list)
     hold_yaw: float | None = None  # for "follow": steer to this odometry heading instead of the goal point
     v_limit: float | None = None  # for "follow": at most this speed
+    spread: float | None = None  # for "follow": stay within this of the bearing (rad)
 
 
 @dataclass(frozen=True)
@@ -337,6 +342,8 @@ class RouteExecutor:
             return Intent("stop", mode="stopped", reason=self.hold_reason, events=events)
 
         if self.phase == FOLLOW:
+            # The hallway's axis in odometry terms: the robot's heading, smoothed, while it follows the hallway.
+            self._axis_yaw = inp.yaw_rad if self._axis_yaw is None else 0.9 * self._axis_yaw + 0.1 * inp.yaw_rad
             self._check_off_route(inp, step, events)
             travelled = self._travelled(inp)
             last = self.index == len(self.steps) - 1
@@ -369,29 +376,30 @@ class RouteExecutor:
                     self._next_step(inp)
                     return self._follow(inp, events)
                 self.phase = TURN
-                self._turn_from_yaw = inp.yaw_rad
+                self._turn_from_yaw = self._axis_yaw if self._axis_yaw is not None else inp.yaw_rad
                 self._turn_sign = -1.0 if turn == "right" else 1.0
                 self._turn_expected = self._turn_angle(step.hallway, nxt.hallway)
                 return Intent("turn", w=self._turn_sign * self.cfg.turn_rate_radps, mode="turning", events=events)
-            # Brake so as to stop at the intersection centre, not a braking distance past it.
-            return Intent("follow", mode="following", events=events,
-                          v_limit=math.sqrt(2.0 * self.cfg.approach_decel_mps2 * left))
+            # Straight on along the hallway's axis, braking to stop at the intersection centre.
+            return Intent("follow", mode="following", events=events, hold_yaw=self._axis_yaw,
+                          v_limit=math.sqrt(2.0 * self.cfg.approach_decel_mps2 * left), spread=math.radians(25.0))
 
         if self.phase == TURN:
             nxt = self.steps[self.index + 1]
-            turned = abs(inp.yaw_rad - self._turn_from_yaw)
+            remaining = (self._turn_target() - inp.yaw_rad) * self._turn_sign
+            turned = self._turn_expected - remaining
             recent = inp.recent_confident[-self.cfg.turn_confirm_frames:]
             confirmed = len(recent) == self.cfg.turn_confirm_frames and all(h == nxt.hallway for h in recent)
-            if confirmed and turned >= self._turn_expected - math.radians(self.cfg.turn_confirm_window_deg):
+            if confirmed and remaining <= math.radians(self.cfg.turn_confirm_window_deg):
                 events.append(("turn_done", f"into hallway {nxt.hallway} after {math.degrees(turned):.0f} deg"))
                 self._next_step(inp, self._turn_target())
                 return self._follow(inp, events)
-            if self.cfg.turn_by_odometry and turned >= self._turn_expected:
+            if self.cfg.turn_by_odometry and remaining <= 0.0:
                 events.append(("turn_done", f"into hallway {nxt.hallway} after {math.degrees(turned):.0f} deg "
                                             "(by odometry; localisation to confirm)"))
                 self._next_step(inp, self._turn_target())
                 return self._follow(inp, events)
-            if turned > self._turn_expected + math.pi:
+            if remaining < -math.pi:
                 self.phase = HOLD
                 self.hold_reason = f"turn: hallway {nxt.hallway} not recognised after {math.degrees(turned):.0f} deg"
                 events.append(("fault", self.hold_reason))
@@ -404,6 +412,7 @@ class RouteExecutor:
 
     def _enter_step(self, entry_odom: float) -> None:
         self.phase = FOLLOW
+        self._axis_yaw: float | None = None
         self._entry_odom = entry_odom
         self._armed = False
         self._off_route_sent = False
@@ -415,7 +424,7 @@ class RouteExecutor:
         self._hold_yaw = hold_yaw
 
     def _turn_target(self) -> float:
-        """The odometry heading the map says the new hallway leaves in."""
+        """The odometry heading the map says the new hallway leaves in (from the old hallway's axis)."""
         return self._turn_from_yaw + self._turn_sign * self._turn_expected
 
     def _follow(self, inp: ControlInputs, events: list[tuple[str, str]]) -> Intent:

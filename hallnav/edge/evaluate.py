@@ -242,30 +242,70 @@ class EvalSummary:
                 f"{self.sim_seconds:.0f} s simulated in {self.wall_seconds:.0f} s ({self.perception})")
 
 
+_WORKER: dict = {}
+
+
+def _worker_init(cfg: C.EdgeConfig, map_path: str) -> None:
+    from hallnav.edge.build import make_source
+    from hallnav.shared.mapfile import load_map
+
+    import logging
+    logging.disable(logging.WARNING)
+    m = load_map(map_path)
+    _WORKER.update(cfg=cfg, map=m, source=make_source(cfg, m))
+
+
+def _worker_run(args) -> RouteResult:
+    spec, pedestrians = args
+    return run_route(_WORKER["cfg"], _WORKER["map"], spec, source=_WORKER["source"], pedestrians=pedestrians)
+
+
+def _report(i: int, n: int, r: RouteResult) -> None:
+    if r.passed:
+        status = "PASS"
+    elif r.collisions:
+        status = f"FAIL ({r.collisions[0]})"
+    else:
+        status = f"FAIL ({r.failure or 'ended in hallway ' + str(r.final_hallway)})"
+    print(f"[{i + 1}/{n}] {r.spec}: {status}: {r.frames} frames, {r.sim_seconds:.0f} s sim, {r.wall_seconds:.0f} s "
+          f"wall, intrusions {sum(x.handled for x in r.intrusions)}/{len(r.intrusions)} handled",
+          file=sys.stderr, flush=True)
+
+
 def eval_routes(cfg: C.EdgeConfig, map_: Map, n: int, seed: int, max_steps: int = 4, min_steps: int = 2,
-                pedestrians: int | None = None, verbose: bool = False, progress: bool = True) -> EvalSummary:
+                pedestrians: int | None = None, verbose: bool = False, progress: bool = True,
+                workers: int = 1) -> EvalSummary:
+    """``n`` random routes from ``seed``; ``workers`` > 1 runs routes in parallel processes (same results)."""
     from hallnav.edge.build import make_source
 
     rng = np.random.default_rng(seed)
-    source = make_source(cfg, map_)
-    results = []
+    specs = [random_route(map_, rng, max_steps, min_steps) for _ in range(n)]
     t0 = time.perf_counter()
-    for i in range(n):
-        spec = random_route(map_, rng, max_steps, min_steps)
-        if progress:
-            print(f"[{i + 1}/{n}] {spec.describe()}", file=sys.stderr, flush=True)
-        r = run_route(cfg, map_, spec, source=source, pedestrians=pedestrians, verbose=verbose)
-        results.append(r)
-        if progress:
-            status = "PASS" if r.passed else f"FAIL ({r.failure or ('wrong hallway ' + str(r.final_hallway)) if not r.collisions else r.collisions[0]})"
-            print(f"      {status}: {r.frames} frames, {r.sim_seconds:.0f} s sim, {r.wall_seconds:.0f} s wall, "
-                  f"intrusions {sum(x.handled for x in r.intrusions)}/{len(r.intrusions)} handled",
-                  file=sys.stderr, flush=True)
+    source = make_source(cfg, map_)  # also exports/caches the ONNX model once, before any worker loads it
+    name = getattr(source, "name", type(source).__name__)
+    results: list[RouteResult] = []
+    if workers <= 1:
+        for i, spec in enumerate(specs):
+            if progress:
+                print(f"[{i + 1}/{n}] {spec.describe()} ...", file=sys.stderr, flush=True)
+            r = run_route(cfg, map_, spec, source=source, pedestrians=pedestrians, verbose=verbose)
+            results.append(r)
+            if progress:
+                _report(i, n, r)
+    else:
+        import multiprocessing as mp
+
+        del source
+        ctx = mp.get_context("spawn")
+        with ctx.Pool(workers, initializer=_worker_init, initargs=(cfg, map_.source)) as pool:
+            for i, r in enumerate(pool.imap(_worker_run, [(spec, pedestrians) for spec in specs])):
+                results.append(r)
+                if progress:
+                    _report(i, n, r)
     return EvalSummary(n, sum(r.passed for r in results), sum(r.arrived and r.correct_hallway for r in results),
                        sum(len(r.collisions) for r in results), sum(len(r.intrusions) for r in results),
                        sum(sum(x.handled for x in r.intrusions) for r in results),
-                       sum(r.sim_seconds for r in results), time.perf_counter() - t0,
-                       getattr(source, "name", type(source).__name__), results)
+                       sum(r.sim_seconds for r in results), time.perf_counter() - t0, name, results)
 
 
 def summary_json(summary: EvalSummary) -> str:

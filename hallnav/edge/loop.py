@@ -141,6 +141,7 @@ class EdgeLoop:
         self._recover_sign = 0.0
         self._recover_from = 0.0
         self._touching = False
+        self.perception_errors = 0
 
     # -- inputs from other threads (enqueue only) ------------------------------------
 
@@ -211,8 +212,11 @@ class EdgeLoop:
                 return None
             try:
                 raw, ms = self.source.infer(frame)
-            except Exception as exc:
-                self._event("fault", f"perception: {type(exc).__name__}: {exc}"[:500])
+            except Exception as exc:  # a bad frame is a missing prediction: the stale rule takes it from here
+                self.perception_errors += 1
+                if self.perception_errors in (1, 10) or self.perception_errors % 100 == 0:
+                    self._event("fault", f"perception error #{self.perception_errors}: "
+                                         f"{type(exc).__name__}: {exc}"[:500])
                 return None
             self.timer.add("infer_model", ms)
             return frame, raw, ms
@@ -221,6 +225,10 @@ class EdgeLoop:
         got = self.worker.poll(self.period_s if self.worker.busy else 0.0)
         if got is not None:
             self.timer.add("infer_model", got[2])
+        elif self.worker.errors > self.perception_errors:
+            self.perception_errors = self.worker.errors
+            if self.perception_errors in (1, 10) or self.perception_errors % 100 == 0:
+                self._event("fault", f"perception error #{self.perception_errors}: {self.worker.last_error}"[:500])
         return got
 
     # -- commands -------------------------------------------------------------------------------------
@@ -341,7 +349,9 @@ class EdgeLoop:
                     if intent.hold_yaw is not None:
                         bearing = math.remainder(intent.hold_yaw - self.drive.yaw_rad, 2 * math.pi)
                     plan = self.planner.plan(bearing, obstacles, v_des=min(self.cfg.control.cruise_mps,
-                                                                           intent.v_limit or math.inf))
+                                                                           intent.v_limit or math.inf),
+                                             spread=intent.spread or math.radians(
+                                                 self.cfg.control.max_goal_deviation_deg))
                     v, w = plan.v, plan.w
                     if plan.blocked:
                         reason = f"blocked: free {plan.free_m:.2f} m, waiting for the way to clear"
@@ -380,7 +390,8 @@ class EdgeLoop:
             return v, w, reason
         yaw = self.drive.yaw_rad
         if not self._recover_sign:
-            self._recover_sign, self._recover_from = recovery_turn(p.scan), yaw
+            # Sweep either side of the goal direction, not of wherever the robot happens to point.
+            self._recover_sign, self._recover_from = recovery_turn(p.scan), yaw + p.goal_bearing
         elif (yaw - self._recover_from) * self._recover_sign > math.radians(self.cfg.control.recover_sweep_deg):
             self._recover_sign = -self._recover_sign  # sweep back: never turn away from the hallway
         return 0.0, self._recover_sign * self.cfg.control.turn_rate_radps * 0.5, \

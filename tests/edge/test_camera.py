@@ -132,3 +132,12 @@ def test_make_camera_follows_the_config_type(tmp_path):
     v4l2 = make_camera(C.V4L2CameraConfig(device="/dev/hallnav-no-such-camera"))
     with pytest.raises(CameraError, match="cannot open V4L2 device"):
         v4l2.connect()
+
+
+def test_gstreamer_without_gstreamer_support_is_one_clear_error():
+    from hallnav.edge.camera import GStreamerCamera
+
+    if any("GStreamer" in line and "YES" in line for line in cv2.getBuildInformation().splitlines()):
+        pytest.skip("this OpenCV has GStreamer")
+    with pytest.raises(CameraError, match="built without GStreamer"):
+        GStreamerCamera(C.GStreamerCameraConfig()).connect()

@@ -1,0 +1,96 @@
+"""Closed loop in the simulator: the edge loop drives routes of the default map, lockstep, in-process.
+
+CI runs a few short routes: one with the simulator's ground truth (sim_oracle,
+to test control and safety apart from the network) and, when the shipped
+model is there, two with the network. The full acceptance run (20 routes,
+network) is ``pytest -m slow`` or ``hallnav edge eval-routes --n 20 --seed 1``.
+"""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+
+from hallnav.edge import config as C
+from hallnav.edge.evaluate import RouteSpec, eval_routes, run_route
+from hallnav.offboard.planner import plan_route
+from hallnav.shared.mapfile import load_map
+from hallnav.shared.messages import RouteStep
+
+from tests.conftest import REPO
+
+MODEL = REPO / "models" / "default.pt"
+needs_model = pytest.mark.skipif(not MODEL.is_file(), reason="models/default.pt (the shipped network) not there yet")
+
+
+@pytest.fixture(scope="module")
+def default_map():
+    return load_map(REPO / "deploy" / "maps" / "default.yaml")
+
+
+def spec_for(m, start: int, fraction: float, dest: int, stop_at: float | None, seed: int) -> RouteSpec:
+    plan = plan_route(m, start, str(dest))
+    steps = list(plan.steps[:-1]) + [RouteStep(dest, "none", stop_at)]
+    return RouteSpec(start, fraction, dest, stop_at, steps, seed)
+
+
+def assert_passed(result):
+    assert not result.collisions, result.collisions
+    assert result.arrived, result.failure or result.events[-5:]
+    assert result.correct_hallway, f"ended in hallway {result.final_hallway}: {result.events[-5:]}"
+    assert all(x.handled for x in result.intrusions), result.intrusions
+
+
+def test_oracle_route_with_a_turn_and_a_pedestrian_in_the_way(default_map):
+    cfg = C.load_edge_config(None, {"perception": {"type": "sim_oracle"}})
+    # 1 runs east from intersection 1 to 2, then left into 17 (north), stopping half-way along it
+    spec = spec_for(default_map, 1, 0.25, 17, 0.5, seed=3)
+    assert [s.hallway for s in spec.steps] == [1, 17] and spec.steps[0].turn == "left"
+    result = run_route(cfg, default_map, spec, pedestrians=2)
+    assert_passed(result)
+    assert result.intrusions, "the pedestrian placed in the path was never in the path"
+    assert abs(result.stop_error_m) < 1.0
+    kinds = [e.split(":")[0] for e in result.events]
+    for kind in ("mission_started", "intersection", "turn_start", "turn_done", "arrived"):
+        assert kind in kinds
+
+
+def test_oracle_u_turn_and_end_of_hallway_stop(default_map):
+    cfg = C.load_edge_config(None, {"perception": {"type": "sim_oracle"}})
+    # 29 runs east to the dead end 11: a U-turn there into 30, which ends at intersection 10
+    spec = RouteSpec(29, 0.3, 30, None, [RouteStep(29, "back"), RouteStep(30, "none")], seed=4)
+    result = run_route(cfg, default_map, spec, pedestrians=1, block=False)
+    assert_passed(result)
+
+
+@needs_model
+def test_network_drives_short_routes(default_map):
+    cfg = C.load_edge_config(None, {"perception": {"type": "network", "model": str(MODEL), "threads": 2}})
+    for spec in (spec_for(default_map, 1, 0.3, 17, 0.5, seed=11), spec_for(default_map, 10, 0.3, 20, 0.4, seed=12)):
+        assert_passed(run_route(cfg, default_map, spec, pedestrians=2))
+
+
+@pytest.mark.slow
+@needs_model
+def test_acceptance_twenty_random_routes_with_the_network(default_map):
+    """The acceptance run: at least 19 of 20 arrive in the right hallway, no collisions, every intrusion handled."""
+    cfg = C.load_edge_config(None, {"perception": {"type": "network", "model": str(MODEL)}})
+    workers = max(1, min(4, (os.cpu_count() or 2) // 2))
+    summary = eval_routes(cfg, default_map, n=20, seed=1, workers=workers, progress=False)
+    assert summary.arrived_right_hallway >= 19, summary.line()
+    assert summary.collisions == 0, summary.line()
+    assert summary.intrusions_handled == summary.intrusions, summary.line()
+
+
+def test_bench_runs_over_real_zenoh(default_map):
+    from hallnav.edge.bench import run_bench
+
+    cfg = C.load_edge_config(None, {"perception": {"type": "sim_oracle"}})
+    report = run_bench(cfg, default_map, frames=15, warmup=3)
+    d = report.data
+    assert d["latency"]["n"] >= 10 and d["latency"]["p50_ms"] > 0
+    for stage in ("capture", "inference", "filters", "control", "publish"):
+        assert d["stages"][stage]["n"] == 15
+    assert 0 < d["uyvy_p50_ms"] < 50
+    assert "capture -> subscriber" in report.text()
