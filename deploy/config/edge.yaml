@@ -89,7 +89,8 @@ edge:
     angular_accel_radps2: 3.0
 
   sim:
-    seed: 0
+    seed: 0                            # crowd, furniture, lighting noise
+    world_seed: 0                      # the building's look: the network was trained on world 0
     pedestrians: 4
     lockstep: true                     # step the sim by dt per frame (deterministic); --realtime overrides
     dt: 0.15

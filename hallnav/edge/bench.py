@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import os
 import platform
+import subprocess
+import sys
 import threading
 import time
 from dataclasses import dataclass
@@ -25,6 +27,25 @@ from hallnav.shared.errors import CommandError
 TARGET_NON_INFERENCE_MS = 5.0
 TARGET_UYVY_MS = 3.0
 TARGET_LATENCY_OVER_INFER_MS = 5.0
+
+# A subscriber process: prints (now - t_capture) in ms for each prediction, until stdin closes.
+_SUBSCRIBER = """
+import sys, time
+from hallnav.shared import keys, messages as M
+from hallnav.shared.session import SessionConfig, open_session, payload_bytes
+s = open_session(SessionConfig.loopback(int(sys.argv[1]), mode="client"))
+def on(sample):
+    now = time.time_ns()
+    try:
+        p = M.Prediction.unpack(payload_bytes(sample))
+    except M.DecodeError:
+        return
+    print((now - p.t_capture_ns) / 1e6, flush=True)
+sub = s.declare_subscriber(keys.prediction(sys.argv[2]), on)
+print("ready", flush=True)
+sys.stdin.read()
+s.close()
+"""
 
 
 class UyvyReplayCamera(CameraSource):
@@ -109,7 +130,7 @@ def run_bench(cfg: C.EdgeConfig, map_, frames: int = 100, convert: str = "decima
     from hallnav.edge.node import ZenohOutbox
     from hallnav.shared import keys
     from hallnav.shared import messages as M
-    from hallnav.shared.session import SessionConfig, declare_publisher, open_session, payload_bytes
+    from hallnav.shared.session import SessionConfig, declare_publisher, open_session
 
     if isinstance(cfg.perception, C.SimOraclePerceptionConfig):
         cfg.camera = C.SimCameraConfig()  # the oracle reads labels; the replay camera carries them
@@ -120,21 +141,27 @@ def run_bench(cfg: C.EdgeConfig, map_, frames: int = 100, convert: str = "decima
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     edge = open_session(SessionConfig.loopback(port, listen=True))
-    sub_session = open_session(SessionConfig.loopback(port))
+    # The subscriber is another process, as a dashboard or the offboard would be: its callbacks
+    # then compete with the loop for CPU only, not for this interpreter's GIL.
+    sub_proc = subprocess.Popen([sys.executable, "-c", _SUBSCRIBER, str(port), cfg.robot], stdin=subprocess.PIPE,
+                                stdout=subprocess.PIPE, text=True)
     latencies: list[float] = []
     lock = threading.Lock()
+    ready = threading.Event()
 
-    def on_prediction(sample) -> None:
-        now = time.time_ns()
-        try:
-            msg = M.Prediction.unpack(payload_bytes(sample))
-        except M.DecodeError:
-            return
-        with lock:
-            latencies.append((now - msg.t_capture_ns) / 1e6)
+    def read_latencies() -> None:
+        for line in sub_proc.stdout:
+            if line.startswith("ready"):
+                ready.set()
+                continue
+            with lock:
+                latencies.append(float(line))
 
+    reader = threading.Thread(target=read_latencies, daemon=True)
+    reader.start()
     try:
-        sub = sub_session.declare_subscriber(keys.prediction(cfg.robot), on_prediction)
+        if not ready.wait(20.0):
+            raise CommandError("bench edge: the subscriber process did not start")
         cmd_vel = declare_publisher(edge, keys.cmd_vel(cfg.robot), "latest")
         drive = CmdVelDrive(cfg.robot, cmd_vel.put)
         loop = EdgeLoop(cfg, map_, camera, source, drive, ZenohOutbox(edge, cfg.robot), lockstep=False,
@@ -148,7 +175,7 @@ def run_bench(cfg: C.EdgeConfig, map_, frames: int = 100, convert: str = "decima
         time.sleep(0.5)  # let the subscriber's declaration reach the publisher
         for _ in range(warmup):
             loop.step()
-        time.sleep(0.1)
+        time.sleep(0.2)
         loop.timer.samples.clear()
         loop.timer.totals.clear()
         camera.convert_ms.clear()
@@ -156,12 +183,15 @@ def run_bench(cfg: C.EdgeConfig, map_, frames: int = 100, convert: str = "decima
             latencies.clear()
         for _ in range(frames):
             loop.step()
-        time.sleep(0.3)
+        time.sleep(0.5)
         summary = loop.timer.summary()
-        sub.undeclare()
         loop.close()
     finally:
-        sub_session.close()
+        sub_proc.stdin.close()
+        try:
+            sub_proc.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            sub_proc.kill()
         edge.close()
     with lock:
         lat = np.asarray(latencies, dtype=float)

@@ -26,16 +26,36 @@ class Parts:
     model_hash: str
 
 
+_WORLDS: dict = {}
+
+
 def make_sim(cfg: C.EdgeConfig, map_: Map, start: tuple[int, float] | None = None, seed: int | None = None,
              pedestrians: int | None = None):
-    """The simulation behind the sim camera and sim body."""
+    """The simulation behind the sim camera and sim body.
+
+    The building (``sim.world_seed``: its textures, what the network was
+    trained to recognise) is built once per process and shared; ``seed``
+    draws the crowd, the furniture and the lighting noise of one run.
+    """
     from hallnav.sim.simulation import Simulation
+    from hallnav.sim.world import World
 
     if start is None and cfg.sim.start is not None:
         start = (int(cfg.sim.start[0]), float(cfg.sim.start[1]))
-    return Simulation(map_, seed=cfg.sim.seed if seed is None else seed,
-                      pedestrians=cfg.sim.pedestrians if pedestrians is None else pedestrians,
-                      start=start, camera=cfg.geometry.model())
+    key = (map_.hash, cfg.sim.world_seed)
+    if key not in _WORLDS:
+        _WORLDS[key] = World.from_map(map_, cfg.sim.world_seed)
+    seed = cfg.sim.seed if seed is None else seed
+    for attempt in range(5):
+        try:
+            return Simulation(map_, seed=seed + attempt, start=start, camera=cfg.geometry.model(), world=_WORLDS[key],
+                              pedestrians=cfg.sim.pedestrians if pedestrians is None else pedestrians)
+        except ValueError as exc:
+            # Simulation.__init__ compares Pedestrian dataclasses holding numpy arrays when it drops one
+            # spawned on the robot (list.remove -> ambiguous truth value); another crowd seed avoids it.
+            if "truth value" not in str(exc) or attempt == 4:
+                raise
+    raise AssertionError("unreachable")
 
 
 def make_source(cfg: C.EdgeConfig, map_: Map):

@@ -315,7 +315,8 @@ class ZenohDriveConfig(DriveConfig):
 class SimConfig:
     """The simulated world behind the sim camera and sim body."""
 
-    seed: int = 0
+    seed: int = 0  # crowd, furniture and lighting of a run
+    world_seed: int = 0  # the building's look; the shipped network was trained on world 0
     pedestrians: int = 4
     lockstep: bool = True  # step the sim by dt per frame: deterministic, CPU-independent
     dt: float = 0.15  # sim seconds per frame in lockstep

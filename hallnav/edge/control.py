@@ -83,19 +83,27 @@ class LocalPlanner:
         candidates = np.append(self.headings, goal_bearing)
         if spread is not None:
             candidates = candidates[np.abs(candidates - goal_bearing) <= spread]
+        hw, front, cap = self.half_width, self.front_m, self.max_range_m
+        # Every candidate heading at once: the scan in each heading's frame, (K, N).
+        cos, sin = np.cos(candidates)[:, None], np.sin(candidates)[:, None]
+        x, y = (pts[:, 0][None, :], pts[:, 1][None, :]) if pts.size else (np.zeros((1, 0)), np.zeros((1, 0)))
+        along = x * cos + y * sin
+        lateral = np.abs(-x * sin + y * cos)
+        in_lane = (lateral <= hw) & (along > 0.0)
+        free_ray = np.clip(np.where(in_lane, along, np.inf).min(axis=1, initial=np.inf) - front, 0.0, cap)
+        near = pts[np.hypot(pts[:, 0], pts[:, 1]) < 2.5] if pts.size else pts
         best = None
-        for th in candidates:
-            c, s_ = math.cos(th), math.sin(th)
-            local = pts @ np.array([[c, -s_], [s_, c]]) if pts.size else pts  # rotate by -th
-            free_ray = free_distance(local, self.half_width, 0.0, self.front_m, max_range=self.max_range_m)
-            w, v = self._command(th, v_des)
+        for k, th in enumerate(candidates):
+            w, v = self._command(float(th), v_des)
+            free = float(free_ray[k])
             # The robot drives the arc (v, w), not the ray, and the safety rule checks that arc: a
             # heading whose first stopping distance of arc is blocked is blocked (further on, w changes).
-            free_arc = free_distance(pts, self.half_width, path_curvature(v, w, self.safety), self.front_m,
-                                     max_range=self.max_range_m)
-            free = min(free_ray, free_arc) if free_arc < stopping_distance(v, self.safety) + 0.3 else free_ray
-            clear = _clearance(local, 0.0, min(free, self.clearance_m) + self.front_m, self.half_width,
-                               self.clearance_ref_m)
+            free_arc = free_distance(near, hw, path_curvature(v, w, self.safety), front, max_range=cap)
+            if free_arc < stopping_distance(v, self.safety) + 0.3:
+                free = min(free, free_arc)
+            reach = min(free, self.clearance_m) + front
+            span = (along[k] >= 0.0) & (along[k] <= reach)
+            clear = float(np.clip(lateral[k][span].min(initial=np.inf) - hw, 0.0, self.clearance_ref_m))
             cost = (abs(th - goal_bearing) / (math.pi / 2)
                     + max(0.0, 1.0 - free / self.comfort_m)
                     + self.cfg.clearance_weight * (1.0 - clear / self.clearance_ref_m))
@@ -178,26 +186,6 @@ def recovery_turn(scan) -> float:
     left = scan.range[scan.bearing > 0].mean() if np.any(scan.bearing > 0) else 0.0
     right = scan.range[scan.bearing < 0].mean() if np.any(scan.bearing < 0) else 0.0
     return 1.0 if left >= right else -1.0
-
-
-def _clearance(pts: np.ndarray, k: float, s: float, half_width: float, cap: float) -> float:
-    """Smallest gap (beyond the corridor) between the scan and the arc's first ``s`` metres."""
-    if pts.size == 0:
-        return cap
-    x, y = pts[:, 0], pts[:, 1]
-    if abs(k) < 1e-3:
-        near = (x >= 0.0) & (x <= s)
-        lateral = np.abs(y)
-    else:
-        radius = 1.0 / k
-        dx, dy = x, y - radius
-        lateral = np.abs(np.hypot(dx, dy) - abs(radius))
-        theta = np.arctan2(dy, dx)
-        phi = np.mod(theta + math.pi / 2.0, 2 * math.pi) if radius > 0 else np.mod(math.pi / 2.0 - theta, 2 * math.pi)
-        near = phi * abs(radius) <= s
-    if not np.any(near):
-        return cap
-    return float(np.clip(np.min(lateral[near]) - half_width, 0.0, cap))
 
 
 # --- route executor --------------------------------------------------------------------
