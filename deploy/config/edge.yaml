@@ -73,6 +73,8 @@ edge:
     approach_offset_m: 0.0
     approach_decel_mps2: 0.6           # brake to stop at the intersection centre
     min_leg_m: 1.5
+    min_end_fraction: 0.6              # after a turn: ignore detections before 60 % of the way to the end
+    overdue_m: 1.0                     # ...and take the end as reached 1 m past where the map puts it
     turn_confirm_frames: 3
     turn_confirm_window_deg: 10.0      # a confirmed turn ends within this of the map's angle
     turn_by_odometry: true

@@ -253,6 +253,10 @@ class ControlConfig:
     approach_offset_m: float = 0.0
     approach_decel_mps2: float = 0.6  # brakes to stop at the end of the approach
     min_leg_m: float = 1.5  # an intersection is not detected closer than this after a turn
+    # After a turn the odometry says how far along the hallway the robot is: a detection before this
+    # fraction of the way to the end marker is ignored, and none by this far past it is taken as one.
+    min_end_fraction: float = 0.6
+    overdue_m: float | None = 1.0
     turn_confirm_frames: int = 3  # confident frames of the next hallway that end a turn
     turn_confirm_window_deg: float = 10.0  # ...once the turn is within this of the map's angle
     blocked_recover_s: float = 6.0  # blocked this long (a chair, not a passer-by): look for a way around

@@ -338,8 +338,14 @@ class RouteExecutor:
             if last and step.stop_at is not None and travelled >= step.stop_at * self._length(step):
                 events.append(("arrived", f"hallway {step.hallway} at {step.stop_at:.2f}"))
                 return self._arrive(events)
-            if inp.intersection and self._armed:
+            detected = inp.intersection and self._armed and self._plausible_end(travelled, step)
+            if not detected and self._overdue(travelled, step):
+                detected = True
+                events.append(("intersection", f"end of hallway {step.hallway} by odometry "
+                                               f"({travelled:.1f} m since the turn, no detection)"))
+            elif detected:
                 events.append(("intersection", f"end of hallway {step.hallway}"))
+            if detected:
                 if last:
                     where = "end" if step.stop_at is None else f"end (before stop_at {step.stop_at:.2f})"
                     events.append(("arrived", f"hallway {step.hallway} at its {where}"))
@@ -445,6 +451,23 @@ class RouteExecutor:
 
     def _travelled(self, inp: ControlInputs) -> float:
         return inp.odometry_m - self._entry_odom
+
+    def _marker_m(self, step: Step) -> float:
+        """Odometry from the start intersection's centre to the end marker of a step's hallway."""
+        d = self.map.directed[step.hallway]
+        return d.length - self.map.intersection_radius(d.end)
+
+    def _plausible_end(self, travelled: float, step: Step) -> bool:
+        """A detection this early after a turn is a false one: the map says the end is further."""
+        if self._first_leg:
+            return True  # where the robot started in its first hallway is unknown
+        return travelled >= self.cfg.min_end_fraction * self._marker_m(step)
+
+    def _overdue(self, travelled: float, step: Step) -> bool:
+        """Well past where the map puts the end marker, and nothing detected: take odometry's word."""
+        if self._first_leg or self.cfg.overdue_m is None:
+            return False
+        return travelled >= self._marker_m(step) + self.cfg.overdue_m
 
     def _length(self, step: Step) -> float:
         return self.map.directed[step.hallway].length

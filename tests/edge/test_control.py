@@ -110,8 +110,28 @@ def test_executor_runs_follow_approach_turn_follow_arrive(m):
         assert s.tick(3, intersection=True).action == "follow"
     for _ in range(30):
         s.tick(3)
+    s.tick(3, intersection=True)  # 2.8 m into a hallway whose end marker is 8.5 m in: a false detection
+    assert ex.active and s.kinds()[-1] == "turn_done"
+    for _ in range(40):
+        s.tick(3)
     s.tick(3, intersection=True)
     assert s.kinds()[-2:] == ["intersection", "arrived"] and not ex.active
+
+
+def test_a_missed_end_is_taken_from_odometry_after_a_turn(m):
+    ex = RouteExecutor(m, ControlConfig(overdue_m=1.0))
+    ex.start("m", route((1, "left"), (3, "left"), (5, "none")), 0.0)
+    s = Script(ex)
+    for _ in range(20):
+        s.tick(1)
+    while ex.index == 0:
+        s.tick(3 if ex.phase == "turn" else 1, intersection=True)
+    entered = s.odom
+    while ex.phase == "follow":
+        s.tick(3)  # the network never reports the end of hallway 3
+    marker = m.directed[3].length - m.intersection_radius(m.directed[3].end)
+    assert s.odom - entered == pytest.approx(marker + 1.0, abs=0.09)
+    assert "by odometry" in s.events[[k for k, _ in s.events].index("intersection", 1)][1]
 
 
 def test_turn_ends_by_odometry_when_the_hallway_is_not_recognised(m):
