@@ -114,6 +114,10 @@ class RobotState:
     link_up: bool = False
     link_changes: int = 0
     hallway: int | None = None  # latest filtered localisation (prediction or status)
+    # Between an intersection detection and the end of the turn the camera sees
+    # the square and the hallways beyond it: localisation there says nothing
+    # about being off route.
+    in_junction: bool = False
     predictions: int = 0
     last_seq: int | None = None
     seq_gaps: int = 0
@@ -419,6 +423,12 @@ class MissionService:
         kind = event.kind
         if kind == "turn_done" and event.hallway:
             r.hallway = event.hallway
+        if kind in ("intersection", "turn_start"):
+            r.in_junction = True
+        elif kind in ("turn_done", "mission_started", "arrived", "canceled"):
+            r.in_junction = False
+        if kind in ("intersection", "turn_start", "turn_done") and m is not None:
+            m.off_count = 0
         if not active:
             return
         if kind in ("turn_done", "intersection", "turn_start", "mission_started") and m.state == "dispatched":
@@ -466,6 +476,10 @@ class MissionService:
         m = r.mission
         if m is None or hallway is None or m.inflight or m.state not in ("dispatched", "underway"):
             return
+        if r.in_junction or (r.status is not None and r.status.mode != "following"):
+            return  # only a robot following a hallway can be off its route
+        if m.step > 0 and hallway == m.steps[m.step - 1].hallway:
+            return  # the localisation filter still remembers the hallway just left
         remaining = [s.hallway for s in m.steps[m.step:]]
         if hallway in remaining:
             index = m.step + remaining.index(hallway)

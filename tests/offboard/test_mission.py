@@ -229,3 +229,34 @@ def test_off_route_event_replans_from_the_localisation(service, make_robot, oper
     again = robot.wait_command("route", count=2, timeout=3.0)
     assert again.mission == reply.mission and again.steps[0].hallway == 2
     assert [s.hallway for s in again.steps] in ([2, 8, 6, 5], [2, 1, 3, 5])
+
+
+def test_no_replan_while_the_robot_is_at_an_intersection(service, make_robot, operator_session):
+    """At an intersection the camera sees the hallways beyond the square; a confident
+    localisation there is not "off route", nor is the filter's memory of the hallway just left."""
+    robot = make_robot("r1", hallway=1)
+    wait_alive(service, "r1")
+    reply = request(operator_session, "r1", "goto", dest="5")
+    assert [s.hallway for s in reply.steps] == [1, 3, 5]
+    robot.wait_command("route")
+    wait_until(lambda: mission_state(operator_session, "r1") == "underway", 3.0, "underway")
+
+    robot.event("intersection", hallway=1)   # end of hallway 1: the view shows hallway 7 straight on
+    robot.hallway = 7
+    n = service.robots["r1"].predictions
+    wait_until(lambda: service.robots["r1"].predictions > n + 20, 5.0, "predictions at the intersection")
+    robot.mode = "turning"
+    robot.event("turn_start", hallway=1)
+    n = service.robots["r1"].predictions
+    wait_until(lambda: service.robots["r1"].predictions > n + 20, 5.0, "predictions while turning")
+    assert len(robot.commands_of("route")) == 1
+
+    robot.mode, robot.route_step, robot.hallway = "following", 1, 1  # turned; the filter still says 1
+    robot.event("turn_done", hallway=3)
+    n = service.robots["r1"].predictions
+    wait_until(lambda: service.robots["r1"].predictions > n + 20, 5.0, "predictions after the turn")
+    assert len(robot.commands_of("route")) == 1
+
+    robot.hallway = 4  # now following, confidently in the wrong hallway: that is off route
+    replan = robot.wait_command("route", count=2, timeout=3.0)
+    assert [s.hallway for s in replan.steps][0] == 4
