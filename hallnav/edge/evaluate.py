@@ -126,8 +126,10 @@ def run_route(cfg: C.EdgeConfig, map_: Map, spec: RouteSpec, source=None, pedest
     while loop.sim_time < limit:
         result = loop.step()
         frames += 1
-        if result.collision:
-            collisions.append(f"{result.collision} at t={loop.sim_time:.1f}s pose={_fmt_pose(sim.body.pose)}")
+        for kind, detail in result.events:
+            if kind == "collision":  # one per contact; the route has failed, no need to drive on
+                collisions.append(f"{detail} at t={loop.sim_time:.1f}s pose={_fmt_pose(sim.body.pose)}")
+                failure = failure or "collision"
         for kind, detail in result.events:
             if verbose:
                 print(f"  t={loop.sim_time:6.1f} {_fmt_pose(sim.body.pose)} {kind}: {detail}", file=sys.stderr)
