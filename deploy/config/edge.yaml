@@ -67,10 +67,12 @@ edge:
     max_goal_deviation_deg: 60.0       # never head further than this from the goal point
     heading_gain: 1.5                  # rad/s of turn per rad of heading error
     comfort_m: 3.0                     # headings free for less than this cost more (swerve early)
+    goal_weight: 0.5                   # after a turn: goal point vs the map's hallway heading (odometry)
+    centring_gain: 0.0                 # >0: steer toward the middle of the free space either side
     clearance_ref_m: 0.5
     clearance_weight: 0.6
     approach_m: null                   # after an intersection detection; null: marker-to-centre from the map
-    approach_offset_m: 0.0
+    approach_offset_m: 0.3             # the front crosses the marker half a robot ahead of the centre
     approach_decel_mps2: 0.6           # brake to stop at the intersection centre
     min_leg_m: 1.5
     min_end_fraction: 0.6              # after a turn: ignore detections before 60 % of the way to the end

@@ -244,13 +244,15 @@ class ControlConfig:
     max_goal_deviation_deg: float = 60.0  # ...and stay within this of the goal: around a person, not away
     heading_gain: float = 1.5  # turn rate (rad/s) per rad of heading error
     comfort_m: float = 3.0  # a heading free for less than this costs more: swerve early
+    goal_weight: float = 0.5  # after a turn: goal bearing vs the map's hallway heading from odometry
+    centring_gain: float = 0.0  # steer toward the middle of the free space either side (0: off)
     clearance_ref_m: float = 0.5  # clearance beyond the corridor that costs nothing
     clearance_weight: float = 0.6
     approach_m: float | None = None  # drive this far after an intersection detection; None: from the map
     # Added to the map-derived distance (marker -> intersection centre): the
     # robot's front crosses the marker half a robot ahead of its centre, minus
     # the detection lag of the intersection filter.
-    approach_offset_m: float = 0.0
+    approach_offset_m: float = 0.3
     approach_decel_mps2: float = 0.6  # brakes to stop at the end of the approach
     min_leg_m: float = 1.5  # an intersection is not detected closer than this after a turn
     # After a turn the odometry says how far along the hallway the robot is: a detection before this
@@ -269,6 +271,8 @@ class ControlConfig:
         for name in ("cruise_mps", "turn_rate_radps", "max_turn_rate_radps", "max_heading_deg", "heading_gain",
                      "comfort_m", "clearance_ref_m"):
             _positive(name, getattr(self, name))
+        if not 0.0 <= self.goal_weight <= 1.0:
+            raise ValueError(f"goal_weight must be in 0..1, got {self.goal_weight}")
         if self.candidates < 3:
             raise ValueError(f"candidates must be >= 3, got {self.candidates}")
         if self.approach_m is not None:

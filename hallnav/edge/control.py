@@ -181,6 +181,16 @@ class ObstacleMemory:
         self.points, self.stamps = np.zeros((0, 2)), np.zeros(0)
 
 
+def centring_offset(obstacles: np.ndarray, near_m: float = 0.5, far_m: float = 3.5, max_side_m: float = 3.0) -> float:
+    """How far (m, + = left) the middle of the free space beside the robot is from it; 0 if a side is open."""
+    pts = np.asarray(obstacles, dtype=float).reshape(-1, 2)
+    band = pts[(pts[:, 0] > near_m) & (pts[:, 0] < far_m) & (np.abs(pts[:, 1]) < max_side_m)] if pts.size else pts
+    left, right = band[band[:, 1] > 0, 1], band[band[:, 1] < 0, 1]
+    if left.size == 0 or right.size == 0:
+        return 0.0
+    return float((left.min() + right.max()) / 2.0)
+
+
 def recovery_turn(scan) -> float:
     """+1 (left) or -1 (right): the side of the scan with more free range, to turn away from a wall."""
     left = scan.range[scan.bearing > 0].mean() if np.any(scan.bearing > 0) else 0.0
@@ -216,6 +226,7 @@ class Intent:
     hold_yaw: float | None = None  # for "follow": steer to this odometry heading instead of the goal point
     v_limit: float | None = None  # for "follow": at most this speed
     spread: float | None = None  # for "follow": stay within this of the bearing (rad)
+    prior_yaw: float | None = None  # for "follow": the map's heading of the hallway here (odometry frame)
 
 
 @dataclass(frozen=True)
@@ -407,6 +418,7 @@ class RouteExecutor:
     def _enter_step(self, entry_odom: float) -> None:
         self.phase = FOLLOW
         self._axis_yaw: float | None = None
+        self._entry_yaw: float | None = None
         self._entry_odom = entry_odom
         self._armed = False
         self._off_route_sent = False
@@ -430,14 +442,30 @@ class RouteExecutor:
         heading the turn ended on.
         """
         hold = None
+        step = self.steps[self.index]
         if self._hold_yaw is not None:
-            step = self.steps[self.index]
             exit_m = self.map.intersection_radius(self.map.directed[step.hallway].start) + self.cfg.min_leg_m * 0.5
             if self._travelled(inp) < exit_m:
                 hold = self._hold_yaw
             else:
-                self._hold_yaw = None
-        return Intent("follow", mode="following", events=events, hold_yaw=hold)
+                self._entry_yaw, self._hold_yaw = self._hold_yaw, None
+        return Intent("follow", mode="following", events=events, hold_yaw=hold, prior_yaw=self._prior(inp, step))
+
+    def _prior(self, inp: ControlInputs, step: Step) -> float | None:
+        """Where the map says the hallway points here, in odometry terms (None where unknown).
+
+        After a turn the robot knows the heading the hallway left the
+        intersection in and how far along it it is, so the map's polyline
+        gives the heading at this point, curves included. The goal point is
+        blended with it: a goal prediction stuck at the image centre when the
+        robot is off axis would otherwise never correct the heading.
+        """
+        if self._entry_yaw is None:
+            return None
+        d = self.map.directed[step.hallway]
+        s = min(max(self._travelled(inp), 0.0), d.length)
+        turn = math.remainder(d.heading_at(s) - d.start_heading, 2 * math.pi)
+        return self._entry_yaw + turn
 
     def _arrive(self, events: list[tuple[str, str]]) -> Intent:
         self._finish()

@@ -28,7 +28,8 @@ from typing import Callable, Protocol
 import numpy as np
 
 from hallnav.edge.config import EdgeConfig
-from hallnav.edge.control import ControlInputs, Intent, LocalPlanner, ObstacleMemory, RouteExecutor, recovery_turn
+from hallnav.edge.control import (ControlInputs, Intent, LocalPlanner, ObstacleMemory, RouteExecutor, centring_offset,
+                                  recovery_turn)
 from hallnav.edge.drive import Drive, VelocityLimiter
 from hallnav.edge.perception import InferenceWorker, Perceived, PerceptionPipeline
 from hallnav.edge.safety import ESTOP, STOP, Safety
@@ -348,6 +349,12 @@ class EdgeLoop:
                     bearing = p.goal_bearing
                     if intent.hold_yaw is not None:
                         bearing = math.remainder(intent.hold_yaw - self.drive.yaw_rad, 2 * math.pi)
+                    elif intent.prior_yaw is not None:
+                        prior = math.remainder(intent.prior_yaw - self.drive.yaw_rad, 2 * math.pi)
+                        g = self.cfg.control.goal_weight
+                        bearing = g * p.goal_bearing + (1.0 - g) * prior
+                    if intent.hold_yaw is None and self.cfg.control.centring_gain:
+                        bearing += self.cfg.control.centring_gain * math.atan2(centring_offset(obstacles), 3.0)
                     plan = self.planner.plan(bearing, obstacles, v_des=min(self.cfg.control.cruise_mps,
                                                                            intent.v_limit or math.inf),
                                              spread=intent.spread or math.radians(
