@@ -46,6 +46,7 @@ edge:
     window: 10                         # mode of the last N confident localisations
     intersection_threshold: 0.5
     intersection_frames: 2             # consecutive frames above threshold = a detection
+    persist_frames: 2                  # obstacles persist this many frame periods (flicker)
 
   safety:
     decel_mps2: 1.0                    # stopping distance = v^2/(2a) + v*latency + stop_margin

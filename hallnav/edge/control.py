@@ -143,8 +143,10 @@ class ObstacleMemory:
     replaced by the new scan, which also forgets a pedestrian who walked off.
     """
 
-    def __init__(self, camera, memory_s: float = 30.0, radius_m: float = 2.5, max_points: int = 4000) -> None:
+    def __init__(self, camera, memory_s: float = 30.0, radius_m: float = 2.5, max_points: int = 4000,
+                 persist_s: float = 0.0) -> None:
         self.camera = camera
+        self.persist_s = persist_s
         self.memory_s = memory_s
         self.radius_m = radius_m
         self.max_points = max_points
@@ -168,7 +170,10 @@ class ObstacleMemory:
             d = self.points - np.array([x, y])
             local = np.stack([d[:, 0] * c + d[:, 1] * s, -d[:, 0] * s + d[:, 1] * c], axis=1)
             rng = np.hypot(local[:, 0], local[:, 1])
-            keep = ~self.visible(local) & (rng < self.radius_m) & (now - self.stamps <= self.memory_s)
+            age = now - self.stamps
+            # In view: replaced by the new scan, except for a few frames (a detection that flickers off
+            # for a frame is still an obstacle). Out of view: kept while near.
+            keep = (rng < self.radius_m) & (age <= self.memory_s) & (~self.visible(local) | (age <= self.persist_s))
             self.points, self.stamps = self.points[keep], self.stamps[keep]
             kept = local[keep]
         if hits.size:

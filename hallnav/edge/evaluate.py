@@ -13,7 +13,7 @@ route's first long hallway.
 A route passes when the robot reports ``arrived`` with the simulator's ground
 truth in the destination hallway (or, for an end-of-hallway stop, in that
 hallway's end intersection) and nothing was hit. Every "intrusion" -- a
-pedestrian inside the robot's corridor less than 2 m ahead -- is checked:
+pedestrian inside the robot's corridor less than 3 m ahead -- is checked:
 handled if the robot stopped, or passed keeping >= 0.1 m of gap.
 """
 
@@ -33,7 +33,7 @@ from hallnav.edge.loop import EdgeLoop, ListOutbox
 from hallnav.shared.mapfile import Map
 from hallnav.shared.messages import RouteStep
 
-INTRUSION_AHEAD_M = 2.0
+INTRUSION_AHEAD_M = 3.0
 
 
 @dataclass
