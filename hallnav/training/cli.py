@@ -63,12 +63,17 @@ def _train(args) -> int:
 
 def _eval(args) -> int:
     with _user_errors():
-        from hallnav.training.evaluate import evaluate, format_report, write_json
+        from hallnav.training.evaluate import evaluate, format_report, record_in_model, write_json
 
         result = evaluate(args.model, args.data, backend=args.backend)
         print(format_report(result))
         if args.json:
             write_json(result, args.json)
+        if args.record:
+            if not str(args.model).endswith(".pt"):
+                raise CommandError("--record needs a .pt model (the ONNX file is a derived copy)", 2)
+            record_in_model(args.model, result)
+            print(f"errors recorded in {args.model}")
     return 0
 
 
@@ -156,6 +161,7 @@ def register(groups) -> None:
     p.add_argument("--data", required=True, help="test dataset folder")
     p.add_argument("--backend", default="auto", choices=("auto", "onnxruntime", "torch"))
     p.add_argument("--json", help="also write the full result as JSON")
+    p.add_argument("--record", action="store_true", help="store the errors in the .pt model's metadata")
     p.set_defaults(func=_eval)
 
     p = groups["root"].add_parser("export", help="export a model to ONNX (fp32 or INT8) with a parity check",

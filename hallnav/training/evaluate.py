@@ -3,10 +3,13 @@
 Usage:
     hallnav eval --model models/default.pt --data data/test
     hallnav eval --model models/default.pt --data data/test --json out/eval.json
+    hallnav eval --model models/default.pt --data data/test --record     # store the figures in the model
 
 The model runs through the edge runtime (hallnav.edge.inference), so what is
 measured is what the robot runs. A model for another map than the dataset's
-is refused.
+is refused. ``--record`` writes the errors into the .pt file's metadata
+(``metrics.test``; the weights and their hash are unchanged), so the shipped
+model says how it was tested and CI can check it has not regressed.
 """
 
 from __future__ import annotations
@@ -45,6 +48,7 @@ def evaluate(model_path: str | Path, data_dir: str | Path, backend: str = "auto"
     errors = task_errors(probs, drive, inter, goal, data.labels)
     return {"model": str(model_path), "model_hash": model.meta.get("model_hash"), "backend": model.backend,
             "data": str(data_dir), "data_seed": data.manifest.get("seed"), "frames": len(data),
+            "world_seed": (data.manifest.get("generator") or {}).get("world_seed"),
             "counts": counts(data.labels), "errors": errors,
             "per_hallway": hallway_confusion(probs, data.labels)}
 
@@ -66,4 +70,20 @@ def write_json(result: dict, path: str | Path) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.partial")
     tmp.write_text(json.dumps(result, indent=1))
+    os.replace(tmp, path)
+
+
+def record_in_model(model_path: str | Path, result: dict) -> None:
+    """Add ``result``'s errors to the checkpoint's metadata, atomically; weights untouched."""
+    import torch
+
+    from hallnav.edge.inference import read_checkpoint
+
+    ckpt = read_checkpoint(model_path)
+    ckpt["meta"].setdefault("metrics", {})["test"] = {
+        "errors": result["errors"], "counts": result["counts"], "frames": result["frames"],
+        "data_seed": result["data_seed"], "world_seed": result.get("world_seed")}
+    path = Path(model_path)
+    tmp = path.with_name(f".{path.name}.partial")
+    torch.save(ckpt, tmp)
     os.replace(tmp, path)

@@ -32,7 +32,23 @@ def model_file(tmp_path_factory):
     return make_model_file(tmp_path_factory.mktemp("model") / "m.pt", half=True)
 
 
+@pytest.fixture(scope="session", autouse=True)
+def shared_cache(tmp_path_factory):
+    """One ONNX export cache for the session (tests never touch ~/.cache)."""
+    import os
+
+    old = os.environ.get("HALLNAV_CACHE_DIR")
+    path = tmp_path_factory.mktemp("onnx-cache")
+    os.environ["HALLNAV_CACHE_DIR"] = str(path)
+    yield path
+    if old is None:
+        os.environ.pop("HALLNAV_CACHE_DIR", None)
+    else:
+        os.environ["HALLNAV_CACHE_DIR"] = old
+
+
 @pytest.fixture()
 def cache(tmp_path, monkeypatch):
+    """A fresh, empty export cache for tests that watch it."""
     monkeypatch.setenv("HALLNAV_CACHE_DIR", str(tmp_path / "cache"))
     return tmp_path / "cache"

@@ -13,14 +13,18 @@ from hallnav.edge.inference import ModelError, PerceptionModel
 
 
 @pytest.fixture(scope="module")
+def loaded(model_file):
+    return PerceptionModel.load(model_file, backend="torch"), PerceptionModel.load(model_file, backend="onnxruntime")
+
+
+@pytest.fixture(scope="module")
 def frames():
     rng = np.random.default_rng(3)
     return [rng.integers(0, 256, (360, 640, 3), dtype=np.uint8) for _ in range(2)]
 
 
-def test_onnxruntime_matches_torch(model_file, cache, frames):
-    eager = PerceptionModel.load(model_file, backend="torch")
-    fast = PerceptionModel.load(model_file, backend="onnxruntime")
+def test_onnxruntime_matches_torch(loaded, frames):
+    eager, fast = loaded
     assert (eager.backend, fast.backend) == ("torch", "onnxruntime")
     for f in frames:
         a, b = eager.infer(f), fast.infer(f)
@@ -114,10 +118,10 @@ def test_damaged_onnx_file_is_one_clear_error(tmp_path):
     (np.zeros((360, 640, 3), np.float32), "dtype float32, expected uint8"),
     ([[0]], "numpy array"),
 ])
-def test_bad_frame_is_one_clear_error(model_file, cache, frame, expected):
-    m = PerceptionModel.load(model_file)
-    with pytest.raises(ModelError, match=expected):
-        m.infer(frame)
+def test_bad_frame_is_one_clear_error(loaded, frame, expected):
+    for m in loaded:
+        with pytest.raises(ModelError, match=expected):
+            m.infer(frame)
 
 
 def test_unknown_backend(model_file):
@@ -125,7 +129,7 @@ def test_unknown_backend(model_file):
         PerceptionModel.load(model_file, backend="tensorrt")
 
 
-def test_export_command_writes_onnx_with_parity(model_file, tmp_path, cache):
+def test_export_command_writes_onnx_with_parity(model_file, tmp_path):
     from hallnav.cli import main
 
     out = tmp_path / "m.onnx"

@@ -29,10 +29,9 @@ def test_the_frame_the_models_disagree_on_ranks_first():
     assert s.argmax() == 3 and s[1] > s[0]
 
 
-def test_select_command_picks_k_unlabelled_frames(tmp_path, monkeypatch, capsys):
+def test_select_command_picks_k_unlabelled_frames(tmp_path, capsys):
     from hallnav.cli import main
 
-    monkeypatch.setenv("HALLNAV_CACHE_DIR", str(tmp_path / "cache"))
     pool = write_toy_dataset(tmp_path / "pool", n=12, seed=5)
     rows = [json.loads(line) for line in (pool / "labels.jsonl").read_text().splitlines()]
     for r in rows[:8]:                                           # 8 of 12 frames are unlabelled

@@ -91,8 +91,7 @@ def _history(run):
     return [json.loads(line) for line in (run / "history.jsonl").read_text().splitlines()]
 
 
-def test_train_round_robin_checkpoint_and_resume(toy_data, tmp_path, monkeypatch):
-    monkeypatch.setenv("HALLNAV_CACHE_DIR", str(tmp_path / "cache"))
+def test_train_round_robin_checkpoint_and_resume(toy_data, tmp_path):
     run = tmp_path / "run"
     # First run stops on its time budget right after the first phase-2 step, like an interruption.
     first = dataclasses.replace(TINY, time_budget_min=0.0)
@@ -149,20 +148,22 @@ def test_full_finetuning_mode_runs(toy_data, tmp_path):
     assert not torch.equal(ref["backbone_a._conv_stem.weight"], ck["model"]["backbone_a._conv_stem.weight"])
 
 
-def test_eval_reports_the_four_errors(toy_data, tmp_path, capsys, monkeypatch):
+def test_eval_reports_the_four_errors(toy_data, tmp_path, capsys):
     from conftest import make_model_file
     from hallnav.cli import main
 
-    monkeypatch.setenv("HALLNAV_CACHE_DIR", str(tmp_path / "cache"))
     model = make_model_file(tmp_path / "m.pt")
     out = tmp_path / "eval.json"
-    assert main(["eval", "--model", str(model), "--data", str(toy_data), "--json", str(out)]) == 0
+    assert main(["eval", "--model", str(model), "--data", str(toy_data), "--json", str(out), "--record"]) == 0
     text = capsys.readouterr().out
     for name in ("localisation", "driveable", "intersection", "goal", "hallway  1"):
         assert name in text
     res = json.loads(out.read_text())
     assert set(res["errors"]) == {"hallway", "driveable", "intersection", "goal"}
     assert 0 <= res["errors"]["hallway"] <= 1
+    from hallnav.edge.inference import read_checkpoint
+
+    assert read_checkpoint(model)["meta"]["metrics"]["test"]["errors"] == res["errors"]   # weights hash still valid
     other = make_model_file(tmp_path / "other.pt", map_hash="12345678")
     assert main(["eval", "--model", str(other), "--data", str(toy_data)]) == 2
     assert "trained for map" in capsys.readouterr().err
