@@ -136,6 +136,7 @@ def test_round_robin_updates_one_head_per_step(toy_data, tmp_path):
     assert changed == {"hallway_head", "backbone_a"}
 
 
+@pytest.mark.slow
 def test_full_finetuning_mode_runs(toy_data, tmp_path):
     """train_from_block 0 is the paper's schedule (no cache, whole backbone unfrozen)."""
     cfg = dataclasses.replace(TINY, train_from_block=0, finetune_steps=4, batch_size=2, head_epochs=1, eval_every=4)
