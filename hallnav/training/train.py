@@ -32,6 +32,7 @@ import dataclasses
 import json
 import math
 import os
+import sys
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -46,7 +47,7 @@ import yaml
 from hallnav.edge.inference import FORMAT as MODEL_FORMAT, weights_hash
 from hallnav.training.data import AugmentConfig, Dataset, geometric, open_dataset, photometric
 from hallnav.training.metrics import counts, format_errors, task_errors
-from hallnav.training.model import INPUT_SIZE, TASKS, HallNet, build_model
+from hallnav.training.model import INPUT_SIZE, TASKS, HallNet, build_model, count_parameters
 from hallnav.training.progress import Progress
 
 NUM_BLOCKS = 16
@@ -622,6 +623,8 @@ def train(data_dir: str | Path, cfg: TrainConfig, run: str | Path, out: str | Pa
         raise TrainError(f"{run}: run folder already has a checkpoint; pass --resume or choose a new --run")
     run.mkdir(parents=True, exist_ok=True)
     trainer = Trainer(data, cfg, run, map_info)
+    print(f"{cfg.arch}: {count_parameters(trainer.net):,} parameters (paper A: 7.42 M) on {trainer.device.type}",
+          file=sys.stderr)
     metrics = trainer.fit(resume)
     meta = trainer.metadata(metrics)
     meta = save_model(trainer.net, meta, run / "model.pt")
