@@ -41,7 +41,7 @@ edge:
     type: network                      # network | sim_oracle (TEST/DEV ONLY: the sim's ground-truth labels)
     model: models/default.pt
     backend: auto                      # auto | onnxruntime | torch
-    threads: 0                         # 0: the runtime's default
+    threads: 1                         # intra-op threads (0: runtime default; 1 is fastest on 2 cores)
     confidence: 0.6                    # localisation confidence gate (paper A)
     window: 10                         # mode of the last N confident localisations
     intersection_threshold: 0.5

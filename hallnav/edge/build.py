@@ -30,7 +30,7 @@ _WORLDS: dict = {}
 
 
 def make_sim(cfg: C.EdgeConfig, map_: Map, start: tuple[int, float] | None = None, seed: int | None = None,
-             pedestrians: int | None = None):
+             pedestrians: int | None = None, furniture: int | None = None):
     """The simulation behind the sim camera and sim body.
 
     The building (``sim.world_seed``: its textures, what the network was
@@ -48,8 +48,9 @@ def make_sim(cfg: C.EdgeConfig, map_: Map, start: tuple[int, float] | None = Non
     seed = cfg.sim.seed if seed is None else seed
     for attempt in range(5):
         try:
+            extra = {} if furniture is None else {"furniture": furniture}
             return Simulation(map_, seed=seed + attempt, start=start, camera=cfg.geometry.model(), world=_WORLDS[key],
-                              pedestrians=cfg.sim.pedestrians if pedestrians is None else pedestrians)
+                              pedestrians=cfg.sim.pedestrians if pedestrians is None else pedestrians, **extra)
         except ValueError as exc:
             # Simulation.__init__ compares Pedestrian dataclasses holding numpy arrays when it drops one
             # spawned on the robot (list.remove -> ambiguous truth value); another crowd seed avoids it.

@@ -126,6 +126,8 @@ def cmd_bench(args) -> int:
     from hallnav.edge.bench import run_bench
 
     cfg, map_ = _load(args)
+    if args.threads:
+        cfg.perception.threads = args.threads
     report = run_bench(cfg, map_, frames=args.frames, convert=args.convert)
     print(report.text())
     if args.json:
@@ -190,5 +192,6 @@ def register(groups) -> None:
     b.add_argument("--frames", type=int, default=100, help="measured frames (default 100, after 10 warm-up)")
     b.add_argument("--convert", choices=("decimate", "area"), default="decimate",
                    help="UYVY conversion (default decimate)")
+    b.add_argument("--threads", type=int, default=0, help="inference threads (default: the runtime's)")
     b.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
     b.set_defaults(func=cmd_bench)

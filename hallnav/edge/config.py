@@ -183,7 +183,7 @@ class NetworkPerceptionConfig(PerceptionConfig):
 
     model: str = "models/default.pt"
     backend: str = "auto"
-    threads: int = 0  # 0: the runtime's default
+    threads: int = 1  # intra-op threads; 0: the runtime's default (on 2 CPU cores 1 is faster: no spin-waiting pool)
 
     def __post_init__(self) -> None:
         super().__post_init__()

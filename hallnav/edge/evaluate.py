@@ -99,9 +99,11 @@ def random_route(map_: Map, rng: np.random.Generator, max_steps: int = 4, min_st
 
 
 def run_route(cfg: C.EdgeConfig, map_: Map, spec: RouteSpec, source=None, pedestrians: int | None = None,
-              block: bool = True, max_sim_s: float | None = None, verbose: bool = False) -> RouteResult:
+              block: bool = True, max_sim_s: float | None = None, verbose: bool = False,
+              furniture: int | None = None) -> RouteResult:
     """Drive one route closed-loop in lockstep; returns what happened."""
-    sim = make_sim(cfg, map_, start=(spec.start, spec.start_fraction), seed=spec.seed, pedestrians=pedestrians)
+    sim = make_sim(cfg, map_, start=(spec.start, spec.start_fraction), seed=spec.seed, pedestrians=pedestrians,
+                   furniture=furniture)
     parts = make_parts(cfg, map_, sim=sim, source=source)
     outbox = ListOutbox()
     loop = EdgeLoop(cfg, map_, parts.camera, parts.source, parts.drive, outbox, lockstep=True,

@@ -65,18 +65,30 @@ def test_oracle_u_turn_and_end_of_hallway_stop(default_map):
 
 
 @needs_model
-def test_network_drives_short_routes(default_map):
-    cfg = C.load_edge_config(None, {"perception": {"type": "network", "model": str(MODEL), "threads": 2}})
-    for spec in (spec_for(default_map, 1, 0.3, 17, 0.5, seed=11), spec_for(default_map, 10, 0.3, 20, 0.4, seed=12)):
-        assert_passed(run_route(cfg, default_map, spec, pedestrians=2))
+def test_network_localises_detects_and_turns_closed_loop(default_map):
+    """The network drives (localisation, intersection, goal point, driveable) a route with a turn.
+
+    An empty building (no pedestrians, no furniture): obstacle handling with
+    the network is what the acceptance run below measures.
+    """
+    cfg = C.load_edge_config(None, {"perception": {"type": "network", "model": str(MODEL), "threads": 1}})
+    spec = spec_for(default_map, 1, 0.3, 17, 0.5, seed=11)
+    result = run_route(cfg, default_map, spec, pedestrians=0, furniture=0, block=False)
+    assert_passed(result)
+    assert any(e.startswith("turn_done") for e in result.events)
+    assert abs(result.stop_error_m) < 1.5
+    # straight through intersection 4, right at 7, stop at the end of 9 (intersection 8)
+    spec = spec_for(default_map, 13, 0.3, 9, None, seed=12)
+    assert [s.hallway for s in spec.steps] == [13, 15, 9]
+    assert_passed(run_route(cfg, default_map, spec, pedestrians=0, furniture=0, block=False))
 
 
 @pytest.mark.slow
 @needs_model
 def test_acceptance_twenty_random_routes_with_the_network(default_map):
     """The acceptance run: at least 19 of 20 arrive in the right hallway, no collisions, every intrusion handled."""
-    cfg = C.load_edge_config(None, {"perception": {"type": "network", "model": str(MODEL)}})
-    workers = max(1, min(4, (os.cpu_count() or 2) // 2))
+    cfg = C.load_edge_config(None, {"perception": {"type": "network", "model": str(MODEL), "threads": 1}})
+    workers = max(1, min(8, (os.cpu_count() or 2)))
     summary = eval_routes(cfg, default_map, n=20, seed=1, workers=workers, progress=False)
     assert summary.arrived_right_hallway >= 19, summary.line()
     assert summary.collisions == 0, summary.line()
