@@ -330,6 +330,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--oracle", action="store_true",
                    help="perceive with the simulator's ground-truth labels instead of the network "
                         "(tests the plumbing without a model; not a navigation result)")
-    p.add_argument("--timeout", type=float, default=900.0, help="give up after this many seconds (default 900)")
+    p.add_argument("--timeout", type=float, default=600.0, help="give up after this many seconds (default 600)")
     p.add_argument("--startup-timeout", type=float, default=180.0, help="seconds to wait for the services (default 180)")
     p.add_argument("--logs", metavar="DIR", help="keep configs and service logs here (default: a temp folder)")
