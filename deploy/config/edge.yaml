@@ -97,6 +97,7 @@ edge:
     seed: 0                            # crowd, furniture, lighting noise
     world_seed: 0                      # the building's look: the network was trained on world 0
     pedestrians: 4
+    furniture: 6                       # tables and chairs along the hallways
     lockstep: true                     # step the sim by dt per frame (deterministic); --realtime overrides
     dt: 0.15
     start: [1, 0.2]                    # [directed hallway ID, fraction]

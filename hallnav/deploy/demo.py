@@ -13,6 +13,11 @@ and ends with a summary per robot: arrived or not, time, distance driven,
 safety stops and collisions. Every process it started is stopped, also on
 Ctrl-C. Exit status 0 only when every mission arrived without a collision.
 
+The default building is empty of pedestrians and furniture: the network
+shipped in models/ was trained on two CPU cores and its driveable-space output
+still misses many obstacles (README, "The edge"). --pedestrians and --furniture
+fill the building; the edge's safety stops then show, and so do collisions.
+
 Lockstep (the default) steps the simulated world by a fixed time per camera
 frame, so a run does not depend on how fast this machine infers; --realtime
 runs the world at wall-clock pace instead.
@@ -98,7 +103,7 @@ def _write_configs(work: Path, args: argparse.Namespace, port: int, robots: list
         cfg = copy.deepcopy(template)
         cfg.update(robot=robot, map=str(map_path), zenoh=client)
         cfg["sim"].update(seed=args.seed + k, start=[starts[k], 0.15], lockstep=not args.realtime,
-                          pedestrians=args.pedestrians)
+                          pedestrians=args.pedestrians, furniture=args.furniture)
         if args.oracle:
             cfg["perception"] = {"type": "sim_oracle"}
         else:
@@ -324,7 +329,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="a destination (hallway ID or place), repeat for several, visited in order "
                         f"(default: {' then '.join(DEFAULT_DESTINATIONS)})")
     p.add_argument("--realtime", action="store_true", help="run the simulated world at wall-clock pace")
-    p.add_argument("--pedestrians", type=int, default=4, help="pedestrians walking the map (default 4)")
+    p.add_argument("--pedestrians", type=int, default=0,
+                   help="pedestrians walking the map (default 0; see --furniture)")
+    p.add_argument("--furniture", type=int, default=0,
+                   help="tables and chairs along the hallways (default 0: the shipped CPU-trained network "
+                        "often misses obstacles, see README; try --pedestrians 4 --furniture 6)")
     p.add_argument("--seed", type=int, default=0, help="world seed (default 0)")
     p.add_argument("--model", help="perception model (default: models/default.pt)")
     p.add_argument("--oracle", action="store_true",

@@ -46,17 +46,9 @@ def make_sim(cfg: C.EdgeConfig, map_: Map, start: tuple[int, float] | None = Non
     if key not in _WORLDS:
         _WORLDS[key] = World.from_map(map_, cfg.sim.world_seed)
     seed = cfg.sim.seed if seed is None else seed
-    for attempt in range(5):
-        try:
-            extra = {} if furniture is None else {"furniture": furniture}
-            return Simulation(map_, seed=seed + attempt, start=start, camera=cfg.geometry.model(), world=_WORLDS[key],
-                              pedestrians=cfg.sim.pedestrians if pedestrians is None else pedestrians, **extra)
-        except ValueError as exc:
-            # Simulation.__init__ compares Pedestrian dataclasses holding numpy arrays when it drops one
-            # spawned on the robot (list.remove -> ambiguous truth value); another crowd seed avoids it.
-            if "truth value" not in str(exc) or attempt == 4:
-                raise
-    raise AssertionError("unreachable")
+    furniture = cfg.sim.furniture if furniture is None else furniture
+    return Simulation(map_, seed=seed, start=start, camera=cfg.geometry.model(), world=_WORLDS[key],
+                      pedestrians=cfg.sim.pedestrians if pedestrians is None else pedestrians, furniture=furniture)
 
 
 def make_source(cfg: C.EdgeConfig, map_: Map):

@@ -327,6 +327,7 @@ class SimConfig:
     seed: int = 0  # crowd, furniture and lighting of a run
     world_seed: int = 0  # the building's look; the shipped network was trained on world 0
     pedestrians: int = 4
+    furniture: int = 6  # tables and chairs placed along the hallways
     lockstep: bool = True  # step the sim by dt per frame: deterministic, CPU-independent
     dt: float = 0.15  # sim seconds per frame in lockstep
     start: list[float] | None = None  # [directed hallway ID, fraction]; None: the sim's choice
@@ -335,6 +336,8 @@ class SimConfig:
         _positive("dt", self.dt)
         if self.pedestrians < 0:
             raise ValueError(f"pedestrians must be >= 0, got {self.pedestrians}")
+        if self.furniture < 0:
+            raise ValueError(f"furniture must be >= 0, got {self.furniture}")
         if self.start is not None:
             if len(self.start) != 2 or not float(self.start[0]).is_integer() or not 0 <= self.start[1] <= 1:
                 raise ValueError(f"start must be [hallway ID, fraction 0..1], got {self.start!r}")

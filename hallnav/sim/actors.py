@@ -26,7 +26,7 @@ _SKIN = [(240, 200, 170), (210, 160, 120), (170, 120, 80), (120, 80, 55), (90, 6
 _HAIR = [(30, 25, 20), (80, 50, 30), (180, 150, 90), (120, 120, 120), (50, 35, 25)]
 
 
-@dataclass
+@dataclass(eq=False)  # identity, not field equality: fields hold numpy arrays
 class Pedestrian:
     """A person: a cylinder with legs, torso and head; walks along hallways or stands."""
 
