@@ -237,7 +237,24 @@ class _Pacer:
 # --- implementations -----------------------------------------------------------------------
 
 
-class V4L2Camera(ThreadedCamera):
+class _CaptureCamera(ThreadedCamera):
+    """A camera read through one ``cv2.VideoCapture`` (``self.cap``, opened by ``_open``)."""
+
+    cap = None
+
+    def _close(self) -> None:
+        if self.cap is not None:
+            self.cap.release()
+
+    @staticmethod
+    def _convert_bgr(bgr: np.ndarray) -> tuple[np.ndarray, float]:
+        """640x360 RGB from a BGR frame, and the milliseconds the conversion took."""
+        t0 = time.perf_counter()
+        rgb = to_rgb640(bgr, is_bgr=True)
+        return rgb, (time.perf_counter() - t0) * 1000.0
+
+
+class V4L2Camera(_CaptureCamera):
     """A V4L2 device delivering raw UYVY at 1920x1080 (a Jetson camera), converted to 640x360 RGB."""
 
     name = "v4l2"
@@ -271,12 +288,9 @@ class V4L2Camera(ThreadedCamera):
         rgb = uyvy_to_rgb(raw.reshape(-1), self.cfg.width, self.cfg.height, self.cfg.convert)
         return rgb, (time.perf_counter() - t0) * 1000.0
 
-    def _close(self) -> None:
-        if self.cap is not None:
-            self.cap.release()
 
 
-class GStreamerCamera(ThreadedCamera):
+class GStreamerCamera(_CaptureCamera):
     """``cv2.VideoCapture(pipeline, cv2.CAP_GSTREAMER)``; the pipeline should end in a BGR appsink."""
 
     name = "gstreamer"
@@ -302,16 +316,11 @@ class GStreamerCamera(ThreadedCamera):
         if not ok or bgr is None:
             time.sleep(0.01)
             return None
-        t0 = time.perf_counter()
-        rgb = to_rgb640(bgr, is_bgr=True)
-        return rgb, (time.perf_counter() - t0) * 1000.0
-
-    def _close(self) -> None:
-        if self.cap is not None:
-            self.cap.release()
+        return self._convert_bgr(bgr)
 
 
-class VideoFileCamera(ThreadedCamera):
+
+class VideoFileCamera(_CaptureCamera):
     """A video file played at ``fps``; at its end it loops or finishes."""
 
     name = "file"
@@ -344,13 +353,8 @@ class VideoFileCamera(ThreadedCamera):
             if not ok:
                 self.finished = True
                 return None
-        t0 = time.perf_counter()
-        rgb = to_rgb640(bgr, is_bgr=True)
-        return rgb, (time.perf_counter() - t0) * 1000.0
+        return self._convert_bgr(bgr)
 
-    def _close(self) -> None:
-        if self.cap is not None:
-            self.cap.release()
 
 
 class FolderCamera(ThreadedCamera):
