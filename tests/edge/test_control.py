@@ -134,14 +134,20 @@ def test_a_missed_end_is_taken_from_odometry_after_a_turn(m):
     assert "by odometry" in s.events[[k for k, _ in s.events].index("intersection", 1)][1]
 
 
-def test_turn_ends_by_odometry_when_the_hallway_is_not_recognised(m):
-    ex = RouteExecutor(m, ControlConfig(turn_by_odometry=True))
+
+def drive_into_left_turn(ex: RouteExecutor) -> "Script":
+    """Start route 1 -left-> 3, follow hallway 1, then see its end until the turn begins."""
     ex.start("m", route((1, "left"), (3, "none")), 0.0)
     s = Script(ex)
     for _ in range(20):
         s.tick(1)
     while ex.phase in ("follow", "approach"):
         s.tick(1, intersection=True)
+    return s
+
+def test_turn_ends_by_odometry_when_the_hallway_is_not_recognised(m):
+    ex = RouteExecutor(m, ControlConfig(turn_by_odometry=True))
+    s = drive_into_left_turn(ex)
     while ex.phase == "turn":
         s.tick(None, intersection=True)
     assert s.yaw == pytest.approx(math.pi / 2, abs=0.07) and "by odometry" in s.events[-1][1]
@@ -149,12 +155,7 @@ def test_turn_ends_by_odometry_when_the_hallway_is_not_recognised(m):
 
 def test_turn_gives_up_with_a_fault_without_odometry_fallback(m):
     ex = RouteExecutor(m, ControlConfig(turn_by_odometry=False))
-    ex.start("m", route((1, "left"), (3, "none")), 0.0)
-    s = Script(ex)
-    for _ in range(20):
-        s.tick(1)
-    while ex.phase in ("follow", "approach"):
-        s.tick(1, intersection=True)
+    s = drive_into_left_turn(ex)
     for _ in range(400):
         s.tick(1, intersection=True)
         if ex.phase == "hold":
