@@ -1,6 +1,7 @@
 # CPU training configuration for the shipped model (2 cores, < 60 min from a fresh dataset).
 #
-#   hallnav dataset generate --map deploy/maps/default.yaml --n 4000 --seed 0 --out data/train --workers 2
+#   hallnav dataset generate --map deploy/maps/default.yaml --n 6000 --seed 0 --pedestrians-share 0.6 \
+#       --out data/train --workers 2
 #   hallnav train --data data/train --config deploy/config/train-cpu.yaml --map deploy/maps/default.yaml \
 #       --run runs/cpu --out models/default.pt --fp16
 #
@@ -8,11 +9,14 @@
 # building's look); test on new poses in that same world with
 #   hallnav dataset generate-test --n 600 --seed 9001 --out data/test
 #
-# Paper A's schedule with one CPU concession: in phase 2 only the last stage
-# (block 15) and the head convolution of each backbone are unfrozen. The frozen
-# stages 1-6 are the same ImageNet layers in both backbones, so their output is
-# computed once per image and augmented copy (ONNX Runtime) and cached; training
-# then runs only the unfrozen tail. On a GPU use train_from_block: 0 (the paper).
+# Paper A's schedule with one CPU concession: in phase 2 only the tail of each
+# backbone is unfrozen -- backbone A (localisation, intersection, goal) from
+# block 15 (the last stage and the head convolution), backbone B (driveable, the
+# safety-critical task) from block 11 (the last two stages). The frozen early
+# stages are the same ImageNet layers in both backbones, so their output is
+# computed once per image and augmented copy (ONNX Runtime) and cached at both
+# depths; training then runs only the unfrozen tails. On a GPU use
+# train_from_block: 0 and no driveable_from_block (the paper).
 seed: 0
 device: auto
 threads: 2
@@ -24,14 +28,15 @@ backbone_lr_scale: 0.1    # heads at 3e-3 (paper); the unfrozen ImageNet layers 
 freeze_bn: true           # unfrozen BatchNorms keep their running statistics
 head_epochs: 3            # phase 1 on cached pooled features; the heads settle within 2 epochs
 head_restart_epochs: 3
-finetune_steps: 1500      # phase 2: 375 steps per task; cosine cycles 100+200+400+800 (ends at a trough)
-restart_steps: 100
+finetune_steps: 3750      # phase 2: 937 steps per task; cosine cycles 250+500+1000+2000 (ends at a trough)
+restart_steps: 250
 train_from_block: 15
+driveable_from_block: 11  # a driveable step costs ~2.2 s (A's steps ~0.55 s) at batch 32 on 2 cores
 copies_photo: 1           # brightness/noise copy (all tasks)
 copies_geo: 1             # + geometric distortion (localisation and goal only)
 checkpoint_every: 100
 eval_every: 300
-time_budget_min: 50       # phase 2 stops here whatever the step (counted from the start, caching included)
+time_budget_min: 57       # phase 2 stops here whatever the step (counted from the start, caching included)
 augment:
   brightness: 0.35
   offset: 20

@@ -15,7 +15,8 @@ Ctrl-C. Exit status 0 only when every mission arrived without a collision.
 
 The default building is empty of pedestrians and furniture: the network
 shipped in models/ was trained on two CPU cores and its driveable-space output
-still misses many obstacles (README, "The edge"). --pedestrians and --furniture
+still misses some obstacles (4 collisions in 20 closed-loop routes, README,
+"The edge"). --pedestrians and --furniture
 fill the building; the edge's safety stops then show, and so do collisions.
 
 Lockstep (the default) steps the simulated world by a fixed time per camera
@@ -333,7 +334,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="pedestrians walking the map (default 0; see --furniture)")
     p.add_argument("--furniture", type=int, default=0,
                    help="tables and chairs along the hallways (default 0: the shipped CPU-trained network "
-                        "often misses obstacles, see README; try --pedestrians 4 --furniture 6)")
+                        "still misses some obstacles, see README; try --pedestrians 4 --furniture 6)")
     p.add_argument("--seed", type=int, default=0, help="world seed (default 0)")
     p.add_argument("--model", help="perception model (default: models/default.pt)")
     p.add_argument("--oracle", action="store_true",

@@ -180,7 +180,8 @@ class FrameMaker:
         return None
 
     def obstacles_for(self, pose, spec: SampleSpec, rng: np.random.Generator) -> list:
-        """Pedestrians (facing toward, away or across) and sometimes a table with chairs, in front of the robot.
+        """Pedestrians (facing toward, away or across), in half the frames a table with chairs and in
+        a third a lone chair close ahead, in front of the robot.
 
         The first pedestrian stands close to the robot's axis, so it cuts the
         driveable boundary (paper A's frames "with pedestrians"); the others
@@ -199,7 +200,7 @@ class FrameMaker:
                 # Coming toward the robot, walking away from it, or standing at an angle.
                 ped.heading = float(pose[2] + rng.choice([math.pi, 0.0, rng.uniform(-math.pi, math.pi)])
                                     + rng.normal(0.0, 0.2))
-        if rng.random() < 0.3:
+        if rng.random() < 0.5:
             spot = self._spot_in_front(crowd, pose, 1.0, rng, near=rng.random() < 0.5, width=width)
             if spot is not None:
                 c = self._ahead(pose, *spot)
@@ -212,6 +213,14 @@ class FrameMaker:
                     p = c + (r + 0.22) * np.array([math.cos(a), math.sin(a)])
                     if self.world.is_free(p, 0.2):
                         crowd.add_static(p, "chair", 0.22, 0.88, colour, heading=a + math.pi)
+        if rng.random() < 0.3:
+            # A lone chair close ahead: small, low and open below the seat, the obstacle the
+            # closed loop hit most often before these frames were added.
+            spot = self._spot_in_front(crowd, pose, 0.22, rng, near=True, width=width)
+            if spot is not None:
+                colour = tuple(int(v) for v in rng.integers(30, 230, 3))
+                crowd.add_static(self._ahead(pose, *spot), "chair", 0.22, 0.88, colour,
+                                 heading=float(rng.uniform(-math.pi, math.pi)))
         return crowd.obstacles()
 
     def make(self, spec: SampleSpec) -> tuple[np.ndarray, dict, dict, dict]:

@@ -12,13 +12,16 @@ brightness/noise for every task; geometric distortion for localisation and goal
 (the goal label moves with the image). A frame unlabelled for a task (null) is
 simply never drawn for that task's steps.
 
-``train_from_block`` selects how much of each backbone is unfrozen in phase 2.
+``train_from_block`` selects how much of each backbone is unfrozen in phase 2;
+``driveable_from_block`` overrides it for backbone B (the driveable task's own).
 0 is the paper (everything; use it on a GPU). The CPU configuration unfreezes
-only the last stage and the head convolution (blocks 15– of 16): the frozen
-early stages are identical ImageNet layers in both backbones, so their output
-is computed once per image and per augmented copy and cached (``run/cache``),
-and training only runs the unfrozen tail. That is an honest approximation of
-the paper's full fine-tuning, made to fit 2 CPU cores in under an hour.
+only the tail of each backbone (backbone A from block 15 of 16, backbone B from
+block 11, i.e. the last two stages): the frozen early stages are identical
+ImageNet layers in both backbones, so their output is computed once per image
+and per augmented copy and cached (``run/cache``; at both depths when they
+differ), and training only runs the unfrozen tails. That is an honest
+approximation of the paper's full fine-tuning, made to fit 2 CPU cores in
+under an hour.
 
 The run folder holds ``last.pt`` (everything needed to resume: weights,
 optimiser, scheduler, step, random state; written atomically every
@@ -76,6 +79,7 @@ class TrainConfig:
     finetune_steps: int = 1200           # phase 2, round-robin steps (one task each)
     restart_steps: int = 400             # phase 2 first cosine period; doubles (T_mult=2)
     train_from_block: int = 0            # 0 = whole backbone unfrozen (paper); 15 = CPU config
+    driveable_from_block: int | None = None  # backbone B's own depth; None = train_from_block
     copies_photo: int = 1                # cached brightness/noise copies per image
     copies_geo: int = 1                  # cached copies with geometric distortion too
     workers: int = 0                     # DataLoader workers in full (uncached) mode
@@ -87,8 +91,13 @@ class TrainConfig:
     def __post_init__(self):
         if isinstance(self.augment, dict):
             self.augment = AugmentConfig(**self.augment)
-        if not 0 <= self.train_from_block <= NUM_BLOCKS:
-            raise TrainError(f"train_from_block is {self.train_from_block}, expected 0..{NUM_BLOCKS}")
+        for name in ("train_from_block", "driveable_from_block"):
+            value = getattr(self, name)
+            if value is not None and not 0 <= value <= NUM_BLOCKS:
+                raise TrainError(f"{name} is {value}, expected 0..{NUM_BLOCKS}")
+        if (self.train_from_block == 0) != (self.start_b == 0):
+            raise TrainError("train_from_block and driveable_from_block must both be 0 (full fine-tuning) "
+                             "or both be > 0 (cached tails)")
         if self.device not in ("auto", "cpu", "cuda"):
             raise TrainError(f"device is {self.device!r}, expected auto, cpu or cuda")
         for name in ("batch_size", "finetune_steps", "restart_steps", "threads", "head_restart_epochs"):
@@ -98,6 +107,11 @@ class TrainConfig:
             raise TrainError(f"val_fraction is {self.val_fraction}, expected 0 <= f < 1")
         if self.copies_photo + self.copies_geo < 1:
             raise TrainError("copies_photo + copies_geo must be at least 1")
+
+    @property
+    def start_b(self) -> int:
+        """First unfrozen block of backbone B (driveable)."""
+        return self.train_from_block if self.driveable_from_block is None else self.driveable_from_block
 
     @property
     def cached(self) -> bool:
@@ -177,16 +191,20 @@ class _TrunkWrapper(torch.nn.Module):
     """The frozen early stages, uint8 NHWC in (what the feature cache stores).
 
     While both backbones are still the ImageNet network (phase 1), their pooled
-    features are identical too, so one pass yields phase 1's inputs for both."""
+    features are identical too, so one pass yields phase 1's inputs for both, and
+    the inputs of both tails (blocks ``stop_a`` and ``stop_b``)."""
 
-    def __init__(self, backbone, stop: int):
+    def __init__(self, backbone, stop_a: int, stop_b: int):
         super().__init__()
-        self.backbone, self.stop = backbone, stop
+        self.backbone, self.stop_a, self.stop_b = backbone, stop_a, stop_b
 
-    def forward(self, rgb: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """→ (trunk output, pooled features of the whole backbone) — phase 1 needs the latter."""
-        trunk = _trunk(self.backbone, rgb.permute(0, 3, 1, 2).float() / 255.0, self.stop)
-        return trunk, _tail(self.backbone, trunk, self.stop)
+    def forward(self, rgb: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """→ (block stop_a input, block stop_b input, pooled features of the whole backbone)."""
+        lo, hi = sorted((self.stop_a, self.stop_b))
+        x_lo = _trunk(self.backbone, rgb.permute(0, 3, 1, 2).float() / 255.0, lo)
+        x_hi = self.backbone.run_blocks(x_lo, lo, hi)
+        pooled = _tail(self.backbone, x_hi, hi)
+        return (x_hi, x_lo, pooled) if self.stop_a >= self.stop_b else (x_lo, x_hi, pooled)
 
 
 def _trainable_params(backbone, start: int) -> list[torch.nn.Parameter]:
@@ -196,7 +214,7 @@ def _trainable_params(backbone, start: int) -> list[torch.nn.Parameter]:
     return [p for m in mods for p in m.parameters()]
 
 
-def _set_modes(net: HallNet, start: int, train: bool, freeze_bn: bool = True) -> None:
+def _set_modes(net: HallNet, starts: tuple[int, int], train: bool, freeze_bn: bool = True) -> None:
     """Frozen layers always run in eval mode. With ``freeze_bn`` the unfrozen layers'
     BatchNorms also keep their running statistics (their scale and shift still
     learn): switching them to batch statistics at the start of phase 2 would
@@ -204,7 +222,7 @@ def _set_modes(net: HallNet, start: int, train: bool, freeze_bn: bool = True) ->
     net.eval()
     if not train:
         return
-    for bb in (net.backbone_a, net.backbone_b):
+    for bb, start in zip((net.backbone_a, net.backbone_b), starts):
         mods = list(bb._blocks[start:]) + [bb._conv_head, bb._bn1]
         if start == 0:
             mods += [bb._conv_stem, bb._bn0]
@@ -254,7 +272,7 @@ class Trainer:
         self.history_path = run / "history.jsonl"
         self.state = {"phase": 1, "step": 0, "epoch": 0, "elapsed_s": 0.0}
         self.opt = self.sched = None
-        self.start = cfg.train_from_block
+        self.starts = (cfg.train_from_block, cfg.start_b)     # first unfrozen block of A, B
 
     # -- features for the cached (CPU) mode and for phase 1 --------------------------
 
@@ -262,7 +280,7 @@ class Trainer:
         c = self.cfg
         return {"dataset": str(self.data.root.resolve()), "count": len(self.data),
                 "seed": self.data.manifest.get("seed"), "map_hash": self.data.map_hash,
-                "train_from_block": c.train_from_block, "copies_photo": c.copies_photo,
+                "train_from_block": c.train_from_block, "start_b": c.start_b, "copies_photo": c.copies_photo,
                 "copies_geo": c.copies_geo, "augment": dataclasses.asdict(c.augment), "split_seed": c.seed,
                 "val_fraction": c.val_fraction}
 
@@ -270,10 +288,10 @@ class Trainer:
         """Frozen-trunk outputs of every training copy and every val frame (once, on disk)."""
         cache = self.run / "cache"
         meta_path = cache / "cache.json"
-        stop = self.cfg.train_from_block
+        names = ["train", "val", "train_pooled", "val_pooled"] + (["train_b", "val_b"] if self._split_depth else [])
         if meta_path.is_file() and json.loads(meta_path.read_text()).get("key") == self._cache_key():
-            self.cache = {k: torch.from_numpy(np.load(cache / f"{k}.npy"))
-                          for k in ("train", "val", "train_pooled", "val_pooled")}
+            self.cache = {k: torch.from_numpy(np.load(cache / f"{k}.npy")) for k in names}
+            self._alias_b()
             self.copy_image = np.load(cache / "copy_image.npy")
             self.copy_geo = np.load(cache / "copy_geo.npy")
             self.copy_goal = np.load(cache / "copy_goal.npy")
@@ -284,8 +302,8 @@ class Trainer:
         self.copy_image = np.array([i for i, _ in jobs], np.int64)
         self.copy_geo = np.array([g for _, g in jobs], bool)
         self.copy_goal = self.data.labels.goal[self.copy_image].copy()
-        out: dict[str, list] = {"train": [], "val": [], "train_pooled": [], "val_pooled": []}
-        trunk = self._trunk_runner(stop)
+        out: dict[str, list] = {k: [] for k in names}
+        trunk = self._trunk_runner()
         batch = 8
         total = len(jobs) + len(self.val_idx)
         with Progress(total, "caching frozen features") as bar, torch.inference_mode():
@@ -303,8 +321,10 @@ class Trainer:
                                     self.copy_goal[s + k] = g
                             img = photometric(img, self.cfg.augment, self.rng)
                         imgs.append(img)
-                    t, pooled = trunk(np.stack(imgs))
-                    out[name].append(t.half())
+                    t_a, t_b, pooled = trunk(np.stack(imgs))
+                    out[name].append(t_a.half())
+                    if self._split_depth:
+                        out[f"{name}_b"].append(t_b.half())
                     out[f"{name}_pooled"].append(pooled.float())
                     bar.update(len(imgs))
         self.cache = {k: torch.cat(v) if v else torch.zeros(0) for k, v in out.items()}
@@ -314,11 +334,22 @@ class Trainer:
         _atomic_npy(cache / "copy_geo.npy", self.copy_geo)
         _atomic_npy(cache / "copy_goal.npy", self.copy_goal)
         _atomic_write_text(meta_path, json.dumps({"key": self._cache_key()}))
+        self._alias_b()
 
-    def _trunk_runner(self, stop: int):
-        """uint8 NHWC batch → (trunk features, pooled features). On CPU the frozen trunk runs in
-        ONNX Runtime (about 10x faster than eager torch here); on CUDA in torch."""
+    @property
+    def _split_depth(self) -> bool:
+        """Do the two backbones start training at different blocks (two cached depths)?"""
+        return self.starts[0] != self.starts[1]
+
+    def _alias_b(self) -> None:
+        if not self._split_depth:
+            self.cache["train_b"], self.cache["val_b"] = self.cache["train"], self.cache["val"]
+
+    def _trunk_runner(self):
+        """uint8 NHWC batch → (tail input of A, tail input of B, pooled features). On CPU the
+        frozen trunk runs in ONNX Runtime (about 10x faster than eager torch here); on CUDA in torch."""
         bb = self.net.backbone_a.eval()
+        wrapper = _TrunkWrapper(bb, *self.starts)
         if self.device.type == "cpu":
             try:
                 import onnxruntime as ort
@@ -329,9 +360,9 @@ class Trainer:
                 w, h = INPUT_SIZE
                 with torch.no_grad(), warnings.catch_warnings():
                     warnings.simplefilter("ignore")
-                    torch.onnx.export(_TrunkWrapper(bb, stop), (torch.zeros(1, h, w, 3, dtype=torch.uint8),),
-                                      str(path), input_names=["rgb"], output_names=["trunk", "pooled"],
-                                      dynamic_axes={"rgb": {0: "n"}, "trunk": {0: "n"}, "pooled": {0: "n"}},
+                    torch.onnx.export(wrapper, (torch.zeros(1, h, w, 3, dtype=torch.uint8),),
+                                      str(path), input_names=["rgb"], output_names=["trunk_a", "trunk_b", "pooled"],
+                                      dynamic_axes={k: {0: "n"} for k in ("rgb", "trunk_a", "trunk_b", "pooled")},
                                       opset_version=17,
                                       dynamo=False)
                 opts = ort.SessionOptions()
@@ -339,9 +370,9 @@ class Trainer:
                 session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
                 return lambda batch: tuple(torch.from_numpy(o) for o in session.run(None, {"rgb": batch}))
 
-        def run(batch: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+        def run(batch: np.ndarray) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
             with torch.inference_mode():
-                return tuple(o.float().cpu() for o in _TrunkWrapper(bb, stop)(torch.from_numpy(batch).to(self.device)))
+                return tuple(o.float().cpu() for o in wrapper(torch.from_numpy(batch).to(self.device)))
 
         return run
 
@@ -364,13 +395,14 @@ class Trainer:
     def _features(self, rows: np.ndarray, split: str, which: str, grad: bool) -> torch.Tensor:
         """Pooled features of backbone ``which`` ('a'/'b') for cache rows (cached mode)."""
         bb = self.net.backbone_a if which == "a" else self.net.backbone_b
-        x = self.cache[split][torch.from_numpy(rows)].to(self.device).float()
+        key = split if which == "a" else f"{split}_b"
+        x = self.cache[key][torch.from_numpy(rows)].to(self.device).float()
         with torch.set_grad_enabled(grad):
-            return _tail(bb, x, self.start)
+            return _tail(bb, x, self.starts[0 if which == "a" else 1])
 
     def pooled_all(self, split: str) -> tuple[torch.Tensor, torch.Tensor]:
         """Frozen pooled features of a whole split, batched, no grad (phase 1 and validation)."""
-        _set_modes(self.net, self.start, train=False)
+        _set_modes(self.net, self.starts, train=False)
         fa, fb = [], []
         n = len(self.cache[split]) if self.cfg.cached else len(self.train_idx if split == "train" else self.val_idx)
         with torch.inference_mode():
@@ -466,7 +498,8 @@ class Trainer:
 
     def _make_opt(self) -> None:
         cfg = self.cfg
-        bb = _trainable_params(self.net.backbone_a, self.start) + _trainable_params(self.net.backbone_b, self.start)
+        bb = (_trainable_params(self.net.backbone_a, self.starts[0])
+              + _trainable_params(self.net.backbone_b, self.starts[1]))
         heads = [p for h in self.net.heads().values() for p in h.parameters()]
         self.opt = torch.optim.AdamW([{"params": bb, "lr": cfg.lr * cfg.backbone_lr_scale},
                                       {"params": heads, "lr": cfg.lr}], weight_decay=cfg.weight_decay)
@@ -488,7 +521,7 @@ class Trainer:
         while self.state["step"] < cfg.finetune_steps:
             step = self.state["step"]
             task = order[step % len(order)]
-            _set_modes(self.net, self.start, train=True, freeze_bn=cfg.freeze_bn)
+            _set_modes(self.net, self.starts, train=True, freeze_bn=cfg.freeze_bn)
             pool = rows[task]
             pick = pool[self.rng.integers(0, len(pool), min(cfg.batch_size, len(pool)))]
             self.opt.zero_grad(set_to_none=True)

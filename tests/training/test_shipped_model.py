@@ -9,8 +9,9 @@ Two checks per task:
   model at ship time (``hallnav eval --record`` on 600 frames of pose seed 9001);
 - paper A: the error is at or below Table 1, within tolerance.
 Tolerance: rate errors (localisation, intersection) may exceed the bound by two
-binomial standard errors of this test set (sqrt(p(1-p)/n)); regression errors
-(driveable, goal) by 10 %. Tasks where the shipped CPU-trained model does not
+binomial standard errors of this test set (sqrt(p(1-p)/n), with p taken as at
+least 0.5 %: below that a rate is a handful of frames, one frame more is no
+regression); regression errors (driveable, goal) by 10 %. Tasks where the shipped CPU-trained model does not
 reach Table 1 are marked xfail(strict) with the measured figure, so CI shows the
 gap and turns red (XPASS) the day a better model makes the marker wrong.
 """
@@ -36,16 +37,18 @@ TEST_SEED = 73313            # pose seed; training used pose seed 0, the recorde
 TASKS = ("hallway", "driveable", "intersection", "goal")
 
 # The shipped model's held-out errors (600 frames, pose seed 9001), for the xfail reasons.
+# Localisation (1.47 % held-out, 1.80 % on this set) is within tolerance of paper A's 1.1 %.
 BELOW_PAPER = {
-    "hallway": "shipped CPU model: 5.7 % held-out localisation error vs paper A's 1.1 %",
-    "driveable": "shipped CPU model: 3.65 % held-out boundary error vs paper A's 0.8 %",
-    "goal": "shipped CPU model: 8.5 % held-out goal error vs paper A's 2.1 %",
+    "driveable": "shipped CPU model: 1.46 % held-out boundary error vs paper A's 0.8 %",
+    "goal": "shipped CPU model: 6.5 % held-out goal error vs paper A's 2.1 %",
 }
+RATE_FLOOR = 0.005
 
 
 def bound(task: str, p: float, n: int) -> float:
     if task in ("hallway", "intersection"):
-        return p + 2 * math.sqrt(max(p * (1 - p), 1e-4) / max(n, 1))
+        q = max(p, RATE_FLOOR)
+        return p + 2 * math.sqrt(q * (1 - q) / max(n, 1))
     return p * 1.10
 
 

@@ -136,6 +136,35 @@ def test_round_robin_updates_one_head_per_step(toy_data, tmp_path):
     assert changed == {"hallway_head", "backbone_a"}
 
 
+def test_driveable_backbone_can_be_unfrozen_deeper(toy_data, tmp_path):
+    """driveable_from_block trains more of backbone B than of A, from a cache at both depths."""
+    from hallnav.training.data import open_dataset
+    from hallnav.training.train import Trainer
+
+    cfg = dataclasses.replace(TINY, finetune_steps=2, head_epochs=1, driveable_from_block=13)
+    t = Trainer(open_dataset(toy_data), cfg, tmp_path, {"map": "toy", "map_hash": "0badc0de", "hallway_ids": [1]})
+    t.build_cache()
+    assert t.cache["train"].shape[1:] == (192, 12, 20) and t.cache["train_b"].shape[1:] == (192, 12, 20)
+    assert not torch.equal(t.cache["train"], t.cache["train_b"])      # block 15's input vs block 13's
+    t.state.update(phase=2, step=0)
+    before = {k: v.clone() for k, v in t.net.state_dict().items()}
+    t.phase2(0.0)                                                # steps 0 and 1: hallway, driveable
+    after = t.net.state_dict()
+    changed = {k for k in before if not torch.equal(before[k], after[k])}
+    assert any(k.startswith("backbone_b._blocks.13.") for k in changed)
+    assert not any(k.startswith(("backbone_b._blocks.12.", "backbone_a._blocks.13.", "backbone_a._blocks.14."))
+                   for k in changed)
+    # the features the tails see from the cache are what the whole network computes
+    img = t.data.load_image(int(t.val_idx[0]))
+    x = torch.from_numpy(img[None]).permute(0, 3, 1, 2).float() / 255
+    with torch.inference_mode():
+        fa, fb = t.net.forward_features(x)
+        ca, cb = t._features(np.array([0]), "val", "a", False), t._features(np.array([0]), "val", "b", False)
+    assert torch.allclose(fa, ca, atol=2e-2) and torch.allclose(fb, cb, atol=2e-2)
+    with pytest.raises(TrainError, match="both be 0"):
+        dataclasses.replace(TINY, train_from_block=0, driveable_from_block=11)
+
+
 @pytest.mark.slow
 def test_full_finetuning_mode_runs(toy_data, tmp_path):
     """train_from_block 0 is the paper's schedule (no cache, whole backbone unfrozen)."""
