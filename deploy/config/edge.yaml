@@ -46,7 +46,8 @@ edge:
     window: 10                         # mode of the last N confident localisations
     intersection_threshold: 0.5
     intersection_frames: 2             # consecutive frames above threshold = a detection
-    persist_frames: 2                  # obstacles persist this many frame periods (flicker)
+    persist_frames: 10                 # obstacles persist this many frame periods (the network
+                                       # loses close obstacles for a second at a time)
 
   safety:
     decel_mps2: 1.0                    # stopping distance = v^2/(2a) + v*latency + stop_margin

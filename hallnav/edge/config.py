@@ -158,7 +158,8 @@ class PerceptionConfig:
     window: int = 10  # mode filter over this many confident outputs
     intersection_threshold: float = 0.5
     intersection_frames: int = 2  # consecutive frames above threshold = a detection
-    persist_frames: float = 2.0  # an obstacle point stays this many frame periods after it was last seen
+    persist_frames: float = 10.0  # an obstacle point stays this many frame periods after it was last seen
+    # (1.5 s at 0.15 s: the network loses a person or chair close ahead for a second at a time)
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.confidence <= 1.0:

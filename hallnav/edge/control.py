@@ -140,7 +140,9 @@ class ObstacleMemory:
     stored in the odometry frame; a stored point that no longer projects into
     the image (beside or under the camera) is kept for ``memory_s`` while
     within ``radius_m``; a point that still projects into the image is
-    replaced by the new scan, which also forgets a pedestrian who walked off.
+    replaced by the new scan once it is older than ``persist_s``, which
+    bridges a detection the network drops for a few frames and still forgets
+    a pedestrian who walked off.
     """
 
     def __init__(self, camera, memory_s: float = 30.0, radius_m: float = 2.5, max_points: int = 4000,
@@ -171,8 +173,8 @@ class ObstacleMemory:
             local = np.stack([d[:, 0] * c + d[:, 1] * s, -d[:, 0] * s + d[:, 1] * c], axis=1)
             rng = np.hypot(local[:, 0], local[:, 1])
             age = now - self.stamps
-            # In view: replaced by the new scan, except for a few frames (a detection that flickers off
-            # for a frame is still an obstacle). Out of view: kept while near.
+            # In view: replaced by the new scan once older than persist_s (the network loses a close
+            # person or chair for a second at a time; it is still there). Out of view: kept while near.
             keep = (rng < self.radius_m) & (age <= self.memory_s) & (~self.visible(local) | (age <= self.persist_s))
             self.points, self.stamps = self.points[keep], self.stamps[keep]
             kept = local[keep]

@@ -250,3 +250,31 @@ def test_off_route_is_reported_once_per_step(m):
     for _ in range(40):
         s.tick(7)
     assert s.kinds().count("off_route") == 1
+
+
+def test_obstacle_memory_bridges_a_dropped_detection_then_forgets_it():
+    """A person the network loses for a few frames is still there; gone for good, they are forgotten."""
+    from hallnav.edge.config import PerceptionConfig
+    from hallnav.edge.control import ObstacleMemory
+    from hallnav.shared.camera import CameraModel
+
+    dt = 0.15
+    persist_s = PerceptionConfig().persist_frames * dt
+    assert persist_s >= 1.0      # the closed loop measured gaps of about a second (README, "The edge")
+    mem = ObstacleMemory(CameraModel(), persist_s=persist_s)
+    person = np.array([[1.2, 0.0]])                       # in view, 1.2 m ahead of the robot centre
+    assert len(mem.update(0.0, (0.0, 0.0, 0.0), person)) == 1
+    t = dt
+    while t <= persist_s:                                  # the network reports free floor, the robot stands
+        seen = mem.update(t, (0.0, 0.0, 0.0), np.zeros((0, 2)))
+        assert len(seen) == 1 and np.allclose(seen[0], person[0], atol=1e-9)
+        t += dt
+    assert len(mem.update(t + dt, (0.0, 0.0, 0.0), np.zeros((0, 2)))) == 0
+    # Stored in the odometry frame: after driving 0.5 m forward it is 0.7 m ahead.
+    mem = ObstacleMemory(CameraModel(), persist_s=persist_s)
+    mem.update(0.0, (0.0, 0.0, 0.0), person)
+    moved = mem.update(dt, (0.5, 0.0, 0.0), np.zeros((0, 2)))
+    assert np.allclose(moved, [[0.7, 0.0]], atol=1e-9)
+    # Beside the camera's view (the robot turned away), it is kept while near, whatever persist_s says.
+    turned = mem.update(10 * persist_s, (0.5, 0.0, math.pi / 2), np.zeros((0, 2)))
+    assert len(turned) == 1
