@@ -15,7 +15,7 @@ Ctrl-C. Exit status 0 only when every mission arrived without a collision.
 
 The default building is empty of pedestrians and furniture: the network
 shipped in models/ was trained on two CPU cores and its driveable-space output
-still misses some obstacles (4 collisions in 20 closed-loop routes, README,
+still misses some obstacles (1 collision in 20 closed-loop routes, README,
 "The edge"). --pedestrians and --furniture
 fill the building; the edge's safety stops then show, and so do collisions.
 
