@@ -214,10 +214,7 @@ class EdgeLoop:
             try:
                 raw, ms = self.source.infer(frame)
             except Exception as exc:  # a bad frame is a missing prediction: the stale rule takes it from here
-                self.perception_errors += 1
-                if self.perception_errors in (1, 10) or self.perception_errors % 100 == 0:
-                    self._event("fault", f"perception error #{self.perception_errors}: "
-                                         f"{type(exc).__name__}: {exc}"[:500])
+                self._perception_errors(self.perception_errors + 1, f"{type(exc).__name__}: {exc}")
                 return None
             self.timer.add("infer_model", ms)
             return frame, raw, ms
@@ -227,10 +224,14 @@ class EdgeLoop:
         if got is not None:
             self.timer.add("infer_model", got[2])
         elif self.worker.errors > self.perception_errors:
-            self.perception_errors = self.worker.errors
-            if self.perception_errors in (1, 10) or self.perception_errors % 100 == 0:
-                self._event("fault", f"perception error #{self.perception_errors}: {self.worker.last_error}"[:500])
+            self._perception_errors(self.worker.errors, str(self.worker.last_error))
         return got
+
+    def _perception_errors(self, count: int, what: str) -> None:
+        """Count failed inferences; a fault event for the 1st, the 10th and every 100th, not one per frame."""
+        self.perception_errors = count
+        if count in (1, 10) or count % 100 == 0:
+            self._event("fault", f"perception error #{count}: {what}"[:500])
 
     # -- commands -------------------------------------------------------------------------------------
 

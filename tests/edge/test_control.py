@@ -118,14 +118,20 @@ def test_executor_runs_follow_approach_turn_follow_arrive(m):
     assert s.kinds()[-2:] == ["intersection", "arrived"] and not ex.active
 
 
-def test_a_missed_end_is_taken_from_odometry_after_a_turn(m):
-    ex = RouteExecutor(m, ControlConfig(overdue_m=1.0))
-    ex.start("m", route((1, "left"), (3, "left"), (5, "none")), 0.0)
+def drive_into_hallway_3(ex: RouteExecutor, *steps) -> "Script":
+    """Start the route ``1 -left-> 3 ...``, follow hallway 1 and turn left until hallway 3 is entered."""
+    ex.start("m", route((1, "left"), *steps), 0.0)
     s = Script(ex)
     for _ in range(20):
         s.tick(1)
     while ex.index == 0:
         s.tick(3 if ex.phase == "turn" else 1, intersection=True)
+    return s
+
+
+def test_a_missed_end_is_taken_from_odometry_after_a_turn(m):
+    ex = RouteExecutor(m, ControlConfig(overdue_m=1.0))
+    s = drive_into_hallway_3(ex, (3, "left"), (5, "none"))
     entered = s.odom
     while ex.phase == "follow":
         s.tick(3)  # the network never reports the end of hallway 3
@@ -144,6 +150,7 @@ def drive_into_left_turn(ex: RouteExecutor) -> "Script":
     while ex.phase in ("follow", "approach"):
         s.tick(1, intersection=True)
     return s
+
 
 def test_turn_ends_by_odometry_when_the_hallway_is_not_recognised(m):
     ex = RouteExecutor(m, ControlConfig(turn_by_odometry=True))
@@ -166,12 +173,7 @@ def test_turn_gives_up_with_a_fault_without_odometry_fallback(m):
 
 def test_stop_at_counts_odometry_since_the_hallway_was_entered(m):
     ex = RouteExecutor(m, CONTROL)
-    ex.start("m", route((1, "left"), (3, "none", 0.5)), 0.0)
-    s = Script(ex)
-    for _ in range(20):
-        s.tick(1)
-    while ex.index == 0:
-        s.tick(3 if ex.phase == "turn" else 1, intersection=True)
+    s = drive_into_hallway_3(ex, (3, "none", 0.5))
     entered = s.odom
     while ex.active:
         s.tick(3)
