@@ -255,6 +255,26 @@ def _outputs(net: HallNet, fa: torch.Tensor, fb: torch.Tensor) -> tuple[np.ndarr
 
 # ---------------------------------------------------------------- the trainer
 
+def _keep_freed_memory() -> None:
+    """Let glibc keep freed large blocks for reuse instead of handing them back to the kernel.
+
+    A CPU training step allocates and frees activations of 10-80 MB (batch 32
+    at 640x360); glibc serves those with mmap and munmap, so every step faults
+    all of them in again page by page. Measured in a phase-2 run on this
+    2-core machine: ~340,000 page faults/s and half the CPU time in the kernel.
+    With mmap off and the heap kept, freed blocks are reused. No effect (and
+    no error) where the C library is not glibc.
+    """
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        libc.mallopt(-4, 0)            # M_MMAP_MAX: never mmap a block, take it from the heap
+        libc.mallopt(-1, 1 << 30)      # M_TRIM_THRESHOLD: keep up to 1 GB of free heap
+    except (OSError, AttributeError):
+        pass
+
+
 class Trainer:
     def __init__(self, data: Dataset, cfg: TrainConfig, run: Path, map_info: dict):
         self.data, self.cfg, self.run, self.map_info = data, cfg, run, map_info
@@ -262,6 +282,8 @@ class Trainer:
         if cfg.device == "cuda" and self.device.type != "cuda":
             raise TrainError("device: cuda requested but no CUDA device is available")
         torch.set_num_threads(cfg.threads)
+        if self.device.type == "cpu":
+            _keep_freed_memory()
         rng = np.random.default_rng(cfg.seed)
         order = rng.permutation(len(data))
         n_val = int(round(cfg.val_fraction * len(data)))
