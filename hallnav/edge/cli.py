@@ -94,6 +94,13 @@ def cmd_edge(args) -> int:
         raise CommandError(str(exc), 2) from None
 
 
+def _route_numbers(text: str) -> list[int]:
+    try:
+        return [int(k) for k in text.split(",") if k.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected route numbers separated by commas, e.g. 3,13") from None
+
+
 def cmd_eval_routes(args) -> int:
     _logging(args.verbose)
     cfg, map_ = _load(args)
@@ -101,21 +108,26 @@ def cmd_eval_routes(args) -> int:
 
     if args.threads:
         cfg.perception.threads = args.threads
+    bad = [k for k in args.only or () if not 1 <= k <= args.n]
+    if bad:
+        raise CommandError(f"--only {','.join(map(str, bad))}: route numbers run from 1 to --n ({args.n})", 2)
     summary = eval_routes(cfg, map_, n=args.n, seed=args.seed, max_steps=args.max_steps, min_steps=args.min_steps,
-                          pedestrians=args.pedestrians, verbose=args.verbose, workers=args.workers)
+                          pedestrians=args.pedestrians, verbose=args.verbose, workers=args.workers,
+                          only=args.only)
     for r in summary.results:
         mark = "PASS" if r.passed else "FAIL"
         extra = "" if r.passed else f"  [{r.failure or ''}{'; ' + r.collisions[0] if r.collisions else ''}" \
                                     f"{'; ended in ' + str(r.final_hallway) if not r.correct_hallway else ''}]"
         err = "" if r.stop_error_m is None else f", stop error {r.stop_error_m:+.2f} m"
-        print(f"{mark} {r.spec}: {r.sim_seconds:.0f} s sim{err}, intrusions "
+        replans = f", replanned {r.replans}x" if r.replans else ""
+        print(f"{mark} {r.spec}: {r.sim_seconds:.0f} s sim{err}{replans}, intrusions "
               f"{sum(x.handled for x in r.intrusions)}/{len(r.intrusions)} handled{extra}")
     print(summary.line())
     if args.json:
         from hallnav.shared.atomic import write_text
 
         write_text(args.json, summary_json(summary))
-    need = args.n - args.allow_failures
+    need = summary.routes - args.allow_failures
     ok = summary.arrived_right_hallway >= need and summary.collisions == 0 and \
         summary.intrusions_handled == summary.intrusions
     return 0 if ok else 1
@@ -177,6 +189,8 @@ def register(groups) -> None:
     e.add_argument("--allow-failures", type=int, default=1, help="routes that may fail (default 1: 19/20)")
     e.add_argument("--workers", type=int, default=1, help="routes run in parallel processes (default 1)")
     e.add_argument("--threads", type=int, default=0, help="inference threads per process (default: runtime's)")
+    e.add_argument("--only", type=_route_numbers, metavar="K,K,...",
+                   help="run only these of the N routes (numbers as the report prints them), e.g. --only 3,13")
     e.add_argument("--json", metavar="FILE", help="write the full results as JSON")
     e.add_argument("--verbose", action="store_true", help="print every event")
     e.set_defaults(func=cmd_eval_routes)

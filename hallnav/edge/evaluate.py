@@ -10,6 +10,12 @@ lockstep (no Zenoh needed), so a run is deterministic for a seed. Pedestrians
 walk the map, and one more is placed standing in the robot's path in every
 route's first long hallway.
 
+When the edge reports ``off_route``, the route is replanned from the hallway
+the robot has localised itself in and sent again, as the mission service does
+(hallnav.offboard.service; DESIGN.md: "replan when the filtered localisation
+is confidently off the route"), so a wrong branch taken at a junction is
+recovered the way the whole system recovers it.
+
 A route passes when the robot reports ``arrived`` with the simulator's ground
 truth in the destination hallway (or, for an end-of-hallway stop, in that
 hallway's end intersection) and nothing was hit. Every "intrusion" -- a
@@ -70,6 +76,7 @@ class RouteResult:
     frames: int
     wall_seconds: float
     stop_error_m: float | None = None
+    replans: int = 0
     events: list[str] = field(default_factory=list)
     failure: str = ""
 
@@ -78,21 +85,27 @@ class RouteResult:
         return self.arrived and self.correct_hallway and not self.collisions
 
 
-def random_route(map_: Map, rng: np.random.Generator, max_steps: int = 4, min_steps: int = 2) -> RouteSpec:
-    """A random start and destination whose plan has ``min_steps``..``max_steps`` steps."""
+def route_steps(map_: Map, start: int, dest: int, stop_at: float | None) -> list[RouteStep]:
+    """The mission service's plan from hallway ``start`` to hallway ``dest``, stopping at ``stop_at``."""
     from hallnav.offboard.planner import plan_route
 
+    plan = plan_route(map_, start, str(dest))
+    return list(plan.steps[:-1]) + [RouteStep(dest, "none", stop_at)]
+
+
+def random_route(map_: Map, rng: np.random.Generator, max_steps: int = 4, min_steps: int = 2) -> RouteSpec:
+    """A random start and destination whose plan has ``min_steps``..``max_steps`` steps."""
     ids = sorted(map_.directed)
     for _ in range(1000):
         start = int(rng.choice(ids))
         dest = int(rng.choice(ids))
         if dest in (start,):
             continue
-        plan = plan_route(map_, start, str(dest))
-        if not min_steps <= len(plan.steps) <= max_steps:
+        plan_len = len(route_steps(map_, start, dest, None))
+        if not min_steps <= plan_len <= max_steps:
             continue
         stop_at = None if rng.random() < 0.5 else float(np.round(rng.uniform(0.3, 0.8), 2))
-        steps = list(plan.steps[:-1]) + [RouteStep(dest, "none", stop_at)]
+        steps = route_steps(map_, start, dest, stop_at)
         frac = float(np.round(rng.uniform(0.2, 0.4), 2))
         return RouteSpec(start, frac, dest, stop_at, steps, int(rng.integers(1 << 30)))
     raise RuntimeError("no route with the requested number of steps in this map")
@@ -125,6 +138,7 @@ def run_route(cfg: C.EdgeConfig, map_: Map, spec: RouteSpec, source=None, pedest
     t0 = time.perf_counter()
     frames = 0
     failure = ""
+    replans = 0
     while loop.sim_time < limit:
         result = loop.step()
         frames += 1
@@ -139,6 +153,8 @@ def run_route(cfg: C.EdgeConfig, map_: Map, spec: RouteSpec, source=None, pedest
                 arrived = True
             if kind == "fault":
                 failure = detail
+            if kind == "off_route" and _replan(loop, map_, spec, cfg.robot, replans + 1):
+                replans += 1
         if not blocker_placed and loop.executor.index == blocker_at[0] and \
                 loop.drive.odometry_m - loop.executor._entry_odom >= blocker_at[1]:
             _place_blocker(sim)
@@ -158,7 +174,24 @@ def run_route(cfg: C.EdgeConfig, map_: Map, spec: RouteSpec, source=None, pedest
     events = [f"{e.kind}: {e.detail}" for e in outbox.events]
     loop.close()
     return RouteResult(spec.describe(), arrived, correct, final, collisions, done, loop.sim_time, frames,
-                       time.perf_counter() - t0, stop_error, events, failure)
+                       time.perf_counter() - t0, stop_error, replans, events, failure)
+
+
+def _replan(loop: EdgeLoop, map_: Map, spec: RouteSpec, robot: str, n: int) -> bool:
+    """What the mission service does on ``off_route``: plan again from where the robot says it is."""
+    from hallnav.offboard.planner import PlanError
+    from hallnav.shared.messages import Command
+
+    here = loop.pipeline.localisation.filtered
+    if here is None or here not in map_.directed:
+        return False
+    try:
+        steps = route_steps(map_, here, spec.dest, spec.stop_at)
+    except PlanError:
+        return False
+    loop.submit_command(Command(robot=robot, kind="route", id=f"eval-replan-{n}", mission="eval",
+                                steps=tuple(steps), map=map_.hash))
+    return True
 
 
 def _fmt_pose(pose) -> str:
@@ -272,18 +305,26 @@ def _report(i: int, n: int, r: RouteResult) -> None:
     else:
         status = f"FAIL ({r.failure or 'ended in hallway ' + str(r.final_hallway)})"
     print(f"[{i + 1}/{n}] {r.spec}: {status}: {r.frames} frames, {r.sim_seconds:.0f} s sim, {r.wall_seconds:.0f} s "
-          f"wall, intrusions {sum(x.handled for x in r.intrusions)}/{len(r.intrusions)} handled",
+          f"wall{f', replanned {r.replans}x' if r.replans else ''}, intrusions "
+          f"{sum(x.handled for x in r.intrusions)}/{len(r.intrusions)} handled",
           file=sys.stderr, flush=True)
 
 
 def eval_routes(cfg: C.EdgeConfig, map_: Map, n: int, seed: int, max_steps: int = 4, min_steps: int = 2,
                 pedestrians: int | None = None, verbose: bool = False, progress: bool = True,
-                workers: int = 1) -> EvalSummary:
-    """``n`` random routes from ``seed``; ``workers`` > 1 runs routes in parallel processes (same results)."""
+                workers: int = 1, only: list[int] | None = None) -> EvalSummary:
+    """``n`` random routes from ``seed``; ``workers`` > 1 runs routes in parallel processes (same results).
+    ``only``: run just these of the ``n`` (1-based, as the report numbers them), e.g. to rerun failures."""
     from hallnav.edge.build import make_source
 
     rng = np.random.default_rng(seed)
     specs = [random_route(map_, rng, max_steps, min_steps) for _ in range(n)]
+    if only:
+        bad = [k for k in only if not 1 <= k <= n]
+        if bad:
+            raise ValueError(f"route numbers {bad} are outside 1..{n}")
+        specs = [specs[k - 1] for k in only]
+        n = len(specs)
     t0 = time.perf_counter()
     source = make_source(cfg, map_)  # also exports/caches the ONNX model once, before any worker loads it
     name = getattr(source, "name", type(source).__name__)

@@ -13,8 +13,7 @@ import os
 import pytest
 
 from hallnav.edge import config as C
-from hallnav.edge.evaluate import RouteSpec, eval_routes, run_route
-from hallnav.offboard.planner import plan_route
+from hallnav.edge.evaluate import RouteSpec, eval_routes, route_steps, run_route
 from hallnav.shared.mapfile import load_map
 from hallnav.shared.messages import RouteStep
 
@@ -30,9 +29,7 @@ def default_map():
 
 
 def spec_for(m, start: int, fraction: float, dest: int, stop_at: float | None, seed: int) -> RouteSpec:
-    plan = plan_route(m, start, str(dest))
-    steps = list(plan.steps[:-1]) + [RouteStep(dest, "none", stop_at)]
-    return RouteSpec(start, fraction, dest, stop_at, steps, seed)
+    return RouteSpec(start, fraction, dest, stop_at, route_steps(m, start, dest, stop_at), seed)
 
 
 def assert_passed(result):
@@ -61,6 +58,19 @@ def test_oracle_u_turn_and_end_of_hallway_stop(default_map):
     # 29 runs east to the dead end 11: a U-turn there into 30, which ends at intersection 10
     spec = RouteSpec(29, 0.3, 30, None, [RouteStep(29, "back"), RouteStep(30, "none")], seed=4)
     result = run_route(cfg, default_map, spec, pedestrians=1, block=False)
+    assert_passed(result)
+
+
+def test_off_route_is_replanned_as_the_mission_service_does(default_map):
+    """The route says the robot is in 3; it is in 1. The edge reports off_route, the route is
+    planned again from 1 (left into 17) and it arrives; without that it would U-turn at 2."""
+    cfg = C.load_edge_config(None, {"perception": {"type": "sim_oracle"}})
+    wrong = route_steps(default_map, 3, 17, 0.5)
+    assert [s.hallway for s in wrong] == [3, 4, 17]
+    spec = RouteSpec(1, 0.25, 17, 0.5, wrong, seed=5)
+    result = run_route(cfg, default_map, spec, pedestrians=0, furniture=0, block=False)
+    assert result.replans == 1, result.events
+    assert any(e.startswith("off_route: localised in hallway 1") for e in result.events), result.events
     assert_passed(result)
 
 
