@@ -54,7 +54,7 @@ edge:
     latency_s: 0.25
     stop_margin_m: 0.3
     robot_width_m: 0.6                 # swept corridor = width + 2*side_margin
-    side_margin_m: 0.10
+    side_margin_m: 0.15                # 0.10 let the robot pass people 2-9 cm off (eval-routes)
     slow_zone_m: 1.0                   # speed ramps down this far before the stopping distance
     creep_mps: 0.1
     stale_frames: 3                    # no new prediction for 3 frame periods -> stop

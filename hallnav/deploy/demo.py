@@ -13,11 +13,10 @@ and ends with a summary per robot: arrived or not, time, distance driven,
 safety stops and collisions. Every process it started is stopped, also on
 Ctrl-C. Exit status 0 only when every mission arrived without a collision.
 
-The default building is empty of pedestrians and furniture: the network
-shipped in models/ was trained on two CPU cores and its driveable-space output
-still misses some obstacles (1 collision in 20 closed-loop routes, README,
-"The edge"). --pedestrians and --furniture
-fill the building; the edge's safety stops then show, and so do collisions.
+By default four pedestrians walk the building and six tables and chairs
+stand along its hallways, so the edge's safety stops show; --pedestrians 0
+--furniture 0 drives an empty building. With the shipped network the closed
+loop arrived on 20 of 20 random routes with no collision (README, "The edge").
 
 Lockstep (the default) steps the simulated world by a fixed time per camera
 frame, so a run does not depend on how fast this machine infers; --realtime
@@ -330,11 +329,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="a destination (hallway ID or place), repeat for several, visited in order "
                         f"(default: {' then '.join(DEFAULT_DESTINATIONS)})")
     p.add_argument("--realtime", action="store_true", help="run the simulated world at wall-clock pace")
-    p.add_argument("--pedestrians", type=int, default=0,
-                   help="pedestrians walking the map (default 0; see --furniture)")
-    p.add_argument("--furniture", type=int, default=0,
-                   help="tables and chairs along the hallways (default 0: the shipped CPU-trained network "
-                        "still misses some obstacles, see README; try --pedestrians 4 --furniture 6)")
+    p.add_argument("--pedestrians", type=int, default=4, help="pedestrians walking the map (default 4)")
+    p.add_argument("--furniture", type=int, default=6,
+                   help="tables and chairs along the hallways (default 6; 0 and --pedestrians 0: an empty building)")
     p.add_argument("--seed", type=int, default=0, help="world seed (default 0)")
     p.add_argument("--model", help="perception model (default: models/default.pt)")
     p.add_argument("--oracle", action="store_true",

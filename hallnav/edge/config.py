@@ -217,7 +217,7 @@ class SafetyConfig:
     latency_s: float = 0.25  # perception + actuation latency
     stop_margin_m: float = 0.3  # kept free in front of the robot when stopped
     robot_width_m: float = 0.6  # a round robot: also its length (the front is half of it ahead)
-    side_margin_m: float = 0.1  # swept corridor = robot width + 2 * margin
+    side_margin_m: float = 0.15  # swept corridor = robot width + 2 * margin (0.10 passed people 2-9 cm off)
     slow_zone_m: float = 1.0  # beyond the stopping distance: speed ramps down here
     creep_mps: float = 0.1  # lowest speed inside the slow zone
     stale_frames: float = 3.0  # no new prediction for this many frame periods -> stop
