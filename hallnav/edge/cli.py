@@ -104,13 +104,14 @@ def _route_numbers(text: str) -> list[int]:
 def cmd_eval_routes(args) -> int:
     _logging(args.verbose)
     cfg, map_ = _load(args)
-    from hallnav.edge.evaluate import eval_routes, summary_json
+    from hallnav.edge.evaluate import check_route_numbers, eval_routes, summary_json
 
     if args.threads:
         cfg.perception.threads = args.threads
-    bad = [k for k in args.only or () if not 1 <= k <= args.n]
-    if bad:
-        raise CommandError(f"--only {','.join(map(str, bad))}: route numbers run from 1 to --n ({args.n})", 2)
+    try:
+        check_route_numbers(args.only or [], args.n)
+    except ValueError as exc:
+        raise CommandError(str(exc), 2) from None
     summary = eval_routes(cfg, map_, n=args.n, seed=args.seed, max_steps=args.max_steps, min_steps=args.min_steps,
                           pedestrians=args.pedestrians, verbose=args.verbose, workers=args.workers,
                           only=args.only)

@@ -101,11 +101,11 @@ def random_route(map_: Map, rng: np.random.Generator, max_steps: int = 4, min_st
         dest = int(rng.choice(ids))
         if dest in (start,):
             continue
-        plan_len = len(route_steps(map_, start, dest, None))
-        if not min_steps <= plan_len <= max_steps:
+        steps = route_steps(map_, start, dest, None)
+        if not min_steps <= len(steps) <= max_steps:
             continue
         stop_at = None if rng.random() < 0.5 else float(np.round(rng.uniform(0.3, 0.8), 2))
-        steps = route_steps(map_, start, dest, stop_at)
+        steps[-1] = RouteStep(dest, "none", stop_at)
         frac = float(np.round(rng.uniform(0.2, 0.4), 2))
         return RouteSpec(start, frac, dest, stop_at, steps, int(rng.integers(1 << 30)))
     raise RuntimeError("no route with the requested number of steps in this map")
@@ -183,7 +183,7 @@ def _replan(loop: EdgeLoop, map_: Map, spec: RouteSpec, robot: str, n: int) -> b
     from hallnav.shared.messages import Command
 
     here = loop.pipeline.localisation.filtered
-    if here is None or here not in map_.directed:
+    if here is None:
         return False
     try:
         steps = route_steps(map_, here, spec.dest, spec.stop_at)
@@ -310,6 +310,13 @@ def _report(i: int, n: int, r: RouteResult) -> None:
           file=sys.stderr, flush=True)
 
 
+def check_route_numbers(only: list[int], n: int) -> None:
+    """``only`` must number routes of the ``n`` sampled, 1-based; ValueError naming the bad ones."""
+    bad = [k for k in only if not 1 <= k <= n]
+    if bad:
+        raise ValueError(f"--only {','.join(map(str, bad))}: route numbers run from 1 to --n ({n})")
+
+
 def eval_routes(cfg: C.EdgeConfig, map_: Map, n: int, seed: int, max_steps: int = 4, min_steps: int = 2,
                 pedestrians: int | None = None, verbose: bool = False, progress: bool = True,
                 workers: int = 1, only: list[int] | None = None) -> EvalSummary:
@@ -320,9 +327,7 @@ def eval_routes(cfg: C.EdgeConfig, map_: Map, n: int, seed: int, max_steps: int 
     rng = np.random.default_rng(seed)
     specs = [random_route(map_, rng, max_steps, min_steps) for _ in range(n)]
     if only:
-        bad = [k for k in only if not 1 <= k <= n]
-        if bad:
-            raise ValueError(f"route numbers {bad} are outside 1..{n}")
+        check_route_numbers(only, n)
         specs = [specs[k - 1] for k in only]
         n = len(specs)
     t0 = time.perf_counter()

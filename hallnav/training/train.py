@@ -207,11 +207,16 @@ class _TrunkWrapper(torch.nn.Module):
         return (x_hi, x_lo, pooled) if self.stop_a >= self.stop_b else (x_lo, x_hi, pooled)
 
 
-def _trainable_params(backbone, start: int) -> list[torch.nn.Parameter]:
+def _unfrozen_modules(backbone, start: int) -> list[torch.nn.Module]:
+    """The layers phase 2 trains: blocks ``start``.., the head convolution, and the stem when 0."""
     mods = list(backbone._blocks[start:]) + [backbone._conv_head, backbone._bn1]
     if start == 0:
         mods += [backbone._conv_stem, backbone._bn0]
-    return [p for m in mods for p in m.parameters()]
+    return mods
+
+
+def _trainable_params(backbone, start: int) -> list[torch.nn.Parameter]:
+    return [p for m in _unfrozen_modules(backbone, start) for p in m.parameters()]
 
 
 def _set_modes(net: HallNet, starts: tuple[int, int], train: bool, freeze_bn: bool = True) -> None:
@@ -223,10 +228,7 @@ def _set_modes(net: HallNet, starts: tuple[int, int], train: bool, freeze_bn: bo
     if not train:
         return
     for bb, start in zip((net.backbone_a, net.backbone_b), starts):
-        mods = list(bb._blocks[start:]) + [bb._conv_head, bb._bn1]
-        if start == 0:
-            mods += [bb._conv_stem, bb._bn0]
-        for m in mods:
+        for m in _unfrozen_modules(bb, start):
             m.train()
             if freeze_bn:
                 for sub in m.modules():

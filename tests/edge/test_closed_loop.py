@@ -74,6 +74,22 @@ def test_off_route_is_replanned_as_the_mission_service_does(default_map):
     assert_passed(result)
 
 
+def test_only_reruns_the_numbered_routes_of_the_sample(default_map):
+    """--only 20 drives the 20th route of the seed's sample (as the report numbers it), not another."""
+    import numpy as np
+
+    from hallnav.edge.evaluate import check_route_numbers, random_route
+
+    rng = np.random.default_rng(1)
+    sample = [random_route(default_map, rng) for _ in range(20)]
+    cfg = C.load_edge_config(None, {"perception": {"type": "sim_oracle"}})
+    summary = eval_routes(cfg, default_map, n=20, seed=1, only=[20], progress=False, pedestrians=0)
+    assert [r.spec for r in summary.results] == [sample[19].describe()]
+    assert summary.routes == 1 and summary.passed == 1, summary.line()
+    with pytest.raises(ValueError, match="0,21"):
+        check_route_numbers([0, 3, 21], 20)
+
+
 @needs_model
 def test_network_localises_detects_and_turns_closed_loop(default_map):
     """The network drives (localisation, intersection, goal point, driveable) a route with a turn.

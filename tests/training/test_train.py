@@ -136,6 +136,31 @@ def test_round_robin_updates_one_head_per_step(toy_data, tmp_path):
     assert changed == {"hallway_head", "backbone_a"}
 
 
+_FAULTS = """
+import resource, sys, torch
+if sys.argv[1] == "kept":
+    from hallnav.training.train import _keep_freed_memory
+    _keep_freed_memory()
+torch.empty(16 << 20).fill_(1.0)
+before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+for _ in range(10):
+    torch.empty(16 << 20).fill_(1.0)
+print(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
+"""
+
+
+def test_cpu_training_reuses_freed_memory_instead_of_faulting_it_in_again():
+    """Ten 64 MB activations allocated and freed in turn: with _keep_freed_memory the block is
+    reused, by default glibc maps and unmaps each and faults all its pages in again (a fresh
+    process for each, so the heap starts the same)."""
+    import subprocess
+    import sys
+
+    faults = {how: int(subprocess.run([sys.executable, "-c", _FAULTS, how], capture_output=True, text=True,
+                                      check=True).stdout) for how in ("default", "kept")}
+    assert faults["kept"] * 3 < faults["default"], faults
+
+
 def test_driveable_backbone_can_be_unfrozen_deeper(toy_data, tmp_path):
     """driveable_from_block trains more of backbone B than of A, from a cache at both depths."""
     from hallnav.training.data import open_dataset
