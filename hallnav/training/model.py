@@ -163,22 +163,22 @@ def load_imagenet_weights(backbone: EfficientNetLite0) -> None:
 class MLP(nn.Sequential):
     """Linear layers with LeakyReLU between them (none after the last)."""
 
-    def __init__(self, *sizes: int):
+    def __init__(self, *sizes: int, slope: float = 0.01):
         layers: list[nn.Module] = []
         for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:])):
             layers.append(nn.Linear(a, b))
             if i < len(sizes) - 2:
-                layers.append(nn.LeakyReLU(0.01))
+                layers.append(nn.LeakyReLU(slope))
         super().__init__(*layers)
 
 
 class GoalHead(nn.Module):
     """One hidden layer of two neurons per coordinate (paper A: larger heads overfit)."""
 
-    def __init__(self, features: int = FEATURES):
+    def __init__(self, features: int = FEATURES, slope: float = 0.01):
         super().__init__()
-        self.x = MLP(features, 2, 1)
-        self.y = MLP(features, 2, 1)
+        self.x = MLP(features, 2, 1, slope=slope)
+        self.y = MLP(features, 2, 1, slope=slope)
 
     def forward(self, f: torch.Tensor) -> torch.Tensor:
         return torch.cat([self.x(f), self.y(f)], dim=1)
@@ -197,7 +197,7 @@ class HeadOutputs:
 class HallNet(nn.Module):
     """The four-task network; task ``driveable`` has backbone B to itself."""
 
-    def __init__(self, pretrained: bool = True):
+    def __init__(self, pretrained: bool = True, goal_slope: float = 0.01):
         super().__init__()
         self.backbone_a = EfficientNetLite0(num_classes=None)
         self.backbone_b = EfficientNetLite0(num_classes=None)
@@ -207,7 +207,7 @@ class HallNet(nn.Module):
         self.hallway_head = MLP(FEATURES, 256, 256, NUM_HALLWAY_CLASSES)
         self.driveable_head = MLP(FEATURES, NUM_COLUMNS)
         self.intersection_head = MLP(FEATURES, 128, 128, 1)
-        self.goal_head = GoalHead()
+        self.goal_head = GoalHead(slope=goal_slope)
         # Start the goal near the image centre and the boundary mid-height, not at 0.
         nn.init.constant_(self.goal_head.x[-1].bias, 0.5)
         nn.init.constant_(self.goal_head.y[-1].bias, 0.5)
@@ -247,7 +247,13 @@ class RuntimeWrapper(nn.Module):
 
 RUNTIME_OUTPUTS = ("hallway_probs", "driveable", "intersection", "goal")
 
-_FACTORY = {"hallnet-lite0": HallNet}
+# "hallnet-lite0-gs03": the same network with the goal head's LeakyReLUs at negative
+# slope 0.3 (Keras's default; paper A names LeakyReLU, not its slope). With two
+# hidden neurons per coordinate and torch's 0.01, a neuron pushed negative on every
+# frame passes 1 % of the gradient and clips the output: in the shipped model three
+# of the four are, and every goal x left of 0.45 comes out as about 0.46.
+_FACTORY = {"hallnet-lite0": HallNet,
+            "hallnet-lite0-gs03": lambda pretrained=True: HallNet(pretrained, goal_slope=0.3)}
 
 
 def build_model(name: str = "hallnet-lite0", pretrained: bool = True) -> HallNet:

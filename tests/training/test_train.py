@@ -136,6 +136,47 @@ def test_round_robin_updates_one_head_per_step(toy_data, tmp_path):
     assert changed == {"hallway_head", "backbone_a"}
 
 
+
+def _goal_step_size(toy_data, tmp_path, optimizers):
+    """Median |update| / lr of backbone A's weights in the first goal step of phase 2 (step 3)."""
+    from hallnav.training.data import open_dataset
+    from hallnav.training.train import Trainer, _trainable_params
+
+    cfg = dataclasses.replace(TINY, finetune_steps=3, head_epochs=1, restart_steps=100, task_optimizers=optimizers)
+    t = Trainer(open_dataset(toy_data), cfg, tmp_path, {"map": "toy", "map_hash": "0badc0de", "hallway_ids": [1]})
+    t.build_cache()
+    t.state.update(phase=2, step=0)
+    t.phase2(0.0)                                   # hallway, driveable, intersection
+    params = _trainable_params(t.net.backbone_a, t.starts[0])
+    before = [p.detach().clone() for p in params]
+    opt = t.opts.get("goal") or t.opts["all"]
+    lr, wd = opt.param_groups[0]["lr"], cfg.weight_decay
+    t.cfg.finetune_steps = 4
+    t.phase2(0.0)                                   # the goal step
+    moved = torch.cat([((p.detach() - b) + lr * wd * b).abs().flatten() / lr
+                       for p, b in zip(params, before) if p.grad is not None])
+    moved = moved[moved > 1e-3]
+    assert len(moved) > 1000
+    return float(moved.median()), t
+
+
+def test_per_task_optimizers_give_each_task_a_full_adam_step(toy_data, tmp_path):
+    """With per_task optimizers the goal task's first phase-2 step moves every backbone-A weight by
+    the learning rate, however small its gradients are next to localisation's; with one shared
+    optimizer the moments of the earlier hallway and intersection steps shrink it."""
+    from hallnav.training.train import _trainable_params
+
+    per_task, t = _goal_step_size(toy_data, tmp_path / "per_task", "per_task")
+    shared, _ = _goal_step_size(toy_data, tmp_path / "shared", "shared")
+    assert abs(per_task - 1.0) < 0.05 and shared < 0.8 * per_task, (per_task, shared)
+    assert set(t.opts) == {"hallway", "driveable", "intersection", "goal"}
+    b_params = {id(p) for p in _trainable_params(t.net.backbone_b, t.starts[1])}
+    for task, opt in t.opts.items():
+        has_b = any(id(p) in b_params for g in opt.param_groups for p in g["params"])
+        assert has_b == (task == "driveable")
+    with pytest.raises(TrainError, match="task_optimizers is 'each'"):
+        dataclasses.replace(TINY, task_optimizers="each")
+
 _FAULTS = """
 import resource, sys, torch
 if sys.argv[1] == "kept":
