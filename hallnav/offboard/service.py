@@ -44,6 +44,7 @@ import collections
 import json
 import logging
 import math
+import os
 import queue
 import threading
 import time
@@ -87,6 +88,7 @@ log = logging.getLogger(__name__)
 FLEET_ROBOT = "all"
 MOVING_MODES = ("following", "turning")
 OPEN_RETRY_S = 2.0  # Zenoh session could not open: try again after this
+CLOSE_TIMEOUT_S = 8.0  # on stop: the most a Zenoh close may take before we exit anyway
 RETRY_S = 2.0  # a re-dispatch the edge did not ack is retried after this
 LOG_FIRST_ERRORS = 20  # per robot and key; then one line per 1000
 
@@ -224,7 +226,11 @@ class MissionService:
                  len(self.closed), self.store.path)
 
     def close(self) -> None:
+        """Commit what the store holds, then leave Zenoh. The run loop has stopped, so
+        nothing writes after the store closes; the log is safe even if Zenoh is slow to go."""
         try:
+            self.store.close()
+        finally:
             if self.session is not None:
                 for entity in reversed(self._declared):
                     try:
@@ -232,9 +238,7 @@ class MissionService:
                     except Exception:  # noqa: BLE001 - closing anyway
                         pass
                 self.session.close()
-        finally:
             self.session = None
-            self.store.close()
 
     # callbacks: decode and hand off, nothing else ------------------------------
     def _robot_of(self, key: str, what: str) -> str | None:
@@ -910,6 +914,19 @@ def run_service(cfg: OffboardConfig) -> int:
                     return 0
         service.run(stop)
     finally:
-        service.close()
+        _close_within(service, CLOSE_TIMEOUT_S)
     return 0
+
+
+def _close_within(service: MissionService, timeout: float) -> None:
+    """Close the service, but do not let a Zenoh session that will not close hold up a stop
+    (systemd would escalate to SIGKILL): after ``timeout`` seconds, log it and exit."""
+    closer = threading.Thread(target=service.close, name="close", daemon=True)
+    closer.start()
+    closer.join(timeout)
+    if closer.is_alive():
+        log.warning("Zenoh session did not close within %g s; exiting without it (the mission log is "
+                    "committed)", timeout)
+        logging.shutdown()
+        os._exit(0)
 
