@@ -537,16 +537,13 @@ class Trainer:
         each task's own moments every turn of the round-robin is a full step
         (validation goal 7.3 % instead of 8.6 % after 600 steps)."""
         cfg = self.cfg
-        groups = {"all": [(self.net.backbone_a, self.starts[0], list(self.net.heads().values())),
-                          (self.net.backbone_b, self.starts[1], [])]}
-        if cfg.task_optimizers == "per_task":
-            groups = {task: [(self.net.backbone_b, self.starts[1], [head]) if task == "driveable"
-                             else (self.net.backbone_a, self.starts[0], [head])]
-                      for task, head in self.net.heads().items()}
+        a, b = self.net.backbone_a, self.net.backbone_b
+        groups = {t: (t,) for t in TASKS} if cfg.task_optimizers == "per_task" else {"all": TASKS}
         self.opts, self.scheds = {}, {}
-        for name, parts in groups.items():
-            bb = [p for backbone, start, _ in parts for p in _trainable_params(backbone, start)]
-            heads = [p for _, _, hs in parts for h in hs for p in h.parameters()]
+        for name, tasks in groups.items():
+            bb = ((_trainable_params(a, self.starts[0]) if set(tasks) - {"driveable"} else [])
+                  + (_trainable_params(b, self.starts[1]) if "driveable" in tasks else []))
+            heads = [p for t in tasks for p in self.net.heads()[t].parameters()]
             opt = torch.optim.AdamW([{"params": bb, "lr": cfg.lr * cfg.backbone_lr_scale},
                                      {"params": heads, "lr": cfg.lr}], weight_decay=cfg.weight_decay)
             self.opts[name] = opt
