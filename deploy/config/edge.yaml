@@ -48,6 +48,8 @@ edge:
     intersection_frames: 2             # consecutive frames above threshold = a detection
     persist_frames: 10                 # obstacles persist this many frame periods (the network
                                        # loses close obstacles for a second at a time)
+    near_unseen_m: 0.6                 # ...and within 0.6 m of the robot centre (0.3 m ahead of its
+    near_unseen_s: 10                  # front) its "free" does not clear a remembered obstacle for 10 s
 
   safety:
     decel_mps2: 1.0                    # stopping distance = v^2/(2a) + v*latency + stop_margin

@@ -160,6 +160,8 @@ class PerceptionConfig:
     intersection_frames: int = 2  # consecutive frames above threshold = a detection
     persist_frames: float = 10.0  # an obstacle point stays this many frame periods after it was last seen
     # (1.5 s at 0.15 s: the network loses a person or chair close ahead for a second at a time)
+    near_unseen_m: float = 0.0  # remembered obstacles closer than this to the robot centre are kept
+    near_unseen_s: float = 10.0  # ...for this long whatever the network says there (0 m: off)
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.confidence <= 1.0:
@@ -170,6 +172,8 @@ class PerceptionConfig:
             raise ValueError(f"intersection_threshold must be in (0, 1), got {self.intersection_threshold}")
         if self.intersection_frames < 1:
             raise ValueError(f"intersection_frames must be >= 1, got {self.intersection_frames}")
+        _non_negative("near_unseen_m", self.near_unseen_m)
+        _non_negative("near_unseen_s", self.near_unseen_s)
 
 
 perceptions = Registry(PerceptionConfig)

@@ -13,8 +13,9 @@ path becomes clear").
 ``RouteExecutor`` -- paper A §5's manoeuvre along a route of
 ``RouteStep(hallway, turn, stop_at)``: follow the hallway; on a filtered
 intersection detection drive toward the goal a fixed distance (to the
-intersection centre), turn in place in the step's direction until the
-filtered localisation shows the next hallway, then follow it. A step with
+intersection centre; a U-turn at a dead end turns where the end was seen),
+turn in place in the step's direction until the filtered localisation shows
+the next hallway, then follow it. A step with
 ``stop_at`` stops after ``stop_at × length`` of odometry since the hallway was
 entered (entered at the start intersection's centre after a turn; the first
 step's entry point is a caller's estimate, 0 by default); a last step with
@@ -142,25 +143,35 @@ class ObstacleMemory:
     within ``radius_m``; a point that still projects into the image is
     replaced by the new scan once it is older than ``persist_s``, which
     bridges a detection the network drops for a few frames and still forgets
-    a pedestrian who walked off.
+    a pedestrian who walked off. Nearer than ``near_unseen_m``, in the
+    image's bottom rows, the network misses the near part of a chair for
+    longer than that, so a point there is kept for ``near_unseen_s``.
     """
 
     def __init__(self, camera, memory_s: float = 30.0, radius_m: float = 2.5, max_points: int = 4000,
-                 persist_s: float = 0.0) -> None:
+                 persist_s: float = 0.0, near_unseen_m: float = 0.0, near_unseen_s: float = 10.0) -> None:
         self.camera = camera
         self.persist_s = persist_s
+        self.near_unseen_m = near_unseen_m
+        self.near_unseen_s = near_unseen_s
         self.memory_s = memory_s
         self.radius_m = radius_m
         self.max_points = max_points
         self.points = np.zeros((0, 2))  # odometry frame
         self.stamps = np.zeros(0)
 
-    def visible(self, local: np.ndarray) -> np.ndarray:
-        """Which robot-frame floor points the camera sees (project inside the image)."""
+    def in_image(self, local: np.ndarray) -> np.ndarray:
+        """Which robot-frame floor points project inside the image."""
         u, v = self.camera.ground_to_pixel(local[:, 0], local[:, 1])
         with np.errstate(invalid="ignore"):
             return np.isfinite(u) & np.isfinite(v) & (u >= 0) & (u < self.camera.width) & (v >= 0) & \
                 (v < self.camera.height)
+
+    def visible(self, local: np.ndarray) -> np.ndarray:
+        """Which robot-frame floor points the camera sees well enough for "free" to clear them: in the
+        image and further than ``near_unseen_m`` from the robot. Nearer, in the bottom rows, the network
+        misses the near part of a chair or a person's feet for seconds at a time."""
+        return self.in_image(local) & (np.hypot(local[:, 0], local[:, 1]) >= self.near_unseen_m)
 
     def update(self, now: float, pose: tuple[float, float, float], hits: np.ndarray) -> np.ndarray:
         """Remember ``hits`` (robot frame); return them plus the remembered out-of-view points (robot frame)."""
@@ -175,7 +186,12 @@ class ObstacleMemory:
             age = now - self.stamps
             # In view: replaced by the new scan once older than persist_s (the network loses a close
             # person or chair for a second at a time; it is still there). Out of view: kept while near.
-            keep = (rng < self.radius_m) & (age <= self.memory_s) & (~self.visible(local) | (age <= self.persist_s))
+            # In the bottom rows (nearer than near_unseen_m): kept for near_unseen_s, so a ghost of someone
+            # who came that close and left cannot hold the robot for long.
+            seen = self.in_image(local)
+            near = rng < self.near_unseen_m
+            keep = (rng < self.radius_m) & (age <= self.memory_s) & (
+                ~seen | (age <= self.persist_s) | (near & (age <= self.near_unseen_s)))
             self.points, self.stamps = self.points[keep], self.stamps[keep]
             kept = local[keep]
         if hits.size:
@@ -258,6 +274,7 @@ class RouteExecutor:
         self._entry_odom = 0.0
         self._approach_from = 0.0
         self._approach_m = 0.0
+        self._turn_ahead_m = 0.0
         self._turn_from_yaw = 0.0
         self._turn_sign = 1.0
         self._turn_expected = 0.0
@@ -370,12 +387,14 @@ class RouteExecutor:
                     return self._arrive(events)
                 self.phase = APPROACH
                 self._approach_from = inp.odometry_m
-                self._approach_m = self._approach_distance(step)
+                self._approach_m, self._turn_ahead_m = self._approach_distance(step)
                 if self.finish_hallway:
                     self.phase, self._hold_then = HOLD, "approach"
                     self.hold_reason = "offboard link lost: finished the hallway, waiting for resume"
                     return Intent("stop", mode="stopped", reason=self.hold_reason, events=events)
-            return self._follow(inp, events)
+            if self.phase == FOLLOW or self._approach_m > 0.0:
+                return self._follow(inp, events)
+            # else nothing to approach (a U-turn): the turn starts on this frame
 
         if self.phase == APPROACH:
             left = self._approach_m - (inp.odometry_m - self._approach_from)
@@ -404,12 +423,12 @@ class RouteExecutor:
             confirmed = len(recent) == self.cfg.turn_confirm_frames and all(h == nxt.hallway for h in recent)
             if confirmed and remaining <= math.radians(self.cfg.turn_confirm_window_deg):
                 events.append(("turn_done", f"into hallway {nxt.hallway} after {math.degrees(turned):.0f} deg"))
-                self._next_step(inp, self._turn_target())
+                self._next_step(inp, self._turn_target(), self._turn_ahead_m)
                 return self._follow(inp, events)
             if self.cfg.turn_by_odometry and remaining <= 0.0:
                 events.append(("turn_done", f"into hallway {nxt.hallway} after {math.degrees(turned):.0f} deg "
                                             "(by odometry; localisation to confirm)"))
-                self._next_step(inp, self._turn_target())
+                self._next_step(inp, self._turn_target(), self._turn_ahead_m)
                 return self._follow(inp, events)
             if remaining < -math.pi:
                 self.phase = HOLD
@@ -430,10 +449,11 @@ class RouteExecutor:
         self._armed = False
         self._off_route_sent = False
 
-    def _next_step(self, inp: ControlInputs, hold_yaw: float | None = None) -> None:
+    def _next_step(self, inp: ControlInputs, hold_yaw: float | None = None, ahead_m: float = 0.0) -> None:
+        """``ahead_m``: how far into the new hallway the robot already is (a U-turn short of the centre)."""
         self.index += 1
         self._first_leg = False
-        self._enter_step(inp.odometry_m)
+        self._enter_step(inp.odometry_m - ahead_m)
         self._hold_yaw = hold_yaw
 
     def _turn_target(self) -> float:
@@ -507,11 +527,24 @@ class RouteExecutor:
     def _length(self, step: Step) -> float:
         return self.map.directed[step.hallway].length
 
-    def _approach_distance(self, step: Step) -> float:
+    def _approach_distance(self, step: Step) -> tuple[float, float]:
+        """(metres to drive after the detection, metres into the next hallway the turn then ends).
+
+        A U-turn back into the same hallway (at a dead end) needs no
+        intersection centre: the robot turns in place where it saw the end,
+        and after the turn it is already the skipped distance into the
+        reversed hallway. Driving on to
+        the centre of a dead end drives at its end wall, where a detection a
+        little early leaves the robot stopped against the wall for good.
+        """
         if self.cfg.approach_m is not None:
-            return self.cfg.approach_m
-        end = self.map.directed[step.hallway].end
-        return max(0.0, self.map.intersection_radius(end) + self.cfg.approach_offset_m)
+            nominal = self.cfg.approach_m
+        else:
+            end = self.map.directed[step.hallway].end
+            nominal = max(0.0, self.map.intersection_radius(end) + self.cfg.approach_offset_m)
+        if self.steps[self.index + 1].hallway == self.map.directed[step.hallway].reverse_id:
+            return 0.0, nominal
+        return nominal, 0.0
 
     def _turn_angle(self, from_id: int, to_id: int) -> float:
         a = self.map.directed[from_id].end_heading

@@ -114,7 +114,9 @@ class EdgeLoop:
         self.planner = LocalPlanner(cfg.control, cfg.safety)
         self.executor = RouteExecutor(map_, cfg.control)
         self.limiter = VelocityLimiter(cfg.drive)
-        self.memory = ObstacleMemory(cfg.geometry.model(), persist_s=cfg.perception.persist_frames * self.period_s)
+        self.memory = ObstacleMemory(cfg.geometry.model(), persist_s=cfg.perception.persist_frames * self.period_s,
+                                     near_unseen_m=cfg.perception.near_unseen_m,
+                                     near_unseen_s=cfg.perception.near_unseen_s)
         self.obstacles = np.zeros((0, 2))
         # Inline: inference on the loop thread (lockstep, benchmark). Otherwise a
         # worker thread, so a hung model is a stale-perception stop, not a hung loop.

@@ -197,6 +197,33 @@ def test_straight_through_needs_no_turn(m, tmp_path):
     assert s.kinds()[-2:] == ["turn_start", "turn_done"] and s.yaw == 0.0
 
 
+def test_a_u_turn_at_a_dead_end_turns_where_the_end_was_seen(tmp_path):
+    """No drive on to a dead end's centre (its end wall); the turn then counts as that far into the way back."""
+    text = ("map: stub\nintersections:\n  - {id: 1, xy: [0, 0]}\n  - {id: 2, xy: [12, 0]}\n"
+            "  - {id: 3, xy: [12, 10]}\nhallways:\n  - {ids: [1, 2], from: 1, to: 2, width: 3.0}\n"
+            "  - {ids: [3, 4], from: 2, to: 3, width: 3.0}\n")
+    path = tmp_path / "stub.yaml"
+    path.write_text(text)
+    stub = load_map(path)
+    assert stub.turn_between(3, 4) == "back"
+    ex = RouteExecutor(stub, ControlConfig(turn_by_odometry=True))
+    ex.start("m", route((3, "back"), (4, "none", 0.5)), 0.0)
+    s = Script(ex)
+    for _ in range(20):
+        s.tick(3)
+    seen_at = s.odom
+    s.tick(3, intersection=True)
+    assert ex.phase == "turn" and s.kinds()[-2:] == ["intersection", "turn_start"] and s.odom == seen_at
+    while ex.phase == "turn":
+        s.tick(None, intersection=True)
+    assert s.yaw == pytest.approx(math.pi, abs=0.07)
+    while ex.active:
+        s.tick(4)
+    skipped = stub.intersection_radius(3) + CONTROL.approach_offset_m
+    assert s.odom - seen_at == pytest.approx(0.5 * stub.directed[4].length - skipped, abs=0.09)
+    assert s.kinds()[-1] == "arrived"
+
+
 def test_pause_resume_cancel_mid_turn(m):
     ex = RouteExecutor(m, ControlConfig(turn_by_odometry=False))
     ex.start("m", route((1, "left"), (3, "none")), 0.0)
@@ -280,3 +307,24 @@ def test_obstacle_memory_bridges_a_dropped_detection_then_forgets_it():
     # Beside the camera's view (the robot turned away), it is kept while near, whatever persist_s says.
     turned = mem.update(10 * persist_s, (0.5, 0.0, math.pi / 2), np.zeros((0, 2)))
     assert len(turned) == 1
+
+
+def test_obstacle_memory_keeps_what_the_bottom_rows_lose():
+    """The network misses a chair's near part for seconds; within near_unseen_m its "free" does not count."""
+    from hallnav.shared.camera import CameraModel
+    from hallnav.edge.control import ObstacleMemory
+
+    chair = np.array([[0.55, -0.1]])                        # in the image, 0.25 m ahead of the robot's front
+    plain = ObstacleMemory(CameraModel(), persist_s=1.5)
+    near = ObstacleMemory(CameraModel(), persist_s=1.5, near_unseen_m=0.6, near_unseen_s=10.0)
+    assert plain.visible(chair).all() and not near.visible(chair).any()
+    far = np.array([[1.5, 0.0]])                            # further out the network's word still counts
+    assert near.visible(far).all()
+    for mem in (plain, near):
+        mem.update(0.0, (0.0, 0.0, 0.0), np.concatenate([chair, far]))
+    left_plain = plain.update(5.0, (0.0, 0.0, 0.0), np.zeros((0, 2)))
+    left_near = near.update(5.0, (0.0, 0.0, 0.0), np.zeros((0, 2)))
+    assert len(left_plain) == 0
+    assert np.allclose(left_near, chair, atol=1e-9)
+    # ...but not for ever: a ghost of someone who came that close and left goes after near_unseen_s
+    assert len(near.update(near.near_unseen_s + 0.5, (0.0, 0.0, 0.0), np.zeros((0, 2)))) == 0
