@@ -17,9 +17,10 @@
 # computed once per image and augmented copy (ONNX Runtime) and cached at both
 # depths; training then runs only the unfrozen tails. On a GPU use
 # train_from_block: 0 and no driveable_from_block (the paper).
-# The goal candidate (not shipped: see README, "The network"): uncomment both lines.
-# arch: hallnet-lite0-gs03      # goal head LeakyReLUs at slope 0.3 instead of 0.01
-# task_optimizers: per_task     # each task its own AdamW state in phase 2
+# The goal head and optimizer settings of the shipped model (README, "The network": with
+# slope 0.01 the goal head clips x, and one shared AdamW makes goal steps ~25x too small).
+arch: hallnet-lite0-gs03        # goal head LeakyReLUs at slope 0.3 instead of 0.01
+task_optimizers: per_task       # each task its own AdamW state in phase 2
 seed: 0
 device: auto
 threads: 2
