@@ -193,13 +193,18 @@ print(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
 def test_cpu_training_reuses_freed_memory_instead_of_faulting_it_in_again():
     """Ten 64 MB activations allocated and freed in turn: with _keep_freed_memory the block is
     reused, by default glibc maps and unmaps each and faults all its pages in again (a fresh
-    process for each, so the heap starts the same)."""
+    process for each, so the heap starts the same). Kept, 0 or 5 of the 10 blocks fault in (both
+    seen on this machine: Python's own small allocations between two blocks can put every other
+    block at a fresh address), so the bar is under 6 of 10, on the fewest of three runs."""
     import subprocess
     import sys
 
-    faults = {how: int(subprocess.run([sys.executable, "-c", _FAULTS, how], capture_output=True, text=True,
-                                      check=True).stdout) for how in ("default", "kept")}
-    assert faults["kept"] * 3 < faults["default"], faults
+    def faults_of(how: str) -> int:
+        return int(subprocess.run([sys.executable, "-c", _FAULTS, how], capture_output=True, text=True,
+                                  check=True).stdout)
+
+    faults = {how: min(faults_of(how) for _ in range(3)) for how in ("default", "kept")}
+    assert faults["kept"] < 0.6 * faults["default"], faults
 
 
 def test_driveable_backbone_can_be_unfrozen_deeper(toy_data, tmp_path):
