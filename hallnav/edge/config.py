@@ -160,7 +160,7 @@ class PerceptionConfig:
     intersection_frames: int = 2  # consecutive frames above threshold = a detection
     persist_frames: float = 10.0  # an obstacle point stays this many frame periods after it was last seen
     # (1.5 s at 0.15 s: the network loses a person or chair close ahead for a second at a time)
-    near_unseen_m: float = 0.0  # remembered obstacles closer than this to the robot centre are kept
+    near_unseen_m: float = 0.6  # remembered obstacles closer than this to the robot centre are kept
     near_unseen_s: float = 10.0  # ...for this long whatever the network says there (0 m: off)
 
     def __post_init__(self) -> None:

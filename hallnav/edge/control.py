@@ -167,12 +167,6 @@ class ObstacleMemory:
             return np.isfinite(u) & np.isfinite(v) & (u >= 0) & (u < self.camera.width) & (v >= 0) & \
                 (v < self.camera.height)
 
-    def visible(self, local: np.ndarray) -> np.ndarray:
-        """Which robot-frame floor points the camera sees well enough for "free" to clear them: in the
-        image and further than ``near_unseen_m`` from the robot. Nearer, in the bottom rows, the network
-        misses the near part of a chair or a person's feet for seconds at a time."""
-        return self.in_image(local) & (np.hypot(local[:, 0], local[:, 1]) >= self.near_unseen_m)
-
     def update(self, now: float, pose: tuple[float, float, float], hits: np.ndarray) -> np.ndarray:
         """Remember ``hits`` (robot frame); return them plus the remembered out-of-view points (robot frame)."""
         x, y, th = pose
@@ -274,7 +268,6 @@ class RouteExecutor:
         self._entry_odom = 0.0
         self._approach_from = 0.0
         self._approach_m = 0.0
-        self._turn_ahead_m = 0.0
         self._turn_from_yaw = 0.0
         self._turn_sign = 1.0
         self._turn_expected = 0.0
@@ -387,7 +380,7 @@ class RouteExecutor:
                     return self._arrive(events)
                 self.phase = APPROACH
                 self._approach_from = inp.odometry_m
-                self._approach_m, self._turn_ahead_m = self._approach_distance(step)
+                self._approach_m = self._approach_distance(step)[0]
                 if self.finish_hallway:
                     self.phase, self._hold_then = HOLD, "approach"
                     self.hold_reason = "offboard link lost: finished the hallway, waiting for resume"
@@ -421,14 +414,14 @@ class RouteExecutor:
             turned = self._turn_expected - remaining
             recent = inp.recent_confident[-self.cfg.turn_confirm_frames:]
             confirmed = len(recent) == self.cfg.turn_confirm_frames and all(h == nxt.hallway for h in recent)
+            done = None
             if confirmed and remaining <= math.radians(self.cfg.turn_confirm_window_deg):
-                events.append(("turn_done", f"into hallway {nxt.hallway} after {math.degrees(turned):.0f} deg"))
-                self._next_step(inp, self._turn_target(), self._turn_ahead_m)
-                return self._follow(inp, events)
-            if self.cfg.turn_by_odometry and remaining <= 0.0:
-                events.append(("turn_done", f"into hallway {nxt.hallway} after {math.degrees(turned):.0f} deg "
-                                            "(by odometry; localisation to confirm)"))
-                self._next_step(inp, self._turn_target(), self._turn_ahead_m)
+                done = ""
+            elif self.cfg.turn_by_odometry and remaining <= 0.0:
+                done = " (by odometry; localisation to confirm)"
+            if done is not None:
+                events.append(("turn_done", f"into hallway {nxt.hallway} after {math.degrees(turned):.0f} deg{done}"))
+                self._next_step(inp, self._turn_target(), self._approach_distance(step)[1])
                 return self._follow(inp, events)
             if remaining < -math.pi:
                 self.phase = HOLD
@@ -533,9 +526,9 @@ class RouteExecutor:
         A U-turn back into the same hallway (at a dead end) needs no
         intersection centre: the robot turns in place where it saw the end,
         and after the turn it is already the skipped distance into the
-        reversed hallway. Driving on to
-        the centre of a dead end drives at its end wall, where a detection a
-        little early leaves the robot stopped against the wall for good.
+        reversed hallway. Driving on to the centre of a dead end drives at its
+        end wall, where a detection a little early leaves the robot stopped
+        against the wall for good.
         """
         if self.cfg.approach_m is not None:
             nominal = self.cfg.approach_m

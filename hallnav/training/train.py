@@ -637,7 +637,7 @@ class Trainer:
         self.state = ck["state"]
         if ck["opt"] is not None:
             self._make_opt()
-            if not isinstance(ck["opt"], dict) or set(ck["opt"]) != set(self.opts):
+            if not isinstance(ck["opt"], dict):  # same config (checked above), so the same optimizer names
                 raise TrainError(f"{path}: optimizer state from an older hallnav; start a new --run")
             for name, opt in self.opts.items():
                 opt.load_state_dict(ck["opt"][name])

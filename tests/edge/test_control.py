@@ -317,14 +317,13 @@ def test_obstacle_memory_keeps_what_the_bottom_rows_lose():
     chair = np.array([[0.55, -0.1]])                        # in the image, 0.25 m ahead of the robot's front
     plain = ObstacleMemory(CameraModel(), persist_s=1.5)
     near = ObstacleMemory(CameraModel(), persist_s=1.5, near_unseen_m=0.6, near_unseen_s=10.0)
-    assert plain.visible(chair).all() and not near.visible(chair).any()
+    assert plain.in_image(chair).all()                      # so without near_unseen_m "free" clears it
     far = np.array([[1.5, 0.0]])                            # further out the network's word still counts
-    assert near.visible(far).all()
     for mem in (plain, near):
         mem.update(0.0, (0.0, 0.0, 0.0), np.concatenate([chair, far]))
     left_plain = plain.update(5.0, (0.0, 0.0, 0.0), np.zeros((0, 2)))
     left_near = near.update(5.0, (0.0, 0.0, 0.0), np.zeros((0, 2)))
     assert len(left_plain) == 0
-    assert np.allclose(left_near, chair, atol=1e-9)
+    assert np.allclose(left_near, chair, atol=1e-9)         # the far point is cleared by both
     # ...but not for ever: a ghost of someone who came that close and left goes after near_unseen_s
     assert len(near.update(near.near_unseen_s + 0.5, (0.0, 0.0, 0.0), np.zeros((0, 2)))) == 0
