@@ -20,7 +20,10 @@ only the tail of each backbone (backbone A from block 15 of 16, backbone B from
 block 11, i.e. the last two stages): the frozen early stages are identical
 ImageNet layers in both backbones, so their output is computed once per image
 and per augmented copy and cached (``run/cache``; at both depths when they
-differ), and training only runs the unfrozen tails. That is an honest
+differ), and training only runs the unfrozen tails. Two more CPU settings
+make a step about twice as fast: the tails run in bfloat16 (``autocast:
+bf16``, on the CPU's AMX units) and their depthwise kernels keep their
+ImageNet values (``train_depthwise: false``). That is an honest
 approximation of the paper's full fine-tuning, made to fit 2 CPU cores in
 under an hour.
 
@@ -88,6 +91,8 @@ class TrainConfig:
     eval_every: int = 200
     time_budget_min: float | None = None  # stop phase 2 early past this wall time
     task_optimizers: str = "shared"      # phase 2: one AdamW for all tasks, or per_task (see _make_opt)
+    autocast: str = "off"                # phase 2's backbone passes in fp32 (off) or bf16 (see _autocast)
+    train_depthwise: bool = True         # False: depthwise kernels keep their ImageNet values (see _freeze_depthwise)
     augment: AugmentConfig = field(default_factory=AugmentConfig)
 
     def __post_init__(self):
@@ -102,6 +107,8 @@ class TrainConfig:
                              "or both be > 0 (cached tails)")
         if self.task_optimizers not in ("shared", "per_task"):
             raise TrainError(f"task_optimizers is {self.task_optimizers!r}, expected shared or per_task")
+        if self.autocast not in ("off", "bf16"):
+            raise TrainError(f"autocast is {self.autocast!r}, expected off or bf16")
         if self.device not in ("auto", "cpu", "cuda"):
             raise TrainError(f"device is {self.device!r}, expected auto, cpu or cuda")
         for name in ("batch_size", "finetune_steps", "restart_steps", "threads", "head_restart_epochs"):
@@ -220,7 +227,21 @@ def _unfrozen_modules(backbone, start: int) -> list[torch.nn.Module]:
 
 
 def _trainable_params(backbone, start: int) -> list[torch.nn.Parameter]:
-    return [p for m in _unfrozen_modules(backbone, start) for p in m.parameters()]
+    return [p for m in _unfrozen_modules(backbone, start) for p in m.parameters() if p.requires_grad]
+
+
+def _freeze_depthwise(net: HallNet) -> None:
+    """Keep every depthwise kernel at its ImageNet value (``train_depthwise: false``).
+
+    On the CPU the weight gradient of a depthwise convolution is the slowest
+    operation of a phase-2 step: measured on this 2-core machine, 142 ms for one
+    5x5 layer of backbone B's tail at batch 32, three times its forward pass,
+    for kernels that hold 4 % of the tail's weights. Frozen, autograd skips it;
+    the pointwise convolutions, BatchNorm scales and heads still learn.
+    """
+    for m in net.modules():
+        if isinstance(m, torch.nn.Conv2d) and m.groups > 1 and m.groups == m.in_channels:
+            m.weight.requires_grad_(False)
 
 
 def _set_modes(net: HallNet, starts: tuple[int, int], train: bool, freeze_bn: bool = True) -> None:
@@ -296,6 +317,8 @@ class Trainer:
         self.val_idx, self.train_idx = np.sort(order[:n_val]), np.sort(order[n_val:])
         torch.manual_seed(cfg.seed)
         self.net = build_model(cfg.arch, pretrained=True).to(self.device)
+        if not cfg.train_depthwise:
+            _freeze_depthwise(self.net)
         self.rng = np.random.default_rng(cfg.seed + 1)
         self.history_path = run / "history.jsonl"
         self.state = {"phase": 1, "step": 0, "epoch": 0, "elapsed_s": 0.0}
@@ -404,6 +427,15 @@ class Trainer:
                 return tuple(o.float().cpu() for o in wrapper(torch.from_numpy(batch).to(self.device)))
 
         return run
+
+    def _autocast(self):
+        """Phase 2's backbone passes in bfloat16 (``autocast: bf16``): weights, heads, losses and
+        optimizer stay fp32. On a CPU with AMX or AVX-512 BF16 (this machine) a step of
+        backbone A's tail takes 0.17 s instead of 0.37 s at batch 32, backbone B's 0.9 s
+        instead of 1.3 s (depthwise kernels frozen in both). A CPU without bf16 units gains
+        nothing from it, so time a few steps before turning it on there. Validation and the
+        edge run fp32."""
+        return torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.cfg.autocast == "bf16")
 
     def _image_batch(self, idx: np.ndarray, task: str | None) -> tuple[torch.Tensor, np.ndarray]:
         """Full (uncached) mode: load and augment frames; returns images and their goal labels."""
@@ -573,13 +605,16 @@ class Trainer:
             opt.zero_grad(set_to_none=True)
             which = "b" if task == "driveable" else "a"
             if cfg.cached:
-                f = self._features(pick, "train", which, grad=True)
+                with self._autocast():
+                    f = self._features(pick, "train", which, grad=True)
                 y = self._labels_for(pick, "train")
             else:
                 x, goals = self._image_batch(pick, task)
                 bb = self.net.backbone_b if which == "b" else self.net.backbone_a
-                f = bb.forward_features(x)
+                with self._autocast():
+                    f = bb.forward_features(x)
                 y = self._labels_for(pick, "full", goals)
+            f = f.float()
             loss = task_loss(task, self.net, f if which == "a" else None, f if which == "b" else None, y)
             loss.backward()
             opt.step()

@@ -85,6 +85,7 @@ def test_cpu_config_file_loads():
 
     cfg = load_config(Path(__file__).resolve().parents[2] / "deploy" / "config" / "train-cpu.yaml")
     assert cfg.lr == 3e-3 and cfg.train_from_block == 15
+    assert cfg.autocast == "bf16" and not cfg.train_depthwise
 
 
 def _history(run):
@@ -234,6 +235,31 @@ def test_driveable_backbone_can_be_unfrozen_deeper(toy_data, tmp_path):
     assert torch.allclose(fa, ca, atol=2e-2) and torch.allclose(fb, cb, atol=2e-2)
     with pytest.raises(TrainError, match="both be 0"):
         dataclasses.replace(TINY, train_from_block=0, driveable_from_block=11)
+
+
+def test_bf16_steps_with_frozen_depthwise_kernels_train_the_rest(toy_data, tmp_path):
+    """autocast: bf16 and train_depthwise: false (the CPU config): a phase-2 step moves the tail's
+    pointwise convolutions and its head, in fp32, and leaves every depthwise kernel as it was."""
+    from hallnav.training.data import open_dataset
+    from hallnav.training.train import Trainer
+
+    cfg = dataclasses.replace(TINY, finetune_steps=2, head_epochs=1, driveable_from_block=11,
+                              autocast="bf16", train_depthwise=False)
+    t = Trainer(open_dataset(toy_data), cfg, tmp_path, {"map": "toy", "map_hash": "0badc0de", "hallway_ids": [1]})
+    t.build_cache()
+    t.state.update(phase=2, step=0)
+    before = {k: v.clone() for k, v in t.net.state_dict().items()}
+    t.phase2(0.0)                                                # hallway, driveable
+    after = t.net.state_dict()
+    changed = {k for k in before if not torch.equal(before[k], after[k])}
+    assert {"backbone_a._blocks.15._project_conv.weight", "backbone_b._blocks.11._expand_conv.weight",
+            "backbone_b._blocks.14._project_conv.weight", "hallway_head.0.weight"} <= changed
+    depthwise = [k for k in before if "_depthwise_conv" in k]
+    assert depthwise and not changed & set(depthwise)
+    weights = [v for v in after.values() if v.is_floating_point()]
+    assert all(v.dtype == torch.float32 and torch.isfinite(v).all() for v in weights)
+    with pytest.raises(TrainError, match="autocast is 'fp16', expected off or bf16"):
+        dataclasses.replace(TINY, autocast="fp16")
 
 
 @pytest.mark.slow
