@@ -21,8 +21,6 @@
 # slope 0.01 the goal head clips x, and one shared AdamW makes goal steps ~25x too small).
 arch: hallnet-lite0-gs03        # goal head LeakyReLUs at slope 0.3 instead of 0.01
 task_optimizers: per_task       # each task its own AdamW state in phase 2
-autocast: bf16                  # phase-2 tails in bfloat16 on this CPU's AMX units (fp32 weights and heads)
-train_depthwise: false          # depthwise kernels stay ImageNet: their CPU weight gradient is the slowest op
 seed: 0
 device: auto
 threads: 2
@@ -34,14 +32,14 @@ backbone_lr_scale: 0.1    # heads at 3e-3 (paper); the unfrozen ImageNet layers 
 freeze_bn: true           # unfrozen BatchNorms keep their running statistics
 head_epochs: 3            # phase 1 on cached pooled features; the heads settle within 2 epochs
 head_restart_epochs: 3
-finetune_steps: 6200      # phase 2: 1550 steps per task; cosine cycles 200+400+800+1600+3200 (ends at a trough)
-restart_steps: 200
+finetune_steps: 3750      # phase 2: 937 steps per task; cosine cycles 250+500+1000+2000 (ends at a trough)
+restart_steps: 250
 train_from_block: 15
-driveable_from_block: 11  # a driveable step costs ~0.9 s (A's steps ~0.17 s) at batch 32 on 2 cores, bf16
+driveable_from_block: 11  # a driveable step costs ~2.2 s (A's steps ~0.55 s) at batch 32 on 2 cores
 copies_photo: 1           # brightness/noise copy (all tasks)
 copies_geo: 1             # + geometric distortion (localisation and goal only)
 checkpoint_every: 100
-eval_every: 400
+eval_every: 300
 time_budget_min: 57       # phase 2 stops here whatever the step (counted from the start, caching included)
 augment:
   brightness: 0.35

@@ -20,10 +20,11 @@ only the tail of each backbone (backbone A from block 15 of 16, backbone B from
 block 11, i.e. the last two stages): the frozen early stages are identical
 ImageNet layers in both backbones, so their output is computed once per image
 and per augmented copy and cached (``run/cache``; at both depths when they
-differ), and training only runs the unfrozen tails. Two more CPU settings
-make a step about twice as fast: the tails run in bfloat16 (``autocast:
-bf16``, on the CPU's AMX units) and their depthwise kernels keep their
-ImageNet values (``train_depthwise: false``). That is an honest
+differ), and training only runs the unfrozen tails. Two optional settings
+(``deploy/config/train-cpu-fast.yaml``) make a CPU step about twice as fast:
+the tails run in bfloat16 (``autocast: bf16``, on the CPU's AMX units) and
+their depthwise kernels keep their ImageNet values (``train_depthwise:
+false``). That is an honest
 approximation of the paper's full fine-tuning, made to fit 2 CPU cores in
 under an hour.
 

@@ -85,7 +85,10 @@ def test_cpu_config_file_loads():
 
     cfg = load_config(Path(__file__).resolve().parents[2] / "deploy" / "config" / "train-cpu.yaml")
     assert cfg.lr == 3e-3 and cfg.train_from_block == 15
-    assert cfg.autocast == "bf16" and not cfg.train_depthwise
+    fast = load_config(Path(__file__).resolve().parents[2] / "deploy" / "config" / "train-cpu-fast.yaml")
+    assert fast.autocast == "bf16" and not fast.train_depthwise and fast.finetune_steps == 6200
+    assert dataclasses.replace(fast, autocast="off", train_depthwise=True, finetune_steps=cfg.finetune_steps,
+                               restart_steps=cfg.restart_steps, eval_every=cfg.eval_every) == cfg
 
 
 def _history(run):
