@@ -133,11 +133,9 @@ class TrainConfig:
         return dataclasses.asdict(self)
 
 
-def load_config(path: str | Path | None) -> TrainConfig:
-    """YAML → TrainConfig; an unknown key is an error naming it."""
-    if path is None:
-        return TrainConfig()
-    path = Path(path)
+def _read_settings(path: Path, seen: tuple[Path, ...] = ()) -> dict:
+    """A config file's settings; ``base: FILE`` (relative to it) first loads that file's,
+    which this one's then override (``augment`` key by key)."""
     try:
         data = yaml.safe_load(path.read_text()) or {}
     except OSError as exc:
@@ -146,6 +144,26 @@ def load_config(path: str | Path | None) -> TrainConfig:
         raise TrainError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
     if not isinstance(data, dict):
         raise TrainError(f"{path}: expected a mapping of training settings")
+    base = data.pop("base", None)
+    if base is None:
+        return data
+    base_path = (path.parent / str(base)).resolve()
+    if base_path in seen + (path.resolve(),):
+        raise TrainError(f"{path}: base {base!r} includes itself")
+    merged = _read_settings(base_path, seen + (path.resolve(),))
+    augment = {**(merged.get("augment") or {}), **(data.get("augment") or {})}
+    merged.update(data)
+    if augment:
+        merged["augment"] = augment
+    return merged
+
+
+def load_config(path: str | Path | None) -> TrainConfig:
+    """YAML → TrainConfig; an unknown key is an error naming it."""
+    if path is None:
+        return TrainConfig()
+    path = Path(path)
+    data = _read_settings(path)
     known = {f.name for f in dataclasses.fields(TrainConfig)}
     for key in data:
         if key not in known:

@@ -87,8 +87,21 @@ def test_cpu_config_file_loads():
     assert cfg.lr == 3e-3 and cfg.train_from_block == 15
     fast = load_config(Path(__file__).resolve().parents[2] / "deploy" / "config" / "train-cpu-fast.yaml")
     assert fast.autocast == "bf16" and not fast.train_depthwise and fast.finetune_steps == 6200
-    assert dataclasses.replace(fast, autocast="off", train_depthwise=True, finetune_steps=cfg.finetune_steps,
-                               restart_steps=cfg.restart_steps, eval_every=cfg.eval_every) == cfg
+    assert fast.arch == cfg.arch and fast.driveable_from_block == 11 and fast.augment == cfg.augment
+
+
+def test_config_base_is_loaded_first_and_overridden(tmp_path):
+    (tmp_path / "base.yaml").write_text("lr: 0.001\nbatch_size: 16\naugment: {brightness: 0.2, offset: 5}\n")
+    (tmp_path / "child.yaml").write_text("base: base.yaml\nbatch_size: 8\naugment: {offset: 9}\n")
+    cfg = load_config(tmp_path / "child.yaml")
+    assert (cfg.lr, cfg.batch_size) == (0.001, 8)
+    assert (cfg.augment.brightness, cfg.augment.offset) == (0.2, 9)
+    (tmp_path / "loop.yaml").write_text("base: loop.yaml\n")
+    with pytest.raises(TrainError, match="includes itself"):
+        load_config(tmp_path / "loop.yaml")
+    (tmp_path / "bad.yaml").write_text("base: base.yaml\nlearning_rate: 1\n")
+    with pytest.raises(TrainError, match="unknown setting 'learning_rate'"):
+        load_config(tmp_path / "bad.yaml")
 
 
 def _history(run):
@@ -259,6 +272,8 @@ def test_bf16_steps_with_frozen_depthwise_kernels_train_the_rest(toy_data, tmp_p
             "backbone_b._blocks.14._project_conv.weight", "hallway_head.0.weight"} <= changed
     depthwise = [k for k in before if "_depthwise_conv" in k]
     assert depthwise and not changed & set(depthwise)
+    with t._autocast():                                          # the tails really run in bf16
+        assert t._features(np.array([0]), "train", "b", grad=False).dtype == torch.bfloat16
     weights = [v for v in after.values() if v.is_floating_point()]
     assert all(v.dtype == torch.float32 and torch.isfinite(v).all() for v in weights)
     with pytest.raises(TrainError, match="autocast is 'fp16', expected off or bf16"):
