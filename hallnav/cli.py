@@ -17,7 +17,9 @@ heavy imports (torch, zenoh, cv2) happen inside the command handlers, so that
 from __future__ import annotations
 
 import argparse
+import faulthandler
 import importlib
+import signal
 import sys
 
 from hallnav.shared.errors import CommandError
@@ -70,6 +72,12 @@ def main(argv: list[str] | None = None) -> int:
     if func is None:
         parser.print_help()
         return 2
+    # `kill -USR1 PID` prints every thread's stack to stderr (the journal, for a
+    # service): the one way to see where a process that will not stop is stuck.
+    try:
+        faulthandler.register(signal.SIGUSR1, all_threads=True)
+    except (AttributeError, ValueError, OSError):  # stderr without a file descriptor (called in-process)
+        pass
     try:
         result = func(args)
     except CommandError as exc:

@@ -231,7 +231,7 @@ def watch(op: Operator, robot: str | None, once: bool, count: int | None, out=sy
         for line in summary_lines(op.telemetry(robot)):
             print(line, file=out)
         return EXIT_OK
-    samples: queue_mod.SimpleQueue = queue_mod.SimpleQueue()
+    samples: queue_mod.Queue = queue_mod.Queue()  # not SimpleQueue: its get(timeout) can miss a signal (service.py)
     key = keys.telemetry_all(robot) if robot else keys.ANY_TELEMETRY
     subscriber = op.session.declare_subscriber(
         key, lambda s: samples.put((str(s.key_expr), payload_bytes(s))))

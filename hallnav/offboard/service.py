@@ -178,7 +178,10 @@ class MissionService:
         self.cfg = cfg
         self.map = map_ if map_ is not None else load_map(cfg.map)
         self.map_hash = self.map.hash  # a property that hashes the whole map: compute once
-        self.queue: queue.SimpleQueue = queue.SimpleQueue()
+        # queue.Queue, not SimpleQueue: on CPython 3.11 a signal that lands in SimpleQueue.get(timeout)
+        # can leave it waiting forever, and this loop waits in get() on the main thread, where SIGTERM
+        # arrives (measured: the stop hung in 2 of 6 end-to-end runs, and a signal storm hangs it at once).
+        self.queue: queue.Queue = queue.Queue()
         self.store = Store(cfg.db, forward=lambda event: self.queue.put(("event", event)))
         self.closed: set[int] = self.store.closed_hallways()
         self.robots: dict[str, RobotState] = {}

@@ -119,7 +119,12 @@ def test_goto_arrives_through_authenticated_router_and_everything_stops(tmp_path
         pids = [c.popen.pid for c in procs.children]
         for child in (edge, offboard, router):  # the order systemd would stop them in
             os.kill(child.popen.pid, signal.SIGTERM)
-            child.popen.wait(timeout=15)
+            try:
+                child.popen.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                os.kill(child.popen.pid, signal.SIGUSR1)  # its threads' stacks into its log
+                time.sleep(1.0)
+                pytest.fail(f"{child.name} still running 15 s after SIGTERM; its log ends:\n{child.log_tail(80)}")
         codes = {c.name: c.popen.returncode for c in procs.children}
         assert all(code in (0, -signal.SIGTERM) for code in codes.values()), (codes, edge.log_tail(), offboard.log_tail())
         assert _descendants_alive(pids) == []
