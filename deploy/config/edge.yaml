@@ -79,6 +79,7 @@ edge:
     approach_offset_m: 0.3             # the front crosses the marker half a robot ahead of the centre
     approach_decel_mps2: 0.6           # brake to stop at the intersection centre
     min_leg_m: 1.5
+    off_route_travel_m: 1.0            # off_route only after driving this far since localisation agreed
     min_end_fraction: 0.6              # after a turn: ignore detections before 60 % of the way to the end
     overdue_m: 1.0                     # ...and take the end as reached 1 m past where the map puts it
     turn_confirm_frames: 3

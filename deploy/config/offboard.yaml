@@ -19,3 +19,4 @@ offboard:
     confidence: 0.8        # a prediction counts when its hallway confidence is at least this
     persistence: 5         # consecutive confident off-route predictions before a replan
     cooldown_s: 3.0        # at most one replan per this many seconds
+    travel_m: 1.0          # ...counting only after the robot drove this far since localisation agreed

@@ -261,6 +261,9 @@ class ControlConfig:
     approach_offset_m: float = 0.3
     approach_decel_mps2: float = 0.6  # brakes to stop at the end of the approach
     min_leg_m: float = 1.5  # an intersection is not detected closer than this after a turn
+    # off_route needs this much driving since the localisation last agreed with the step: a robot
+    # that stopped or turned in place (a recovery sweep before a chair) cannot have changed hallway.
+    off_route_travel_m: float = 1.0
     # After a turn the odometry says how far along the hallway the robot is: a detection before this
     # fraction of the way to the end marker is ignored, and none by this far past it is taken as one.
     min_end_fraction: float = 0.6
@@ -284,6 +287,7 @@ class ControlConfig:
         if self.approach_m is not None:
             _non_negative("approach_m", self.approach_m)
         _non_negative("min_leg_m", self.min_leg_m)
+        _non_negative("off_route_travel_m", self.off_route_travel_m)
         if self.turn_confirm_frames < 1:
             raise ValueError(f"turn_confirm_frames must be >= 1, got {self.turn_confirm_frames}")
 

@@ -273,6 +273,7 @@ class RouteExecutor:
         self._turn_expected = 0.0
         self._armed = False
         self._off_route_sent = False
+        self._agree_odom = 0.0  # odometry when the localisation last said the step's hallway
         self._first_leg = False
         self._hold_yaw: float | None = None
         self._hold_then: str | None = None  # what follows a finish-hallway hold
@@ -439,6 +440,7 @@ class RouteExecutor:
         self._axis_yaw: float | None = None
         self._entry_yaw: float | None = None
         self._entry_odom = entry_odom
+        self._agree_odom = entry_odom
         self._armed = False
         self._off_route_sent = False
 
@@ -546,7 +548,10 @@ class RouteExecutor:
         return math.pi if self.map.turn_between(from_id, to_id) == "back" else delta
 
     def _check_off_route(self, inp: ControlInputs, step: Step, events: list[tuple[str, str]]) -> None:
-        if self._off_route_sent or self._travelled(inp) < self.cfg.min_leg_m:
+        if inp.recent_confident and inp.recent_confident[-1] == step.hallway:
+            self._agree_odom = max(self._agree_odom, inp.odometry_m)
+        if self._off_route_sent or self._travelled(inp) < self.cfg.min_leg_m or \
+                inp.odometry_m - self._agree_odom < self.cfg.off_route_travel_m:
             return
         run = inp.recent_confident[-2 * self.cfg.turn_confirm_frames:]
         if len(run) == 2 * self.cfg.turn_confirm_frames and len(set(run)) == 1 and run[0] != step.hallway:

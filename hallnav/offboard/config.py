@@ -34,12 +34,16 @@ class ReplanConfig:
     A prediction is *off route* when its filtered hallway has confidence at
     least ``confidence`` and is not among the route's remaining steps; after
     ``persistence`` consecutive such predictions the service replans from
-    that hallway, at most once per ``cooldown_s``.
+    that hallway, at most once per ``cooldown_s``. Predictions only count once
+    the robot's odometry (its status) has grown ``travel_m`` since the
+    localisation last agreed with the route: a robot stopped or turning in
+    place has not left its hallway, whatever the network says from there.
     """
 
     confidence: float = 0.8
     persistence: int = 5
     cooldown_s: float = 3.0
+    travel_m: float = 1.0
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.confidence <= 1.0:
@@ -48,6 +52,8 @@ class ReplanConfig:
             raise ValueError(f"persistence must be >= 1 prediction, got {self.persistence}")
         if self.cooldown_s < 0:
             raise ValueError(f"cooldown_s must be >= 0, got {self.cooldown_s}")
+        if self.travel_m < 0:
+            raise ValueError(f"travel_m must be >= 0 m, got {self.travel_m}")
 
 
 @dataclass

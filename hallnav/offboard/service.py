@@ -96,6 +96,7 @@ LOG_FIRST_ERRORS = 20  # per robot and key; then one line per 1000
 @dataclass
 class Mission(MissionRow):
     off_count: int = 0  # consecutive confident off-route predictions
+    agree_odom: float | None = None  # the robot's odometry when its localisation last agreed with the route
     last_replan: float = -math.inf  # monotonic
     inflight: bool = False  # a route command awaits its Ack
     need_dispatch: bool = False  # send the route again when the robot can take it
@@ -131,6 +132,11 @@ class RobotState:
     dirty: set = field(default_factory=set)
     next_publish: float = 0.0
     publishers: dict = field(default_factory=dict)
+
+    @property
+    def odometry(self) -> float | None:
+        """Metres driven, from the latest edge status (None before the first)."""
+        return self.status.odometry_m if self.status is not None else None
 
 
 @dataclass
@@ -487,6 +493,7 @@ class MissionService:
             return  # only a robot following a hallway can be off its route
         if m.step > 0 and hallway == m.steps[m.step - 1].hallway:
             return  # the localisation filter still remembers the hallway just left
+        odometry = r.odometry
         remaining = [s.hallway for s in m.steps[m.step:]]
         if hallway in remaining:
             index = m.step + remaining.index(hallway)
@@ -494,9 +501,12 @@ class MissionService:
                 m.step = index
                 r.dirty.add("mission")
             m.off_count = 0
+            m.agree_odom = odometry
             return
         if conf < self.cfg.replan.confidence:
             return
+        if odometry is not None and m.agree_odom is not None and odometry - m.agree_odom < self.cfg.replan.travel_m:
+            return  # it has not driven since the localisation agreed: it is still where the route has it
         m.off_count += 1
         if m.off_count >= self.cfg.replan.persistence and now - m.last_replan >= self.cfg.replan.cooldown_s:
             self._replan(r, m, hallway, f"off route: in hallway {hallway}")
@@ -512,6 +522,7 @@ class MissionService:
             return
         log.info("%s: replanning mission %s (%s): %s", r.name, m.id, why, " ".join(map(str, plan.hallways)))
         m.steps, m.step, m.off_count, m.last_replan = plan.steps, 0, 0, time.monotonic()
+        m.agree_odom = r.odometry  # planned from where it is
         if count:
             m.replans += 1
         r.dirty.add("mission")
@@ -672,7 +683,7 @@ class MissionService:
             self._set_state(r, "canceled", f"replaced by a goto {req.dest}")
         m = Mission(id=req.id or f"{r.name}-{time.strftime('%Y%m%d-%H%M%S')}-{uuid.uuid4().hex[:6]}",
                     robot=r.name, dest=req.dest, dest_hallway=plan.dest, stop_at=plan.stop_at, state="planned",
-                    steps=plan.steps, step=0, replans=0)
+                    steps=plan.steps, step=0, replans=0, agree_odom=r.odometry)
         r.mission = m
         self._set_state(r, "planned", "", wait=True)
         self._dispatch(r, m, reply_to=query)

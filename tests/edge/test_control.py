@@ -65,12 +65,13 @@ class Script:
         self.recent: list[int] = []
         self.events: list[tuple[str, str]] = []
 
-    def tick(self, hallway: int | None = None, intersection: bool = False, dt: float = 0.1):
+    def tick(self, hallway: int | None = None, intersection: bool = False, dt: float = 0.1, drives: bool = True):
+        """``drives`` False: the robot does not move this frame (blocked, turning in place)."""
         if hallway is not None:
             self.recent = (self.recent + [hallway])[-6:]
         intent = self.ex.update(ControlInputs(hallway, list(self.recent), intersection, self.odom, self.yaw))
         self.events += intent.events
-        if intent.action == "follow":
+        if intent.action == "follow" and drives:
             self.odom += 0.8 * dt
         elif intent.action == "turn":
             self.yaw += intent.w * dt
@@ -277,6 +278,25 @@ def test_off_route_is_reported_once_per_step(m):
     ex.start("m", route((1, "left"), (3, "none")), 0.0)
     s = Script(ex)
     for _ in range(40):
+        s.tick(7)
+    assert s.kinds().count("off_route") == 1
+
+
+def test_off_route_waits_until_the_robot_has_driven_since_the_localisation_agreed(m):
+    """Stopped before a chair and sweeping in place, the network may say another hallway for seconds:
+    the robot has not moved, so it is where it was. Driving on with that localisation is off route."""
+    ex = RouteExecutor(m, CONTROL)
+    ex.start("m", route((1, "left"), (3, "none")), 0.0)
+    s = Script(ex)
+    for _ in range(30):  # 2.4 m along hallway 1, localised in it
+        s.tick(1)
+    for _ in range(60):  # six seconds standing, localised in 7
+        s.tick(7, drives=False)
+    assert "off_route" not in s.kinds()
+    for _ in range(11):  # 0.88 m of driving: not yet the 1 m
+        s.tick(7)
+    assert "off_route" not in s.kinds()
+    for _ in range(3):
         s.tick(7)
     assert s.kinds().count("off_route") == 1
 

@@ -55,6 +55,8 @@ class ScriptedRobot:
         self.mode = "idle"
         self.mission: str | None = None
         self.route_step: int | None = None
+        self.speed = 0.5  # m/s while following: its odometry grows by this (0: blocked, turning in place)
+        self.odometry_m = 0.0
         self.seq = 0
         self.event_seq = 0
         self._lock = threading.Lock()
@@ -122,9 +124,9 @@ class ScriptedRobot:
 
     def publish_status(self) -> None:
         st = EdgeStatus(robot=self.name, t_ns=time.time_ns(), mode=self.mode, safety="ok", safety_reason="",
-                        v_cmd=0.5 if self.mode == "following" else 0.0, w_cmd=0.0, mission=self.mission,
+                        v_cmd=self.speed if self.mode == "following" else 0.0, w_cmd=0.0, mission=self.mission,
                         route_step=self.route_step, hallway=self.hallway, frame_hz=20.0, infer_ms=20.0,
-                        e2e_ms=45.0, drops=0, map=self.map_hash, model="m0")
+                        e2e_ms=45.0, drops=0, map=self.map_hash, model="m0", odometry_m=self.odometry_m)
         self._status.put(st.pack())
 
     def event(self, kind: str, **fields: Any) -> None:
@@ -137,6 +139,8 @@ class ScriptedRobot:
         def loop() -> None:
             n = 0
             while not self._stop.wait(1.0 / hz):
+                if self.mode == "following":
+                    self.odometry_m += self.speed / hz
                 if self.hallway is not None:
                     self.predict()
                 if n % max(1, int(hz / 5)) == 0:

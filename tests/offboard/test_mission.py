@@ -260,3 +260,28 @@ def test_no_replan_while_the_robot_is_at_an_intersection(service, make_robot, op
     robot.hallway = 4  # now following, confidently in the wrong hallway: that is off route
     replan = robot.wait_command("route", count=2, timeout=3.0)
     assert [s.hallway for s in replan.steps][0] == 4
+
+
+def test_no_replan_while_the_robot_has_not_driven_since_its_localisation_agreed(service, make_robot,
+                                                                                 operator_session):
+    """Blocked before a chair, turning in place to look round it, the network may say another hallway:
+    the robot cannot have left its hallway without driving, so that is not off route. Once it drives
+    ``replan.travel_m`` with that localisation, it is."""
+    robot = make_robot("r1", hallway=1)
+    wait_alive(service, "r1")
+    request(operator_session, "r1", "goto", dest="5")
+    robot.wait_command("route")
+    wait_until(lambda: mission_state(operator_session, "r1") == "underway", 3.0, "underway")
+    n = service.robots["r1"].predictions
+    wait_until(lambda: service.robots["r1"].predictions > n + 5, 3.0, "predictions in hallway 1")
+
+    robot.speed = 0.0  # following, but blocked: sweeping in place
+    robot.hallway = 4
+    n = service.robots["r1"].predictions
+    wait_until(lambda: service.robots["r1"].predictions > n + 40, 5.0, "predictions while sweeping in place")
+    assert len(robot.commands_of("route")) == 1
+    assert service.robots["r1"].mission.off_count == 0
+
+    robot.speed = 2.0  # drives on, still localised in 4: off route after travel_m (1 m: half a second)
+    replan = robot.wait_command("route", count=2, timeout=5.0)
+    assert [s.hallway for s in replan.steps][0] == 4
