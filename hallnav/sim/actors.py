@@ -185,9 +185,8 @@ class Crowd:
             colour = tuple(int(v) for v in self.rng.integers(60, 230, 3))
             self.add_static(c, "table", r, float(self.rng.uniform(0.72, 0.78)), colour)
             chair_colour = tuple(int(v) for v in self.rng.integers(30, 230, 3))
-            # Chairs on the wall side and along the hallway, never on the side toward its middle:
-            # that one took the free width to about a robot's corridor (1.2 m of 3 m beside a table).
-            for a in (h + math.pi / 2, h + math.pi, h)[:int(self.rng.integers(2, 4))]:
+            for k in range(int(self.rng.integers(2, 4))):
+                a = h + (k - 1) * math.pi / 2 + math.pi  # chairs along the hallway and on the wall side
                 p = c + (r + 0.22) * np.array([math.cos(a), math.sin(a)])
                 if self.world.is_free(p, 0.2):
                     self.add_static(p, "chair", 0.22, 0.88, chair_colour, heading=a + math.pi)

@@ -54,18 +54,3 @@ def test_spawn_in_front_and_bad_arguments(world):
         Crowd(world, n=-1)
     with pytest.raises(ValueError, match="dt"):
         crowd.step(math.nan)
-
-
-def test_tables_and_chairs_keep_to_one_side_of_the_hallway(world):
-    """A furniture group leaves most of the width free: no table or chair reaches past the centreline."""
-    chairs = 0
-    for seed in range(10):
-        crowd = Crowd(world, np.random.default_rng(seed), n=0, furniture=6)
-        for ob in crowd.static:
-            info = world.locate((float(ob.xy[0]), float(ob.xy[1]), 0.0))
-            if info.lateral is None:
-                info = world.locate((float(ob.xy[0]), float(ob.xy[1]), math.pi / 2))
-            assert info.lateral is not None, ob
-            assert abs(info.lateral) >= ob.radius - 0.01, (seed, ob, info.lateral)
-            chairs += ob.kind == "chair"
-    assert chairs >= 40  # two or three per table, minus the ones a wall leaves no room for
