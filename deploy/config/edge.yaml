@@ -68,7 +68,7 @@ edge:
     max_turn_rate_radps: 1.0
     candidates: 21                     # candidate headings within +-max_heading_deg
     max_heading_deg: 60.0
-    max_goal_deviation_deg: 60.0       # never head further than this from the goal point
+    max_goal_deviation_deg: 80.0       # never head further than this from the goal point
     heading_gain: 1.5                  # rad/s of turn per rad of heading error
     comfort_m: 3.0                     # headings free for less than this cost more (swerve early)
     goal_weight: 0.5                   # after a turn: goal point vs the map's hallway heading (odometry)
@@ -86,7 +86,7 @@ edge:
     turn_confirm_window_deg: 10.0      # a confirmed turn ends within this of the map's angle
     turn_by_odometry: true
     blocked_recover_s: 6.0             # blocked this long: look for a way around (turn in place)
-    recover_sweep_deg: 50.0            # ...at most this far either side
+    recover_sweep_deg: 70.0            # ...at most this far either side
 
   drive:
     type: sim                          # sim | zenoh (CmdVel on hallnav/<robot>/drive/cmd_vel)

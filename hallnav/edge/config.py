@@ -247,7 +247,7 @@ class ControlConfig:
     max_turn_rate_radps: float = 1.0  # while following
     candidates: int = 21  # candidate headings (odd: straight ahead is one of them)
     max_heading_deg: float = 60.0  # candidates span +- this
-    max_goal_deviation_deg: float = 60.0  # ...and stay within this of the goal: around a person, not away
+    max_goal_deviation_deg: float = 80.0  # ...and stay within this of the goal: around a chair, not away
     heading_gain: float = 1.5  # turn rate (rad/s) per rad of heading error
     comfort_m: float = 3.0  # a heading free for less than this costs more: swerve early
     goal_weight: float = 0.5  # after a turn: goal bearing vs the map's hallway heading from odometry
@@ -271,7 +271,9 @@ class ControlConfig:
     turn_confirm_frames: int = 3  # confident frames of the next hallway that end a turn
     turn_confirm_window_deg: float = 10.0  # ...once the turn is within this of the map's angle
     blocked_recover_s: float = 6.0  # blocked this long (a chair, not a passer-by): look for a way around
-    recover_sweep_deg: float = 50.0  # ...turning in place at most this far either side of where it stopped
+    # ...turning in place at most this far either side of where it stopped. 70 with an 80 deg deviation:
+    # a chair 0.8 m ahead with a 1.2 m gap beside it is passed by heading 60-70 deg off the hallway.
+    recover_sweep_deg: float = 70.0
     # Also end a turn once odometry says the map's turn angle is done; the
     # filtered localisation then confirms the hallway on the way out.
     turn_by_odometry: bool = True

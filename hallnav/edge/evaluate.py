@@ -113,8 +113,9 @@ def random_route(map_: Map, rng: np.random.Generator, max_steps: int = 4, min_st
 
 def run_route(cfg: C.EdgeConfig, map_: Map, spec: RouteSpec, source=None, pedestrians: int | None = None,
               block: bool = True, max_sim_s: float | None = None, verbose: bool = False,
-              furniture: int | None = None) -> RouteResult:
-    """Drive one route closed-loop in lockstep; returns what happened."""
+              furniture: int | None = None, idle_frames: int = 0) -> RouteResult:
+    """Drive one route closed-loop in lockstep; returns what happened. ``idle_frames``: frames the
+    robot stands idle before the route arrives (the crowd walks on), as in the demo."""
     sim = make_sim(cfg, map_, start=(spec.start, spec.start_fraction), seed=spec.seed, pedestrians=pedestrians,
                    furniture=furniture)
     parts = make_parts(cfg, map_, sim=sim, source=source)
@@ -125,6 +126,9 @@ def run_route(cfg: C.EdgeConfig, map_: Map, spec: RouteSpec, source=None, pedest
     limit = max_sim_s or (total_m / 0.4 + 40.0)
     from hallnav.shared.messages import Command
 
+    for _ in range(idle_frames):
+        loop.step()
+    limit += loop.sim_time
     loop.submit_command(Command(robot=cfg.robot, kind="route", id="eval", mission="eval", steps=tuple(spec.steps),
                                 map=map_.hash))
     body_r = sim.body.config.radius_m

@@ -186,7 +186,7 @@ class MissionService:
         self.map_hash = self.map.hash  # a property that hashes the whole map: compute once
         # queue.Queue, not SimpleQueue: on CPython 3.11 a signal that lands in SimpleQueue.get(timeout)
         # can leave it waiting forever, and this loop waits in get() on the main thread, where SIGTERM
-        # arrives (measured: the stop hung in 2 of 6 end-to-end runs, and a signal storm hangs it at once).
+        # arrives (measured: the stop hung in 2 of 8 end-to-end runs, and a signal storm hangs it at once).
         self.queue: queue.Queue = queue.Queue()
         self.store = Store(cfg.db, forward=lambda event: self.queue.put(("event", event)))
         self.closed: set[int] = self.store.closed_hallways()

@@ -109,6 +109,24 @@ def test_network_localises_detects_and_turns_closed_loop(default_map):
     assert_passed(run_route(cfg, default_map, spec, pedestrians=0, furniture=0, block=False))
 
 
+@needs_model
+def test_network_gets_round_a_chair_in_the_middle_of_the_hallway_as_in_the_demo(default_map):
+    """The demo's first leg (hallway 1 to the library, its world: seed 0, 4 pedestrians, 6 furniture
+    groups), the goto after 150 idle frames. A chair on the middle side of the table at x = 14 m leaves
+    1.2 m free; the network smooths that gap shut, so the robot stops before it and sweeps. With the sweep
+    at 50 deg and headings within 60 deg of the goal it stood there until the timeout (measured); it
+    has to look 60-70 deg round to see and take the gap."""
+    from hallnav.offboard.planner import plan_route
+
+    cfg = C.load_edge_config(REPO / "deploy" / "config" / "edge.yaml",
+                             {"perception": {"model": str(MODEL), "threads": 1}})
+    plan = plan_route(default_map, 1, "library")
+    spec = RouteSpec(1, 0.15, plan.dest, plan.stop_at, list(plan.steps), seed=0)
+    result = run_route(cfg, default_map, spec, pedestrians=4, furniture=6, block=False, idle_frames=150,
+                       max_sim_s=120.0)
+    assert_passed(result)
+
+
 @pytest.mark.slow
 @needs_model
 def test_acceptance_twenty_random_routes_with_the_network(default_map):
