@@ -1,18 +1,24 @@
-# Faster CPU training (2 cores with bf16 units, 42 min from a fresh dataset): train-cpu.yaml
-# plus bfloat16 tails and frozen depthwise kernels, which halve a phase-2 step (0.31 s
-# instead of 0.69 s), spent on 6,200 steps instead of 3,750.
+# Faster CPU training (2 cores with bf16 units; about 51 min from a fresh dataset: 9.5 min
+# caching, then 41.5 min measured for the rest):
 #
+#   hallnav dataset generate --map deploy/maps/default.yaml --n 6000 --seed 0 --pedestrians-share 0.6 \
+#       --out data/train --workers 2
 #   hallnav train --data data/train --config deploy/config/train-cpu-fast.yaml --map deploy/maps/default.yaml \
 #       --run runs/cpu-fast --out runs/cpu-fast/default-fp16.pt --fp16
 #
-# Its model (9e1ac9765e1d) has lower held-out errors than the shipped one on every task
-# (0.37 / 1.20 / 0.00 / 2.78 % against 1.10 / 1.46 / 0.00 / 3.16 %), but it is not shipped:
-# in `hallnav edge eval-routes --seed 1` it let one person pass 0.087 m off without a stop
-# (README, "The network"). The edge's obstacle handling was tuned with the shipped network;
-# that has to be redone for this one first.
+# train-cpu.yaml (the shipped model's: fp32, batch 32, 3,750 steps) plus three things:
+# bfloat16 tails and frozen depthwise kernels, which halve a phase-2 step, and batch 16, which
+# halves it again, so the same time buys 15,500 steps of 16 instead of 3,750 of 32. The tails
+# are under-trained, and more smaller steps beat fewer larger ones.
+#
+# Its model (6bbf9de46cfe) has lower held-out errors than the shipped one on every task
+# (0.37 / 0.97 / 0.00 / 2.23 % against 1.10 / 1.46 / 0.00 / 3.16 %) and passes eval-routes
+# acceptance (20/20 and 19/20), but it is not shipped: in the demo's world it stands before the chair that
+# tests/edge/test_closed_loop.py drives round until the leg times out (README, "The network").
 base: train-cpu.yaml            # everything not set here is as there
 autocast: bf16                  # phase-2 tails in bfloat16 on this CPU's AMX units (fp32 weights and heads)
 train_depthwise: false          # depthwise kernels stay ImageNet: their CPU weight gradient is the slowest op
-finetune_steps: 6200            # 1550 steps per task; cosine cycles 200+400+800+1600+3200 (ends at a trough)
-restart_steps: 200
-eval_every: 400
+batch_size: 16                  # at equal time, 2x the steps of 32 did better on every task (1,400 vs 2,800 steps)
+finetune_steps: 15500           # 3,875 steps per task; cosine cycles 500+1000+2000+4000+8000 (ends at a trough)
+restart_steps: 500
+eval_every: 1500

@@ -86,7 +86,7 @@ def test_cpu_config_file_loads():
     cfg = load_config(Path(__file__).resolve().parents[2] / "deploy" / "config" / "train-cpu.yaml")
     assert cfg.lr == 3e-3 and cfg.train_from_block == 15
     fast = load_config(Path(__file__).resolve().parents[2] / "deploy" / "config" / "train-cpu-fast.yaml")
-    assert fast.autocast == "bf16" and not fast.train_depthwise and fast.finetune_steps == 6200
+    assert fast.autocast == "bf16" and not fast.train_depthwise and (fast.batch_size, fast.finetune_steps) == (16, 15500)
     assert fast.arch == cfg.arch and fast.driveable_from_block == 11 and fast.augment == cfg.augment
 
 
