@@ -86,6 +86,7 @@ edge:
     turn_confirm_window_deg: 10.0      # a confirmed turn ends within this of the map's angle
     turn_by_odometry: true
     blocked_recover_s: 6.0             # blocked this long: look for a way around (turn in place)
+    blocked_progress_m: 0.3            # ...where creeping less than this between stops is still blocked
     recover_sweep_deg: 70.0            # ...at most this far either side
 
   drive:

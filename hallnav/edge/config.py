@@ -271,6 +271,9 @@ class ControlConfig:
     turn_confirm_frames: int = 3  # confident frames of the next hallway that end a turn
     turn_confirm_window_deg: float = 10.0  # ...once the turn is within this of the map's angle
     blocked_recover_s: float = 6.0  # blocked this long (a chair, not a passer-by): look for a way around
+    # The wait ends only with this much driving: a robot that creeps and stops again before a chair
+    # (its free distance flickering round the stopping distance) is still blocked.
+    blocked_progress_m: float = 0.3
     # ...turning in place at most this far either side of where it stopped. 70 with an 80 deg deviation:
     # a chair 0.8 m ahead with a 1.2 m gap beside it is passed by heading 60-70 deg off the hallway.
     recover_sweep_deg: float = 70.0
@@ -290,6 +293,7 @@ class ControlConfig:
             _non_negative("approach_m", self.approach_m)
         _non_negative("min_leg_m", self.min_leg_m)
         _non_negative("off_route_travel_m", self.off_route_travel_m)
+        _non_negative("blocked_progress_m", self.blocked_progress_m)
         if self.turn_confirm_frames < 1:
             raise ValueError(f"turn_confirm_frames must be >= 1, got {self.turn_confirm_frames}")
 

@@ -141,6 +141,7 @@ class EdgeLoop:
         self.collisions = 0
         self.iterations = 0
         self._blocked_since: float | None = None
+        self._blocked_odom = 0.0
         self._recover_sign = 0.0
         self._recover_from = 0.0
         self._touching = False
@@ -390,11 +391,17 @@ class EdgeLoop:
 
     def _unstick(self, now: float, v: float, w: float, reason: str, p):
         """Waiting is right for a passer-by, wrong for a chair: after ``blocked_recover_s`` without
-        forward progress, turn in place toward the freer side until a way opens."""
-        if v > 0.0 or p is None or self.safety.stopping_rules not in ([], ["obstacle"]):
+        forward progress, turn in place toward the freer side until a way opens. Progress is
+        ``blocked_progress_m`` of odometry: creeping a few centimetres between stops does not count."""
+        odometry, blocked = self.drive.odometry_m, self._blocked_since is not None
+        if (p is None or self.safety.stopping_rules not in ([], ["obstacle"]) or (v > 0.0 and not blocked)
+                or (blocked and odometry - self._blocked_odom > self.cfg.control.blocked_progress_m)):
             self._blocked_since, self._recover_sign = None, 0.0
             return v, w, reason
-        self._blocked_since = now if self._blocked_since is None else self._blocked_since
+        if v > 0.0:
+            return v, w, reason  # creeping while blocked: the wait goes on
+        if self._blocked_since is None:
+            self._blocked_since, self._blocked_odom = now, odometry
         waited = now - self._blocked_since
         if waited < self.cfg.control.blocked_recover_s:
             return v, w, reason

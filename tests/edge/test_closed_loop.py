@@ -127,6 +127,41 @@ def test_network_gets_round_a_chair_in_the_middle_of_the_hallway_as_in_the_demo(
     assert_passed(result)
 
 
+def test_a_creep_of_a_few_centimetres_neither_restarts_the_wait_nor_the_sweep(default_map):
+    """Before a chair the network may show a false opening for a frame: the planner creeps a few
+    centimetres and stops again. Measured with a better-trained network in the demo's world: every creep
+    restarted the 6 s wait and the sweep from scratch, so it never reached the real gap 60-70 deg round.
+    Only blocked_progress_m of driving ends the wait. Real loop, real sim body; the calls are the loop's."""
+    from hallnav.edge.build import make_parts, make_sim
+    from hallnav.edge.loop import EdgeLoop, ListOutbox
+
+    cfg = C.load_edge_config(None, {"perception": {"type": "sim_oracle"}})
+    sim = make_sim(cfg, default_map, start=(1, 0.3), seed=0, pedestrians=0, furniture=0)
+    parts = make_parts(cfg, default_map, sim=sim)
+    loop = EdgeLoop(cfg, default_map, parts.camera, parts.source, parts.drive, ListOutbox(), lockstep=True)
+    loop.step()
+    p, dt = loop.last, 0.1
+    t = 0.0
+    while t < cfg.control.blocked_recover_s + dt:            # stopped before the chair
+        v, w, reason = loop._unstick(t, 0.0, 0.0, "", p)
+        t += dt
+    assert v == 0.0 and w != 0.0 and "looking for a way around" in reason
+    sign = loop._recover_sign
+    for _ in range(3):                                         # a false opening: creep 0.1 m/s, really
+        assert loop._unstick(t, 0.1, 0.0, "", p)[0] == 0.1
+        parts.drive.send(0.1, 0.0, dt)
+        t += dt
+    assert 0.0 < parts.drive.odometry_m < cfg.control.blocked_progress_m
+    v, w, reason = loop._unstick(t, 0.0, 0.0, "", p)           # stopped again: the sweep goes on
+    assert v == 0.0 and w * sign > 0.0 and "looking for a way around" in reason
+    while parts.drive.odometry_m <= cfg.control.blocked_progress_m:   # a real way forward ends it
+        loop._unstick(t, 0.3, 0.0, "", p)
+        parts.drive.send(0.3, 0.0, dt)
+        t += dt
+    assert loop._unstick(t, 0.3, 0.0, "", p) == (0.3, 0.0, "")
+    assert loop._unstick(t + dt, 0.0, 0.0, "", p) == (0.0, 0.0, "")   # a new wait begins
+
+
 @pytest.mark.slow
 @needs_model
 def test_acceptance_twenty_random_routes_with_the_network(default_map):
