@@ -185,8 +185,10 @@ class Crowd:
             colour = tuple(int(v) for v in self.rng.integers(60, 230, 3))
             self.add_static(c, "table", r, float(self.rng.uniform(0.72, 0.78)), colour)
             chair_colour = tuple(int(v) for v in self.rng.integers(30, 230, 3))
+            # Chairs on the wall side, then along the hallway, then (a third) on the side toward the
+            # hallway's middle, which leaves about 1.2 m of a 3 m hallway free (the demo's chair test).
             for k in range(int(self.rng.integers(2, 4))):
-                a = h + (k - 1) * math.pi / 2 + math.pi  # chairs along the hallway and on the wall side
+                a = h + (k - 1) * math.pi / 2 + math.pi
                 p = c + (r + 0.22) * np.array([math.cos(a), math.sin(a)])
                 if self.world.is_free(p, 0.2):
                     self.add_static(p, "chair", 0.22, 0.88, chair_colour, heading=a + math.pi)
