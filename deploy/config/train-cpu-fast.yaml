@@ -13,10 +13,9 @@
 #
 # Its model (6bbf9de46cfe) has lower held-out errors than the shipped one on every task
 # (0.37 / 0.97 / 0.00 / 2.23 % against 1.10 / 1.46 / 0.00 / 3.16 %) and passes eval-routes
-# acceptance (20/20 and 19/20). It is not shipped yet: in the demo's world it stood before
-# the chair that tests/edge/test_closed_loop.py drives round until the leg timed out, which
-# control.blocked_progress_m fixed; eval-routes seed 2 and the demo with both are still to measure
-# (README, "The network").
+# acceptance (20/20 and 19/20, with control.blocked_progress_m). It is not shipped: in 5
+# demo runs it hit a person once and twice took a detour back to the start after the
+# library leg's chair, where the shipped model arrived in 11 of 11 (README, "The network").
 base: train-cpu.yaml            # everything not set here is as there
 autocast: bf16                  # phase-2 tails in bfloat16 on this CPU's AMX units (fp32 weights and heads)
 train_depthwise: false          # depthwise kernels stay ImageNet: their CPU weight gradient is the slowest op
