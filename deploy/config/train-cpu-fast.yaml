@@ -15,7 +15,7 @@
 # (0.37 / 0.97 / 0.00 / 2.23 % against 1.10 / 1.46 / 0.00 / 3.16 %) and passes eval-routes
 # acceptance (20/20 and 19/20, with control.blocked_progress_m). It is not shipped: in 5
 # demo runs it hit a person once and twice took a detour back to the start after the
-# library leg's chair, where the shipped model arrived in 11 of 11 (README, "The network").
+# library leg's chair; the shipped model has not since the chair fixes (README).
 base: train-cpu.yaml            # everything not set here is as there
 autocast: bf16                  # phase-2 tails in bfloat16 on this CPU's AMX units (fp32 weights and heads)
 train_depthwise: false          # depthwise kernels stay ImageNet: their CPU weight gradient is the slowest op

@@ -394,12 +394,12 @@ class EdgeLoop:
         forward progress, turn in place toward the freer side until a way opens. Progress is
         ``blocked_progress_m`` of odometry: creeping a few centimetres between stops does not count."""
         odometry, blocked = self.drive.odometry_m, self._blocked_since is not None
-        if (p is None or self.safety.stopping_rules not in ([], ["obstacle"]) or (v > 0.0 and not blocked)
+        if (p is None or self.safety.stopping_rules not in ([], ["obstacle"])
                 or (blocked and odometry - self._blocked_odom > self.cfg.control.blocked_progress_m)):
             self._blocked_since, self._recover_sign = None, 0.0
             return v, w, reason
         if v > 0.0:
-            return v, w, reason  # creeping while blocked: the wait goes on
+            return v, w, reason  # driving, or creeping while blocked (the wait goes on)
         if self._blocked_since is None:
             self._blocked_since, self._blocked_odom = now, odometry
         waited = now - self._blocked_since
