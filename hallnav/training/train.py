@@ -32,6 +32,11 @@ The run folder holds ``last.pt`` (everything needed to resume: weights,
 optimiser, scheduler, step, random state; written atomically every
 ``checkpoint_every`` steps), the feature cache, ``history.jsonl``,
 ``curve.png`` and the final ``model.pt``.
+
+Two optional phase-2 settings spend a CPU budget where it counts: ``task_weights``
+gives some tasks more turns of the round-robin (``task_cycle``), and ``ema_decay``
+ships an exponential moving average of the weights instead of the last step's
+(both validations are logged).
 """
 
 from __future__ import annotations
@@ -94,6 +99,8 @@ class TrainConfig:
     task_optimizers: str = "shared"      # phase 2: one AdamW for all tasks, or per_task (see _make_opt)
     autocast: str = "off"                # phase 2's backbone passes in fp32 (off) or bf16 (see _autocast)
     train_depthwise: bool = True         # False: depthwise kernels keep their ImageNet values (see _freeze_depthwise)
+    task_weights: dict | None = None     # phase 2: turns per round-robin cycle per task (see task_cycle); None = 1 each
+    ema_decay: float | None = None       # phase 2: keep an exponential moving average of the weights and ship it
     augment: AugmentConfig = field(default_factory=AugmentConfig)
 
     def __post_init__(self):
@@ -119,6 +126,15 @@ class TrainConfig:
             raise TrainError(f"val_fraction is {self.val_fraction}, expected 0 <= f < 1")
         if self.copies_photo + self.copies_geo < 1:
             raise TrainError("copies_photo + copies_geo must be at least 1")
+        if self.task_weights is not None:
+            unknown = set(self.task_weights) - set(TASKS)
+            if unknown:
+                raise TrainError(f"task_weights names {sorted(unknown)}, expected some of {list(TASKS)}")
+            bad = {t: w for t, w in self.task_weights.items() if not (isinstance(w, int) and w >= 1)}
+            if bad:
+                raise TrainError(f"task_weights {bad}: each weight must be a whole number >= 1")
+        if self.ema_decay is not None and not 0 < self.ema_decay < 1:
+            raise TrainError(f"ema_decay is {self.ema_decay}, expected 0 < decay < 1 (e.g. 0.999)")
 
     @property
     def start_b(self) -> int:
@@ -263,6 +279,15 @@ def _freeze_depthwise(net: HallNet) -> None:
             m.weight.requires_grad_(False)
 
 
+def task_cycle(order: list[str], weights: dict | None) -> list[str]:
+    """One cycle of phase 2's round-robin: every task in ``order`` once, then those with
+    weight 2 or more again, and so on. Equal weights give ``order`` itself (the paper's
+    round-robin); ``{"driveable": 2}`` gives hallway, driveable, intersection, goal, driveable."""
+    weights = weights or {}
+    turns = max([weights.get(t, 1) for t in order], default=1)
+    return [t for r in range(turns) for t in order if weights.get(t, 1) > r]
+
+
 def _set_modes(net: HallNet, starts: tuple[int, int], train: bool, freeze_bn: bool = True) -> None:
     """Frozen layers always run in eval mode. With ``freeze_bn`` the unfrozen layers'
     BatchNorms also keep their running statistics (their scale and shift still
@@ -344,6 +369,7 @@ class Trainer:
         self.opts: dict[str, torch.optim.Optimizer] = {}
         self.scheds: dict = {}
         self.starts = (cfg.train_from_block, cfg.start_b)     # first unfrozen block of A, B
+        self.ema: list[torch.Tensor] | None = None           # phase 2's weight average (cfg.ema_decay)
 
     # -- features for the cached (CPU) mode and for phase 1 --------------------------
 
@@ -601,13 +627,33 @@ class Trainer:
             self.scheds[name] = torch.optim.lr_scheduler.CosineAnnealingWarmRestarts(opt, T_0=cfg.restart_steps,
                                                                                      T_mult=2)
 
+    def _trained(self) -> list[torch.nn.Parameter]:
+        """Every parameter some phase-2 optimizer updates, in a fixed order."""
+        return [p for opt in self.opts.values() for g in opt.param_groups for p in g["params"]]
+
+    def _update_ema(self) -> None:
+        """ema <- decay * ema + (1 - decay) * weights, over the phase-2 parameters only
+        (the frozen ones never change, so their average is themselves)."""
+        with torch.no_grad():
+            params = [p.detach() for p in self._trained()]
+            if self.ema is None:
+                self.ema = [p.clone() for p in params]
+            else:
+                torch._foreach_lerp_(self.ema, params, 1 - self.cfg.ema_decay)
+
+    def use_ema(self) -> None:
+        """Put the averaged weights into the network (after the last checkpoint)."""
+        with torch.no_grad():
+            for p, e in zip(self._trained(), self.ema):
+                p.copy_(e)
+
     def phase2(self, t_start: float) -> None:
         """Backbones unfrozen; one task per step in turn (its head + its backbone)."""
         cfg = self.cfg
         if not self.opts:
             self._make_opt()
         rows = {t: self._task_rows(t) for t in TASKS}
-        order = [t for t in TASKS if len(rows[t])]
+        order = task_cycle([t for t in TASKS if len(rows[t])], cfg.task_weights)
         if not order:
             raise TrainError(f"{self.data.root}: no labelled frames for any task")
         budget = None if cfg.time_budget_min is None else cfg.time_budget_min * 60
@@ -637,6 +683,8 @@ class Trainer:
             loss = task_loss(task, self.net, f if which == "a" else None, f if which == "b" else None, y)
             loss.backward()
             opt.step()
+            if cfg.ema_decay is not None:
+                self._update_ema()
             for sched in self.scheds.values():
                 sched.step(step + 1)
             self.state["step"] = step + 1
@@ -670,7 +718,7 @@ class Trainer:
         atomic_torch_save({"config": self.cfg.to_dict(), "state": state, "model": self.net.state_dict(),
                            "opt": {t: o.state_dict() for t, o in self.opts.items()} or None,
                            "sched": {t: o.state_dict() for t, o in self.scheds.items()} or None,
-                           "rng": self.rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
+                           "ema": self.ema, "rng": self.rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
                            "split": {"val": self.val_idx.tolist()}}, self.run / "last.pt")
 
     def resume(self) -> None:
@@ -696,6 +744,7 @@ class Trainer:
             for name, opt in self.opts.items():
                 opt.load_state_dict(ck["opt"][name])
                 self.scheds[name].load_state_dict(ck["sched"][name])
+        self.ema = ck.get("ema")
         self.rng.bit_generator.state = ck["rng"]
         torch.set_rng_state(ck["torch_rng"])
 
@@ -711,7 +760,13 @@ class Trainer:
             self.phase2(t0)
         self.state["elapsed_s"] += time.monotonic() - t0
         self.checkpoint()
-        return self.validate()
+        if self.ema is None:
+            return self.validate()
+        self._log({"phase": 2, "step": self.state["step"], "val_raw": self.validate()})
+        self.use_ema()
+        metrics = self.validate()
+        self._log({"phase": 2, "step": self.state["step"], "val_ema": metrics})
+        return metrics
 
     def metadata(self, metrics: dict) -> dict:
         w, h = INPUT_SIZE

@@ -207,6 +207,62 @@ print(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
 """
 
 
+def test_weighted_round_robin_gives_tasks_extra_turns_and_equal_weights_are_the_paper(toy_data, tmp_path):
+    from hallnav.training.data import open_dataset
+    from hallnav.training.model import TASKS
+    from hallnav.training.train import Trainer, task_cycle
+
+    assert task_cycle(list(TASKS), None) == list(TASKS) == task_cycle(list(TASKS), {t: 1 for t in TASKS})
+    assert task_cycle(list(TASKS), {"hallway": 2, "driveable": 3, "goal": 3}) == [
+        "hallway", "driveable", "intersection", "goal", "hallway", "driveable", "goal", "driveable", "goal"]
+    with pytest.raises(TrainError, match=r"task_weights names \['drive'\]"):
+        dataclasses.replace(TINY, task_weights={"drive": 2})
+    with pytest.raises(TrainError, match="whole number >= 1"):
+        dataclasses.replace(TINY, task_weights={"goal": 0})
+    # the steps follow the cycle: steps 0-4 of {driveable: 2} train h, d, i, g, d
+    cfg = dataclasses.replace(TINY, finetune_steps=0, head_epochs=1, task_weights={"driveable": 2})
+    t = Trainer(open_dataset(toy_data), cfg, tmp_path, {"map": "toy", "map_hash": "0badc0de", "hallway_ids": [1]})
+    t.build_cache()
+    t.state.update(phase=2, step=0)
+    trained = []
+    for n in range(1, 6):
+        before = {k: v.clone() for k, v in t.net.state_dict().items() if k.split(".")[0].endswith("_head")}
+        t.cfg.finetune_steps = n
+        t.phase2(0.0)
+        after = t.net.state_dict()
+        trained.append({k.split("_head")[0] for k in before if not torch.equal(before[k], after[k])})
+    assert trained == [{"hallway"}, {"driveable"}, {"intersection"}, {"goal"}, {"driveable"}]
+
+
+def test_ema_of_the_weights_is_what_a_run_ships(toy_data, tmp_path):
+    """With ema_decay the model written is the moving average of the phase-2 weights, step by step;
+    last.pt keeps the raw weights (a resume goes on from them) and the history logs both validations."""
+    from hallnav.training.data import open_dataset
+    from hallnav.training.train import Trainer
+
+    with pytest.raises(TrainError, match="ema_decay is 1.0"):
+        dataclasses.replace(TINY, ema_decay=1.0)
+    cfg = dataclasses.replace(TINY, finetune_steps=0, head_epochs=1, ema_decay=0.6)
+    t = Trainer(open_dataset(toy_data), cfg, tmp_path, {"map": "toy", "map_hash": "0badc0de", "hallway_ids": [1]})
+    t.build_cache()
+    t.state.update(phase=2, step=0)
+    expected = None
+    for n in range(1, 6):
+        t.cfg.finetune_steps = n
+        t.phase2(0.0)
+        now = [p.detach().clone() for p in t._trained()]
+        expected = now if expected is None else [0.6 * e + 0.4 * w for e, w in zip(expected, now)]
+    assert all(torch.allclose(e, a, atol=1e-6) for e, a in zip(expected, t.ema))
+    assert any(not torch.equal(e, w) for e, w in zip(t.ema, now))
+    t.fit(resume=False)                                      # phase 2 is done: checkpoint, then the average
+    assert all(torch.equal(p, e) for p, e in zip(t._trained(), t.ema))
+    ck = torch.load(tmp_path / "last.pt", weights_only=False)
+    raw = {k: v for k, v in ck["model"].items()}
+    assert any(not torch.equal(raw[k], v) for k, v in t.net.state_dict().items())
+    logged = [json.loads(line) for line in (tmp_path / "history.jsonl").read_text().splitlines()]
+    assert "val_raw" in logged[-2] and "val_ema" in logged[-1]
+
+
 def test_cpu_training_reuses_freed_memory_instead_of_faulting_it_in_again():
     """Ten 64 MB activations allocated and freed in turn: with _keep_freed_memory the block is
     reused, by default glibc maps and unmaps each and faults all its pages in again (a fresh
