@@ -88,6 +88,7 @@ edge:
     blocked_recover_s: 6.0             # blocked this long: look for a way around (turn in place)
     blocked_progress_m: 0.3            # ...where creeping less than this between stops is still blocked
     recover_sweep_deg: 70.0            # ...at most this far either side
+    recover_hold_m: 2.0                # once a way is found: steer for the hallway, not the goal point, this far
 
   drive:
     type: sim                          # sim | zenoh (CmdVel on hallnav/<robot>/drive/cmd_vel)

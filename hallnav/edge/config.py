@@ -277,6 +277,11 @@ class ControlConfig:
     # ...turning in place at most this far either side of where it stopped. 70 with an 80 deg deviation:
     # a chair 0.8 m ahead with a 1.2 m gap beside it is passed by heading 60-70 deg off the hallway.
     recover_sweep_deg: float = 70.0
+    # Once the sweep has found a way, steer for the hallway's direction (the goal bearing where the robot
+    # stopped) rather than the goal point, for this much driving. Turned up to recover_sweep_deg away
+    # from the hallway the camera sees mostly wall, and a goal point predicted there can lead the robot
+    # round and back the way it came.
+    recover_hold_m: float = 2.0
     # Also end a turn once odometry says the map's turn angle is done; the
     # filtered localisation then confirms the hallway on the way out.
     turn_by_odometry: bool = True
@@ -294,6 +299,7 @@ class ControlConfig:
         _non_negative("min_leg_m", self.min_leg_m)
         _non_negative("off_route_travel_m", self.off_route_travel_m)
         _non_negative("blocked_progress_m", self.blocked_progress_m)
+        _non_negative("recover_hold_m", self.recover_hold_m)
         if self.turn_confirm_frames < 1:
             raise ValueError(f"turn_confirm_frames must be >= 1, got {self.turn_confirm_frames}")
 

@@ -144,6 +144,8 @@ class EdgeLoop:
         self._blocked_odom = 0.0
         self._recover_sign = 0.0
         self._recover_from = 0.0
+        self._pass_yaw: float | None = None    # after a sweep: the hallway's heading, held until _pass_until
+        self._pass_until = 0.0
         self._touching = False
         self.perception_errors = 0
 
@@ -353,6 +355,8 @@ class EdgeLoop:
                     bearing = p.goal_bearing
                     if intent.hold_yaw is not None:
                         bearing = math.remainder(intent.hold_yaw - self.drive.yaw_rad, 2 * math.pi)
+                    elif self._passing():
+                        bearing = math.remainder(self._pass_yaw - self.drive.yaw_rad, 2 * math.pi)
                     elif intent.prior_yaw is not None:
                         prior = math.remainder(intent.prior_yaw - self.drive.yaw_rad, 2 * math.pi)
                         g = self.cfg.control.goal_weight
@@ -370,6 +374,8 @@ class EdgeLoop:
                 v, w = 0.0, intent.w
             else:
                 v, w = 0.0, 0.0
+            if intent.action != "follow":
+                self._pass_yaw = None
             reason = reason or intent.reason
         free = self.safety.free_ahead(obstacles, v, w)
         decision, safety_events = self.safety.evaluate(now, free, self.limiter.v, self.last_prediction_at,
@@ -399,6 +405,9 @@ class EdgeLoop:
             self._blocked_since, self._recover_sign = None, 0.0
             return v, w, reason
         if v > 0.0:
+            if self._recover_sign and self._pass_yaw is None:   # the sweep has found a way
+                self._pass_yaw = self._recover_from
+                self._pass_until = odometry + self.cfg.control.recover_hold_m
             return v, w, reason  # driving, or creeping while blocked (the wait goes on)
         if self._blocked_since is None:
             self._blocked_since, self._blocked_odom = now, odometry
@@ -407,12 +416,20 @@ class EdgeLoop:
             return v, w, reason
         yaw = self.drive.yaw_rad
         if not self._recover_sign:
-            # Sweep either side of the goal direction, not of wherever the robot happens to point.
-            self._recover_sign, self._recover_from = recovery_turn(p.scan), yaw + p.goal_bearing
+            # Sweep either side of the hallway's direction, not of wherever the robot happens to point:
+            # the goal direction, or the one the last sweep held if the robot is still passing.
+            hallway = self._pass_yaw if self._passing() else yaw + p.goal_bearing
+            self._recover_sign, self._recover_from, self._pass_yaw = recovery_turn(p.scan), hallway, None
         elif (yaw - self._recover_from) * self._recover_sign > math.radians(self.cfg.control.recover_sweep_deg):
             self._recover_sign = -self._recover_sign  # sweep back: never turn away from the hallway
         return 0.0, self._recover_sign * self.cfg.control.turn_rate_radps * 0.5, \
             f"no way forward for {waited:.0f} s: looking for a way around"
+
+    def _passing(self) -> bool:
+        """Still within ``recover_hold_m`` of where a sweep found a way round an obstacle."""
+        if self._pass_yaw is not None and self.drive.odometry_m >= self._pass_until:
+            self._pass_yaw = None
+        return self._pass_yaw is not None
 
     def _fresh(self, now: float) -> bool:
         return self.last_prediction_at is not None and now - self.last_prediction_at <= self.safety.cfg.stale_frames * self.period_s

@@ -162,6 +162,51 @@ def test_a_creep_of_a_few_centimetres_neither_restarts_the_wait_nor_the_sweep(de
     assert loop._unstick(t + dt, 0.0, 0.0, "", p) == (0.0, 0.0, "")   # a new wait begins
 
 
+def test_after_a_sweep_finds_a_way_the_robot_steers_for_the_hallway_not_the_goal_point(default_map):
+    """Measured with a better-trained network on the demo's first leg: the sweep found the way past a
+    chair 57 deg off the hallway, where the camera sees mostly wall; the goal point predicted there led the
+    robot round to -150 deg, it localised in the hallway it came from and replanned back to the start.
+    For recover_hold_m after a sweep the planner steers for the hallway's heading where the robot stopped;
+    then the goal point again. Real loop, real sim body (oracle perception); the calls are the loop's."""
+    import math
+
+    from hallnav.edge.build import make_parts, make_sim
+    from hallnav.edge.loop import EdgeLoop, ListOutbox
+    from hallnav.shared.messages import Command
+
+    cfg = C.load_edge_config(None, {"perception": {"type": "sim_oracle"}})
+    sim = make_sim(cfg, default_map, start=(1, 0.3), seed=0, pedestrians=0, furniture=0)
+    parts = make_parts(cfg, default_map, sim=sim)
+    loop = EdgeLoop(cfg, default_map, parts.camera, parts.source, parts.drive, ListOutbox(), lockstep=True)
+    loop.submit_command(Command(robot=cfg.robot, kind="route", id="r", mission="m", map=default_map.hash,
+                                steps=tuple(route_steps(default_map, 1, 3, None))))
+    loop.step()
+    bearings = []
+    plan = loop.planner.plan
+    loop.planner.plan = lambda bearing, *a, **k: bearings.append(bearing) or plan(bearing, *a, **k)
+    p, dt, t = loop.last, 0.1, 0.0
+    while t < cfg.control.blocked_recover_s + dt:              # blocked: the wait, then the sweep starts
+        v, w, reason = loop._unstick(t, 0.0, 0.0, "", p)
+        t += dt
+    assert "looking for a way around" in reason and loop._pass_yaw is None
+    for _ in range(10):                                        # the sweep turns ~0.5 rad
+        parts.drive.send(0.0, w, dt)
+    stopped_facing = loop._recover_from = loop._recover_from + 0.3   # the goal pointed 0.3 rad off there
+    loop._unstick(t, 0.3, 0.0, "", p)                           # a way: the planner drives
+    assert loop._pass_yaw == stopped_facing
+    while parts.drive.odometry_m < cfg.control.recover_hold_m - 0.2:
+        bearings.clear()
+        yaw = parts.drive.yaw_rad                                # the heading this step plans from
+        loop.step()
+        assert bearings == [pytest.approx(math.remainder(stopped_facing - yaw, 2 * math.pi), abs=1e-9)]
+        assert abs(loop.last.goal_bearing - bearings[0]) > 0.05   # not the goal point's
+    while parts.drive.odometry_m < cfg.control.recover_hold_m + 0.1:
+        loop.step()
+    bearings.clear()
+    loop.step()
+    assert loop._pass_yaw is None and bearings == [pytest.approx(loop.last.goal_bearing, abs=1e-9)]
+
+
 @pytest.mark.slow
 @needs_model
 def test_acceptance_twenty_random_routes_with_the_network(default_map):
