@@ -1,4 +1,5 @@
-# CPU training configuration for the shipped model (2 cores, < 60 min from a fresh dataset).
+# CPU training configuration (2 cores, < 60 min from a fresh dataset); the shipped model is from
+# train-cpu-fast.yaml, which is this plus faster steps (see there).
 #
 #   hallnav dataset generate --map deploy/maps/default.yaml --n 6000 --seed 0 --pedestrians-share 0.6 \
 #       --out data/train --workers 2

@@ -37,10 +37,10 @@ TEST_SEED = 73313            # pose seed; training used pose seed 0, the recorde
 TASKS = ("hallway", "driveable", "intersection", "goal")
 
 # The shipped model's held-out errors (600 frames, pose seed 9001), for the xfail reasons.
-# Localisation (1.10 % held-out, 2.16 % = 6 of 278 on this set) is within tolerance of paper A's 1.1 %.
+# Goal (2.29 % held-out) is within the 10 % tolerance of paper A's 2.1 % on this set; localisation
+# (0.55 %) and intersection (0.00 %) are below Table 1.
 BELOW_PAPER = {
-    "driveable": "shipped CPU model: 1.46 % held-out boundary error vs paper A's 0.8 %",
-    "goal": "shipped CPU model: 3.16 % held-out goal error vs paper A's 2.1 %",
+    "driveable": "shipped CPU model: 0.90 % held-out boundary error vs paper A's 0.8 %",
 }
 RATE_FLOOR = 0.005
 

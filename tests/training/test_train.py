@@ -86,8 +86,16 @@ def test_cpu_config_file_loads():
     cfg = load_config(Path(__file__).resolve().parents[2] / "deploy" / "config" / "train-cpu.yaml")
     assert cfg.lr == 3e-3 and cfg.train_from_block == 15
     fast = load_config(Path(__file__).resolve().parents[2] / "deploy" / "config" / "train-cpu-fast.yaml")
-    assert fast.autocast == "bf16" and not fast.train_depthwise and (fast.batch_size, fast.finetune_steps) == (16, 15500)
+    assert fast.autocast == "bf16" and not fast.train_depthwise and (fast.batch_size, fast.finetune_steps) == (16, 13950)
     assert fast.arch == cfg.arch and fast.driveable_from_block == 11 and fast.augment == cfg.augment
+
+
+def test_the_shipped_model_was_trained_with_the_documented_config():
+    from hallnav.edge.inference import read_checkpoint
+    from tests.conftest import REPO
+
+    fast = load_config(REPO / "deploy" / "config" / "train-cpu-fast.yaml")
+    assert read_checkpoint(REPO / "models" / "default.pt")["meta"]["train_config"] == fast.to_dict()
 
 
 def test_config_base_is_loaded_first_and_overridden(tmp_path):
