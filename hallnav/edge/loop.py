@@ -144,8 +144,7 @@ class EdgeLoop:
         self._blocked_odom = 0.0
         self._recover_sign = 0.0
         self._recover_from = 0.0
-        self._pass_yaw: float | None = None    # after a sweep: the hallway's heading, held until _pass_until
-        self._pass_until = 0.0
+        self._pass_until: float | None = None  # after a sweep: hold _recover_from until this odometry
         self._touching = False
         self.perception_errors = 0
 
@@ -356,7 +355,7 @@ class EdgeLoop:
                     if intent.hold_yaw is not None:
                         bearing = math.remainder(intent.hold_yaw - self.drive.yaw_rad, 2 * math.pi)
                     elif self._passing():
-                        bearing = math.remainder(self._pass_yaw - self.drive.yaw_rad, 2 * math.pi)
+                        bearing = math.remainder(self._recover_from - self.drive.yaw_rad, 2 * math.pi)
                     elif intent.prior_yaw is not None:
                         prior = math.remainder(intent.prior_yaw - self.drive.yaw_rad, 2 * math.pi)
                         g = self.cfg.control.goal_weight
@@ -375,7 +374,7 @@ class EdgeLoop:
             else:
                 v, w = 0.0, 0.0
             if intent.action != "follow":
-                self._pass_yaw = None
+                self._pass_until = None
             reason = reason or intent.reason
         free = self.safety.free_ahead(obstacles, v, w)
         decision, safety_events = self.safety.evaluate(now, free, self.limiter.v, self.last_prediction_at,
@@ -405,8 +404,7 @@ class EdgeLoop:
             self._blocked_since, self._recover_sign = None, 0.0
             return v, w, reason
         if v > 0.0:
-            if self._recover_sign and self._pass_yaw is None:   # the sweep has found a way
-                self._pass_yaw = self._recover_from
+            if self._recover_sign and self._pass_until is None:   # the sweep has found a way
                 self._pass_until = odometry + self.cfg.control.recover_hold_m
             return v, w, reason  # driving, or creeping while blocked (the wait goes on)
         if self._blocked_since is None:
@@ -417,19 +415,21 @@ class EdgeLoop:
         yaw = self.drive.yaw_rad
         if not self._recover_sign:
             # Sweep either side of the hallway's direction, not of wherever the robot happens to point:
-            # the goal direction, or the one the last sweep held if the robot is still passing.
-            hallway = self._pass_yaw if self._passing() else yaw + p.goal_bearing
-            self._recover_sign, self._recover_from, self._pass_yaw = recovery_turn(p.scan), hallway, None
+            # the goal direction, or the heading the last sweep's hold still steers for.
+            if not self._passing():
+                self._recover_from = yaw + p.goal_bearing
+            self._recover_sign, self._pass_until = recovery_turn(p.scan), None
         elif (yaw - self._recover_from) * self._recover_sign > math.radians(self.cfg.control.recover_sweep_deg):
             self._recover_sign = -self._recover_sign  # sweep back: never turn away from the hallway
         return 0.0, self._recover_sign * self.cfg.control.turn_rate_radps * 0.5, \
             f"no way forward for {waited:.0f} s: looking for a way around"
 
     def _passing(self) -> bool:
-        """Still within ``recover_hold_m`` of where a sweep found a way round an obstacle."""
-        if self._pass_yaw is not None and self.drive.odometry_m >= self._pass_until:
-            self._pass_yaw = None
-        return self._pass_yaw is not None
+        """Within ``recover_hold_m`` of where a sweep found a way round an obstacle: steer for the
+        heading it turned about (``_recover_from``)."""
+        if self._pass_until is not None and self.drive.odometry_m >= self._pass_until:
+            self._pass_until = None
+        return self._pass_until is not None
 
     def _fresh(self, now: float) -> bool:
         return self.last_prediction_at is not None and now - self.last_prediction_at <= self.safety.cfg.stale_frames * self.period_s

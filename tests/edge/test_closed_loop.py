@@ -188,23 +188,35 @@ def test_after_a_sweep_finds_a_way_the_robot_steers_for_the_hallway_not_the_goal
     while t < cfg.control.blocked_recover_s + dt:              # blocked: the wait, then the sweep starts
         v, w, reason = loop._unstick(t, 0.0, 0.0, "", p)
         t += dt
-    assert "looking for a way around" in reason and loop._pass_yaw is None
+    assert "looking for a way around" in reason and not loop._passing()
     for _ in range(10):                                        # the sweep turns ~0.5 rad
         parts.drive.send(0.0, w, dt)
     stopped_facing = loop._recover_from = loop._recover_from + 0.3   # the goal pointed 0.3 rad off there
     loop._unstick(t, 0.3, 0.0, "", p)                           # a way: the planner drives
-    assert loop._pass_yaw == stopped_facing
-    while parts.drive.odometry_m < cfg.control.recover_hold_m - 0.2:
-        bearings.clear()
-        yaw = parts.drive.yaw_rad                                # the heading this step plans from
-        loop.step()
-        assert bearings == [pytest.approx(math.remainder(stopped_facing - yaw, 2 * math.pi), abs=1e-9)]
-        assert abs(loop.last.goal_bearing - bearings[0]) > 0.05   # not the goal point's
-    while parts.drive.odometry_m < cfg.control.recover_hold_m + 0.1:
+
+    def drive_holding(until_m):
+        while parts.drive.odometry_m < until_m:
+            bearings.clear()
+            yaw = parts.drive.yaw_rad                            # the heading this step plans from
+            loop.step()
+            assert bearings == [pytest.approx(math.remainder(stopped_facing - yaw, 2 * math.pi), abs=1e-9)]
+            assert abs(loop.last.goal_bearing - bearings[0]) > 0.05   # not the goal point's
+
+    drive_holding(1.0)
+    p = loop.last                                              # blocked again within the hold: the new
+    t0 = t = loop.sim_time                                     # sweep turns about the held heading
+    while t < t0 + cfg.control.blocked_recover_s + dt:
+        loop._unstick(t, 0.0, 0.0, "", p)
+        t += dt
+    assert loop._recover_sign and loop._recover_from == stopped_facing and not loop._passing()
+    start = parts.drive.odometry_m
+    loop.step()                                                # a way again: a new hold
+    drive_holding(start + cfg.control.recover_hold_m - 0.2)
+    while parts.drive.odometry_m < start + cfg.control.recover_hold_m + 0.1:
         loop.step()
     bearings.clear()
     loop.step()
-    assert loop._pass_yaw is None and bearings == [pytest.approx(loop.last.goal_bearing, abs=1e-9)]
+    assert not loop._passing() and bearings == [pytest.approx(loop.last.goal_bearing, abs=1e-9)]
 
 
 @pytest.mark.slow

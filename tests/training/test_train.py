@@ -265,7 +265,7 @@ def test_ema_of_the_weights_is_what_a_run_ships(toy_data, tmp_path):
     t.fit(resume=False)                                      # phase 2 is done: checkpoint, then the average
     assert all(torch.equal(p, e) for p, e in zip(t._trained(), t.ema))
     ck = torch.load(tmp_path / "last.pt", weights_only=False)
-    raw = {k: v for k, v in ck["model"].items()}
+    raw = ck["model"]
     assert any(not torch.equal(raw[k], v) for k, v in t.net.state_dict().items())
     logged = [json.loads(line) for line in (tmp_path / "history.jsonl").read_text().splitlines()]
     assert "val_raw" in logged[-2] and "val_ema" in logged[-1]
