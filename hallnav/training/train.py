@@ -208,8 +208,8 @@ def save_model(net: HallNet, meta: dict, path: str | Path, half: bool = False) -
     """Write a hallnav model file (weights + metadata) atomically; returns the metadata."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    state = {k: (v.half() if half and v.is_floating_point() else v).detach().cpu().clone()
-             for k, v in net.state_dict().items()}
+    state = {k: (v.half() if half and v.is_floating_point() else v).detach().cpu().clone(memory_format=torch.contiguous_format)
+             for k, v in net.state_dict().items()}   # (standard layout: training runs channels_last)
     meta = dict(meta, model_hash=weights_hash(state), precision="fp16" if half else "fp32")
     atomic_torch_save({"format": MODEL_FORMAT, "version": 1, "arch": meta["arch"],
                        "state_dict": state, "meta": meta}, path)
@@ -360,7 +360,11 @@ class Trainer:
         n_val = int(round(cfg.val_fraction * len(data)))
         self.val_idx, self.train_idx = np.sort(order[:n_val]), np.sort(order[n_val:])
         torch.manual_seed(cfg.seed)
-        self.net = build_model(cfg.arch, pretrained=True).to(self.device)
+        # channels_last: oneDNN's convolutions (and bfloat16 on AMX) want NHWC; with NCHW every
+        # layer of a training step reorders its tensors. Measured side by side on this 2-core
+        # machine, a driveable step (backbone B's tail, batch 16, bf16) took 0.50-0.58 s instead
+        # of 0.67-0.79 s. The weights and what they learn are the same.
+        self.net = build_model(cfg.arch, pretrained=True).to(self.device, memory_format=torch.channels_last)
         if not cfg.train_depthwise:
             _freeze_depthwise(self.net)
         self.rng = np.random.default_rng(cfg.seed + 1)
@@ -502,7 +506,7 @@ class Trainer:
         """Pooled features of backbone ``which`` ('a'/'b') for cache rows (cached mode)."""
         bb = self.net.backbone_a if which == "a" else self.net.backbone_b
         key = split if which == "a" else f"{split}_b"
-        x = self.cache[key][torch.from_numpy(rows)].to(self.device).float()
+        x = self.cache[key][torch.from_numpy(rows)].to(self.device).float().contiguous(memory_format=torch.channels_last)
         with torch.set_grad_enabled(grad):
             return _tail(bb, x, self.starts[0 if which == "a" else 1])
 

@@ -336,12 +336,40 @@ def test_bf16_steps_with_frozen_depthwise_kernels_train_the_rest(toy_data, tmp_p
             "backbone_b._blocks.14._project_conv.weight", "hallway_head.0.weight"} <= changed
     depthwise = [k for k in before if "_depthwise_conv" in k]
     assert depthwise and not changed & set(depthwise)
+    assert t.net.backbone_b._conv_stem.weight.is_contiguous(memory_format=torch.channels_last)   # NHWC
     with t._autocast():                                          # the tails really run in bf16
         assert t._features(np.array([0]), "train", "b", grad=False).dtype == torch.bfloat16
     weights = [v for v in after.values() if v.is_floating_point()]
     assert all(v.dtype == torch.float32 and torch.isfinite(v).all() for v in weights)
     with pytest.raises(TrainError, match="autocast is 'fp16', expected off or bf16"):
         dataclasses.replace(TINY, autocast="fp16")
+
+
+def test_training_runs_channels_last_and_the_layout_changes_neither_outputs_nor_gradients(tmp_path):
+    """The Trainer keeps the network and its tail inputs channels_last (faster convolutions on
+    the CPU); a tail step gives the same features and weight gradients as in NCHW, and a saved
+    model holds standard-layout tensors."""
+    from hallnav.training.model import build_model
+    from hallnav.training.train import _tail, save_model
+
+    def tail_step(net, x):
+        net.zero_grad(set_to_none=True)
+        f = _tail(net.backbone_b, x, 11)
+        torch.sigmoid(net.driveable_head(f)).square().mean().backward()
+        return f.detach(), {k: p.grad.clone() for k, p in net.named_parameters() if p.grad is not None}
+
+    torch.manual_seed(3)
+    net = build_model("hallnet-lite0", pretrained=False).eval()
+    x = torch.randn(2, 112, 23, 40)
+    f_std, g_std = tail_step(net, x)
+    net.to(memory_format=torch.channels_last)                     # as the Trainer does (checked above)
+    f_cl, g_cl = tail_step(net, x.contiguous(memory_format=torch.channels_last))
+    assert torch.allclose(f_std, f_cl, atol=1e-5)
+    assert g_std.keys() == g_cl.keys() and len(g_std) > 20
+    assert all(torch.allclose(g_std[k], g_cl[k], rtol=1e-4, atol=1e-6) for k in g_std)
+    save_model(net, {"arch": "hallnet-lite0"}, tmp_path / "m.pt")
+    state = torch.load(tmp_path / "m.pt", weights_only=False)["state_dict"]
+    assert all(v.is_contiguous() for v in state.values())
 
 
 @pytest.mark.slow
