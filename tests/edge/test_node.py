@@ -212,6 +212,7 @@ def test_foreign_and_mismatched_commands_are_refused(node_factory, observer, zen
     bad_turn = dict(route_cmd(small_map), steps=(M.RouteStep(1, "right"), M.RouteStep(3, "none")))
     ack = command(hub, "route", **bad_turn)
     assert not ack.accepted and "is left" in ack.reason
+    observer.wait(lambda: observer.last_status() is not None, 5.0, "a status")   # published at its own rate
     assert observer.last_status().mode == "idle"
 
 
