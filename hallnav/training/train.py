@@ -130,7 +130,7 @@ class TrainConfig:
             unknown = set(self.task_weights) - set(TASKS)
             if unknown:
                 raise TrainError(f"task_weights names {sorted(unknown)}, expected some of {list(TASKS)}")
-            bad = {t: w for t, w in self.task_weights.items() if not (isinstance(w, int) and w >= 1)}
+            bad = {t: w for t, w in self.task_weights.items() if isinstance(w, bool) or not (isinstance(w, int) and w >= 1)}
             if bad:
                 raise TrainError(f"task_weights {bad}: each weight must be a whole number >= 1")
         if self.ema_decay is not None and not 0 < self.ema_decay < 1:
@@ -363,7 +363,7 @@ class Trainer:
         # channels_last: oneDNN's convolutions (and bfloat16 on AMX) want NHWC; with NCHW every
         # layer of a training step reorders its tensors. Measured side by side on this 2-core
         # machine, a driveable step (backbone B's tail, batch 16, bf16) took 0.50-0.58 s instead
-        # of 0.67-0.79 s. The weights and what they learn are the same.
+        # of 0.67-0.79 s. The arithmetic is the same (features and gradients agree to rounding).
         self.net = build_model(cfg.arch, pretrained=True).to(self.device, memory_format=torch.channels_last)
         if not cfg.train_depthwise:
             _freeze_depthwise(self.net)
@@ -506,7 +506,7 @@ class Trainer:
         """Pooled features of backbone ``which`` ('a'/'b') for cache rows (cached mode)."""
         bb = self.net.backbone_a if which == "a" else self.net.backbone_b
         key = split if which == "a" else f"{split}_b"
-        x = self.cache[key][torch.from_numpy(rows)].to(self.device).float().contiguous(memory_format=torch.channels_last)
+        x = self.cache[key][torch.from_numpy(rows)].to(self.device, torch.float32, memory_format=torch.channels_last)
         with torch.set_grad_enabled(grad):
             return _tail(bb, x, self.starts[0 if which == "a" else 1])
 

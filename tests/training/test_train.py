@@ -227,6 +227,8 @@ def test_weighted_round_robin_gives_tasks_extra_turns_and_equal_weights_are_the_
         dataclasses.replace(TINY, task_weights={"drive": 2})
     with pytest.raises(TrainError, match="whole number >= 1"):
         dataclasses.replace(TINY, task_weights={"goal": 0})
+    with pytest.raises(TrainError, match="whole number >= 1"):      # YAML's yes/true is not a weight
+        dataclasses.replace(TINY, task_weights={"goal": True})
     # the steps follow the cycle: steps 0-4 of {driveable: 2} train h, d, i, g, d
     cfg = dataclasses.replace(TINY, finetune_steps=0, head_epochs=1, task_weights={"driveable": 2})
     t = Trainer(open_dataset(toy_data), cfg, tmp_path, {"map": "toy", "map_hash": "0badc0de", "hallway_ids": [1]})
