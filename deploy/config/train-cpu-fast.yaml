@@ -1,5 +1,6 @@
-# The shipped model's configuration (2 cores with bf16 units; about 56 min from a fresh dataset:
-# 9.4 min caching, then 46.3 min measured for the rest):
+# The shipped model's configuration (2 cores with bf16 units). 114 min from a fresh dataset on a
+# machine with 10-40 % of the CPU stolen by the host: 25 min caching three copies per frame, then
+# phase 1 and 13,950 phase-2 steps (README, "The network"):
 #
 #   hallnav dataset generate --map deploy/maps/default.yaml --n 6000 --seed 0 --pedestrians-share 0.6 \
 #       --out data/train --workers 2
@@ -9,15 +10,19 @@
 # train-cpu.yaml (fp32, batch 32, 3,750 steps) plus: bfloat16 tails and frozen depthwise kernels,
 # which halve a phase-2 step, and batch 16, which halves it again, so the time buys ~14,000 steps
 # of 16 instead of 3,750 of 32 (the tails are under-trained; more smaller steps beat fewer larger
-# ones). The round-robin gives driveable and goal 3 turns per cycle, localisation 2 and
-# intersection (at 0 % error long before the end) 1: at the same time as equal turns, driveable
-# 0.97 -> 0.90 % held out. Figures and the closed-loop checks: README, "The network".
+# ones). The round-robin gives driveable 4 turns per cycle, goal 3, localisation 2 and
+# intersection (at 0 % error long before the end) 1. A mirrored copy of every frame gives
+# driveable, goal and intersection more distinct views (goal fit its training frames far better
+# than held-out ones). Held out: driveable 0.90 -> 0.78 %, goal 2.29 -> 2.07 % against the
+# config before these two (3 driveable turns, no mirror).
 base: train-cpu.yaml            # everything not set here is as there
 autocast: bf16                  # phase-2 tails in bfloat16 on this CPU's AMX units (fp32 weights and heads)
 train_depthwise: false          # depthwise kernels stay ImageNet: their CPU weight gradient is the slowest op
 batch_size: 16                  # at equal time, 2x the steps of 32 did better on every task (1,400 vs 2,800 steps)
-task_weights: {hallway: 2, driveable: 3, goal: 3}   # cycle h d i g h d g d g: 1,550 cycles
+copies_flip: 1                  # + a mirrored copy (driveable, intersection, goal)
+task_weights: {hallway: 2, driveable: 4, goal: 3}   # cycle h d i g h d g d g d: 1,395 cycles
 finetune_steps: 13950           # cosine cycles 450+900+1800+3600+7200 (ends at a trough)
 restart_steps: 450
 ema_decay: 0.999                # ships the weight average: no gain at a trough, a safe stop if the budget cuts in
 eval_every: 1800
+time_budget_min: 120            # a safe stop (caching included); the shipped run took 114 min

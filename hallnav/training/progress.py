@@ -7,11 +7,12 @@ import time
 
 
 class Progress:
-    def __init__(self, total: int, label: str, stream=None):
+    def __init__(self, total: int, label: str, stream=None, done: int = 0):
+        """``done``: work finished before this bar started (a resumed run), shown but not timed."""
         self.total = max(int(total), 1)
         self.label = label
         self.stream = stream or sys.stderr
-        self.done = 0
+        self.done = self._first = int(done)
         self.t0 = time.monotonic()
         self._last = 0.0
         self.note = ""
@@ -28,7 +29,8 @@ class Progress:
     def _draw(self, now: float) -> None:
         frac = min(self.done / self.total, 1.0)
         elapsed = now - self.t0
-        eta = elapsed / frac - elapsed if frac > 0 else 0.0
+        timed = self.done - self._first
+        eta = elapsed * (self.total - self.done) / timed if timed > 0 else 0.0
         bar = "#" * int(frac * 24)
         self.stream.write(f"\r{self.label} [{bar:<24}] {self.done}/{self.total} "
                           f"{elapsed:5.0f}s eta {eta:5.0f}s {self.note}\033[K")

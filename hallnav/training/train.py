@@ -10,8 +10,10 @@ step picks the next task, updates that head and its backbone only, the others
 stay frozen. AdamW, lr 3e-3, cosine decay with warm restarts; ``task_optimizers:
 per_task`` gives each task its own AdamW state in phase 2 (see ``Trainer._make_opt``). Augmentation:
 brightness/noise for every task; geometric distortion for localisation and goal
-(the goal label moves with the image). A frame unlabelled for a task (null) is
-simply never drawn for that task's steps.
+(the goal label moves with the image). Beyond the paper, ``copies_flip`` adds
+left-right mirrored copies for the tasks whose labels mirror with the image
+(``MIRRORED``: driveable, intersection, goal). A frame unlabelled for a task
+(null) is simply never drawn for that task's steps.
 
 ``train_from_block`` selects how much of each backbone is unfrozen in phase 2;
 ``driveable_from_block`` overrides it for backbone B (the driveable task's own).
@@ -64,6 +66,17 @@ from hallnav.training.model import INPUT_SIZE, TASKS, HallNet, build_model, coun
 from hallnav.training.progress import Progress
 
 NUM_BLOCKS = 16
+# Tasks whose labels survive a left-right mirror (copies_flip): driveable's 64 columns run the other
+# way, the goal's x becomes 1 - x, an intersection stays one. Not localisation: a mirrored hallway
+# (doors and signs on the other side) is not the hallway it was taken in.
+MIRRORED = ("driveable", "intersection", "goal")
+
+
+def mirror_goal(goal: np.ndarray, flips: np.ndarray) -> np.ndarray:
+    """Goal labels (N, 2; x, y as shares of width and height) with the ``flips`` rows mirrored."""
+    out = goal.copy()
+    out[flips, 0] = 1 - out[flips, 0]
+    return out
 
 
 class TrainError(ValueError):
@@ -92,6 +105,7 @@ class TrainConfig:
     driveable_from_block: int | None = None  # backbone B's own depth; None = train_from_block
     copies_photo: int = 1                # cached brightness/noise copies per image
     copies_geo: int = 1                  # cached copies with geometric distortion too
+    copies_flip: int = 0                 # cached mirrored copies (driveable, intersection, goal; see MIRRORED)
     workers: int = 0                     # DataLoader workers in full (uncached) mode
     checkpoint_every: int = 100
     eval_every: int = 200
@@ -124,8 +138,12 @@ class TrainConfig:
                 raise TrainError(f"{name} is {getattr(self, name)}, expected a positive number")
         if not 0 <= self.val_fraction < 1:
             raise TrainError(f"val_fraction is {self.val_fraction}, expected 0 <= f < 1")
-        if self.copies_photo + self.copies_geo < 1:
-            raise TrainError("copies_photo + copies_geo must be at least 1")
+        for name in ("copies_photo", "copies_geo", "copies_flip"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise TrainError(f"{name} is {value!r}, expected a whole number >= 0")
+        if self.copies_photo + self.copies_geo + self.copies_flip < 1:
+            raise TrainError("copies_photo + copies_geo + copies_flip must be at least 1")
         if self.task_weights is not None:
             unknown = set(self.task_weights) - set(TASKS)
             if unknown:
@@ -382,8 +400,8 @@ class Trainer:
         return {"dataset": str(self.data.root.resolve()), "count": len(self.data),
                 "seed": self.data.manifest.get("seed"), "map_hash": self.data.map_hash,
                 "train_from_block": c.train_from_block, "start_b": c.start_b, "copies_photo": c.copies_photo,
-                "copies_geo": c.copies_geo, "augment": dataclasses.asdict(c.augment), "split_seed": c.seed,
-                "val_fraction": c.val_fraction}
+                "copies_geo": c.copies_geo, "copies_flip": c.copies_flip, "augment": dataclasses.asdict(c.augment),
+                "split_seed": c.seed, "val_fraction": c.val_fraction}
 
     def build_cache(self) -> None:
         """Frozen-trunk outputs of every training copy and every val frame (once, on disk)."""
@@ -395,14 +413,17 @@ class Trainer:
             self._alias_b()
             self.copy_image = np.load(cache / "copy_image.npy")
             self.copy_geo = np.load(cache / "copy_geo.npy")
+            self.copy_flip = np.load(cache / "copy_flip.npy")
             self.copy_goal = np.load(cache / "copy_goal.npy")
             return
         cache.mkdir(parents=True, exist_ok=True)
-        copies = [(False, j) for j in range(self.cfg.copies_photo)] + [(True, j) for j in range(self.cfg.copies_geo)]
-        jobs = [(int(i), geo) for i in self.train_idx for geo, _ in copies]
+        c = self.cfg
+        kinds = ["photo"] * c.copies_photo + ["geo"] * c.copies_geo + ["flip"] * c.copies_flip
+        jobs = [(int(i), kind) for i in self.train_idx for kind in kinds]
         self.copy_image = np.array([i for i, _ in jobs], np.int64)
-        self.copy_geo = np.array([g for _, g in jobs], bool)
-        self.copy_goal = self.data.labels.goal[self.copy_image].copy()
+        self.copy_geo = np.array([k == "geo" for _, k in jobs], bool)
+        self.copy_flip = np.array([k == "flip" for _, k in jobs], bool)
+        self.copy_goal = mirror_goal(self.data.labels.goal[self.copy_image], self.copy_flip)
         out: dict[str, list] = {k: [] for k in names}
         trunk = self._trunk_runner()
         batch = 8
@@ -411,10 +432,12 @@ class Trainer:
             for name, items in (("train", jobs), ("val", [(int(i), None) for i in self.val_idx])):
                 for s in range(0, len(items), batch):
                     imgs = []
-                    for k, (i, geo) in enumerate(items[s:s + batch]):
+                    for k, (i, kind) in enumerate(items[s:s + batch]):
                         img = self.data.load_image(i)
-                        if geo is not None:
-                            if geo:
+                        if kind is not None:
+                            if kind == "flip":
+                                img = np.ascontiguousarray(img[:, ::-1])
+                            elif kind == "geo":
                                 has_goal = self.data.labels.mask["goal"][i]
                                 img, g = geometric(img, self.data.labels.goal[i] if has_goal else None,
                                                    self.cfg.augment, self.rng)
@@ -433,6 +456,7 @@ class Trainer:
             _atomic_npy(cache / f"{k}.npy", v.numpy())
         _atomic_npy(cache / "copy_image.npy", self.copy_image)
         _atomic_npy(cache / "copy_geo.npy", self.copy_geo)
+        _atomic_npy(cache / "copy_flip.npy", self.copy_flip)
         _atomic_npy(cache / "copy_goal.npy", self.copy_goal)
         _atomic_write_text(meta_path, json.dumps({"key": self._cache_key()}))
         self._alias_b()
@@ -486,11 +510,17 @@ class Trainer:
         edge run fp32."""
         return torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.cfg.autocast == "bf16")
 
-    def _image_batch(self, idx: np.ndarray, task: str | None) -> tuple[torch.Tensor, np.ndarray]:
-        """Full (uncached) mode: load and augment frames; returns images and their goal labels."""
-        imgs, goals = [], self.data.labels.goal[idx].copy()
+    def _image_batch(self, idx: np.ndarray, task: str | None) -> tuple[torch.Tensor, np.ndarray, np.ndarray]:
+        """Full (uncached) mode: load and augment frames; returns images, their goal labels and
+        which were mirrored (with ``copies_flip``, half of a mirrorable task's frames)."""
+        flips = np.zeros(len(idx), bool)
+        if task in MIRRORED and self.cfg.copies_flip:
+            flips = self.rng.random(len(idx)) < 0.5
+        imgs, goals = [], mirror_goal(self.data.labels.goal[idx], flips)
         for k, i in enumerate(idx):
             img = self.data.load_image(int(i))
+            if flips[k]:
+                img = np.ascontiguousarray(img[:, ::-1])
             if task is not None:
                 if task in ("hallway", "goal"):
                     img, g = geometric(img, goals[k] if self.data.labels.mask["goal"][i] else None,
@@ -500,7 +530,7 @@ class Trainer:
                 img = photometric(img, self.cfg.augment, self.rng)
             imgs.append(img)
         x = torch.from_numpy(np.stack(imgs)).to(self.device).permute(0, 3, 1, 2).float() / 255
-        return x, goals
+        return x, goals, flips
 
     def _features(self, rows: np.ndarray, split: str, which: str, grad: bool) -> torch.Tensor:
         """Pooled features of backbone ``which`` ('a'/'b') for cache rows (cached mode)."""
@@ -523,7 +553,7 @@ class Trainer:
                     fb.append(self._features(rows, split, "b", False))
                 else:
                     idx = (self.train_idx if split == "train" else self.val_idx)[rows]
-                    x, _ = self._image_batch(idx, None)
+                    x, _, _ = self._image_batch(idx, None)
                     a, b = self.net.forward_features(x)
                     fa.append(a)
                     fb.append(b)
@@ -531,26 +561,32 @@ class Trainer:
             return torch.zeros(0, 1280), torch.zeros(0, 1280)
         return torch.cat(fa), torch.cat(fb)
 
-    def _labels_for(self, rows: np.ndarray, split: str, goals: np.ndarray | None = None) -> dict:
+    def _labels_for(self, rows: np.ndarray, split: str, goals: np.ndarray | None = None,
+                    flips: np.ndarray | None = None) -> dict:
         lab = self.data.labels
         if split == "train" and self.cfg.cached:
-            img = self.copy_image[rows]
-            goal = self.copy_goal[rows]
+            img, goal, flips = self.copy_image[rows], self.copy_goal[rows], self.copy_flip[rows]
         else:
             img = rows
             goal = lab.goal[rows] if goals is None else goals
+        drive = lab.driveable[img]
+        if flips is not None and flips.any():
+            drive = np.where(flips[:, None], drive[:, ::-1], drive)   # a mirrored frame's columns run the other way
         return {"hallway": torch.from_numpy(lab.hallway[img]).to(self.device),
-                "driveable": torch.from_numpy(lab.driveable[img]).to(self.device),
+                "driveable": torch.from_numpy(np.ascontiguousarray(drive)).to(self.device),
                 "intersection": torch.from_numpy(lab.intersection[img]).to(self.device),
                 "goal": torch.from_numpy(goal).to(self.device)}
 
     def _task_rows(self, task: str) -> np.ndarray:
-        """Rows a task may draw: labelled for it; distorted copies only for hallway/goal."""
+        """Rows a task may draw: labelled for it; distorted copies only for hallway/goal, mirrored
+        ones only for MIRRORED."""
         lab = self.data.labels
         if self.cfg.cached:
             ok = lab.mask[task][self.copy_image]
             if task in ("driveable", "intersection") and (~self.copy_geo).any():
                 ok &= ~self.copy_geo
+            if task not in MIRRORED:
+                ok &= ~self.copy_flip
             return np.flatnonzero(ok)
         return self.train_idx[lab.mask[task][self.train_idx]]
 
@@ -662,8 +698,7 @@ class Trainer:
             raise TrainError(f"{self.data.root}: no labelled frames for any task")
         budget = None if cfg.time_budget_min is None else cfg.time_budget_min * 60
         recent: dict[str, list[float]] = {t: [] for t in order}
-        bar = Progress(cfg.finetune_steps, "phase 2: round-robin fine-tuning")
-        bar.done = self.state["step"]
+        bar = Progress(cfg.finetune_steps, "phase 2: round-robin fine-tuning", done=self.state["step"])
         while self.state["step"] < cfg.finetune_steps:
             step = self.state["step"]
             task = order[step % len(order)]
@@ -678,11 +713,11 @@ class Trainer:
                     f = self._features(pick, "train", which, grad=True)
                 y = self._labels_for(pick, "train")
             else:
-                x, goals = self._image_batch(pick, task)
+                x, goals, flips = self._image_batch(pick, task)
                 bb = self.net.backbone_b if which == "b" else self.net.backbone_a
                 with self._autocast():
                     f = bb.forward_features(x)
-                y = self._labels_for(pick, "full", goals)
+                y = self._labels_for(pick, "full", goals, flips)
             f = f.float()
             loss = task_loss(task, self.net, f if which == "a" else None, f if which == "b" else None, y)
             loss.backward()

@@ -11,9 +11,10 @@ Two checks per task:
 Tolerance: rate errors (localisation, intersection) may exceed the bound by two
 binomial standard errors of this test set (sqrt(p(1-p)/n), with p taken as at
 least 0.5 %: below that a rate is a handful of frames, one frame more is no
-regression); regression errors (driveable, goal) by 10 %. Tasks where the shipped CPU-trained model does not
-reach Table 1 are marked xfail(strict) with the measured figure, so CI shows the
-gap and turns red (XPASS) the day a better model makes the marker wrong.
+regression); regression errors (driveable, goal) by 10 %. A task where a shipped
+model does not reach Table 1 is marked xfail(strict) in BELOW_PAPER with the
+measured figure, so CI shows the gap and turns red (XPASS) the day a better
+model makes the marker wrong.
 """
 
 from __future__ import annotations
@@ -36,12 +37,10 @@ N_FRAMES = 300
 TEST_SEED = 73313            # pose seed; training used pose seed 0, the recorded test 9001
 TASKS = ("hallway", "driveable", "intersection", "goal")
 
-# The shipped model's held-out errors (600 frames, pose seed 9001), for the xfail reasons.
-# Goal (2.29 % held-out) is within the 10 % tolerance of paper A's 2.1 % on this set; localisation
-# (0.55 %) and intersection (0.00 %) are below Table 1.
-BELOW_PAPER = {
-    "driveable": "shipped CPU model: 0.90 % held-out boundary error vs paper A's 0.8 %",
-}
+# Tasks where the shipped model does not reach Table 1, with the measured figure (xfail strict).
+# None now: held out (600 frames, pose seed 9001) `4e334e60ed2e` scores localisation 0.55 %,
+# driveable 0.78 %, intersection 0.00 % and goal 2.07 %, all at or below Table 1.
+BELOW_PAPER: dict[str, str] = {}
 RATE_FLOOR = 0.005
 
 

@@ -427,3 +427,53 @@ def test_metrics_match_hand_computed_values():
     assert e["driveable"] == pytest.approx(0.02, abs=1e-6)
     assert e["intersection"] == pytest.approx(1 / 3)
     assert e["goal"] == pytest.approx(50 / 640, rel=1e-4)
+
+
+def test_mirrored_copies_carry_mirrored_labels_and_never_reach_localisation(toy_data, tmp_path):
+    """copies_flip: a cached copy of each frame mirrored left-right, whose driveable columns run the
+    other way and whose goal x is 1 - x; drawn by driveable, intersection and goal, never by
+    localisation. Full (uncached) mode mirrors half of those tasks' frames the same way."""
+    from hallnav.training.data import open_dataset
+    from hallnav.training.train import Trainer
+
+    for bad in (-1, True, 0.5):
+        with pytest.raises(TrainError, match="copies_flip is"):
+            dataclasses.replace(TINY, copies_flip=bad)
+    still = AugmentConfig(brightness=0, offset=0, noise_sigma=0)       # photometric = identity
+    cfg = dataclasses.replace(TINY, copies_flip=1, augment=still)
+    d = open_dataset(toy_data)
+    t = Trainer(d, cfg, tmp_path, {"map": "toy", "map_hash": "0badc0de", "hallway_ids": [1]})
+    t.build_cache()
+    flip, geo = t.copy_flip, t.copy_geo
+    assert flip.sum() == geo.sum() == len(t.train_idx) and not (flip & geo).any()
+    rows = np.flatnonzero(flip)
+    lab = t._labels_for(rows, "train")
+    img = t.copy_image[rows]
+    assert np.array_equal(lab["driveable"].cpu().numpy(), d.labels.driveable[img][:, ::-1])
+    has_goal = d.labels.mask["goal"][img]
+    assert np.allclose(lab["goal"].cpu().numpy()[has_goal, 0], 1 - d.labels.goal[img][has_goal, 0])
+    assert np.array_equal(lab["goal"].cpu().numpy()[has_goal, 1], d.labels.goal[img][has_goal, 1])
+    assert not flip[t._task_rows("hallway")].any()
+    for task in ("driveable", "intersection", "goal"):
+        assert flip[t._task_rows(task)].any()
+    assert not geo[t._task_rows("driveable")].any() and geo[t._task_rows("goal")].any()
+    # what is cached for a mirrored copy is the trunk of the mirrored frame (and not of the frame)
+    r = rows[0]
+    frame = d.load_image(int(t.copy_image[r]))
+    trunk = t._trunk_runner()
+    mirrored = trunk(np.ascontiguousarray(frame[None, :, ::-1]))[0]
+    plain = trunk(frame[None])[0]
+    cached = t.cache["train"][r].float()
+    assert torch.allclose(cached, mirrored[0], atol=2e-2)
+    assert (cached - plain[0]).abs().max() > 0.5
+    # full mode: half of a mirrorable task's frames, none of localisation's
+    idx = t.train_idx[:16]
+    x, goals, flips = t._image_batch(idx, "driveable")
+    assert 0 < flips.sum() < len(idx)
+    for k, i in enumerate(idx):
+        want = d.load_image(int(i))[:, ::-1] if flips[k] else d.load_image(int(i))
+        assert np.array_equal((x[k].permute(1, 2, 0) * 255).round().byte().cpu().numpy(), want)
+    y = t._labels_for(idx, "full", goals, flips)["driveable"].cpu().numpy()
+    assert np.array_equal(y[flips], d.labels.driveable[idx][flips][:, ::-1])
+    assert np.array_equal(y[~flips], d.labels.driveable[idx][~flips])
+    assert not t._image_batch(idx, "hallway")[2].any()
