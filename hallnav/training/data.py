@@ -24,7 +24,7 @@ from hallnav.shared.dataset import DatasetError, iter_label_arrays, load_image_f
 
 
 __all__ = ["DatasetError", "Dataset", "Labels", "open_dataset", "load_image", "AugmentConfig",
-           "photometric", "geometric"]
+           "photometric", "geometric", "mirror"]
 
 @dataclass
 class Labels:
@@ -92,6 +92,11 @@ class AugmentConfig:
     scale: float = 0.08
     shift: float = 0.05           # fraction of width/height
     perspective: float = 0.04     # corner jitter, fraction of size
+
+
+def mirror(rgb: np.ndarray) -> np.ndarray:
+    """The frame flipped left to right (its labels: ``train.mirror_goal`` and reversed columns)."""
+    return np.ascontiguousarray(rgb[:, ::-1])
 
 
 def photometric(rgb: np.ndarray, cfg: AugmentConfig, rng: np.random.Generator) -> np.ndarray:

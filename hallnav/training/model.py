@@ -66,9 +66,45 @@ class SameConv2d(nn.Conv2d):
                          padding=kernel // 2 if stride == 1 else 0)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if self.stride[0] != 1:
-            x = _same_pad(x, self.kernel_size[0], self.stride[0])
-        return super().forward(x)
+        if self.stride[0] == 1:
+            return super().forward(x)
+        if self.groups > 1 and x.device.type == "cpu" and torch.is_autocast_enabled("cpu"):
+            # Training in bfloat16 on the CPU: oneDNN's bf16 backward of a strided
+            # depthwise convolution is 4.5x slower than fp32's (block 11's 5x5:
+            # 89 against 20 ms at batch 16), so this one layer runs in fp32.
+            with torch.autocast("cpu", enabled=False):
+                return super().forward(_same_pad(x.float(), self.kernel_size[0], self.stride[0]))
+        return super().forward(_same_pad(x, self.kernel_size[0], self.stride[0]))
+
+
+class _SpatialMean(torch.autograd.Function):
+    """Mean over H and W whose gradient comes back in the input's memory format.
+
+    Autograd's own gradient of ``mean`` comes back NCHW whatever the input's layout;
+    behind channels_last activations (training's) every op on the way back (ReLU6
+    and BatchNorm backward over the 1280-channel head) then converts or takes a slow
+    path: the head's forward and backward took 85 instead of 38 ms at batch 16 in
+    bfloat16. The values are the same."""
+
+    @staticmethod
+    def forward(ctx, x: torch.Tensor) -> torch.Tensor:
+        ctx.shape = x.shape
+        ctx.layout = torch.channels_last if x.dim() == 4 and not x.is_contiguous() \
+            and x.is_contiguous(memory_format=torch.channels_last) else torch.contiguous_format
+        return x.mean(dim=(2, 3))
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor) -> torch.Tensor:
+        n, c, h, w = ctx.shape
+        return (grad / (h * w)).view(n, c, 1, 1).expand(n, c, h, w).contiguous(memory_format=ctx.layout)
+
+
+def spatial_mean(x: torch.Tensor) -> torch.Tensor:
+    """Global average pooling (N,C,H,W) → (N,C); plain ``mean`` where no gradient is
+    needed, so inference and ONNX export see the ordinary op."""
+    if torch.is_grad_enabled() and x.requires_grad:
+        return _SpatialMean.apply(x)
+    return x.mean(dim=(2, 3))
 
 
 def _bn(channels: int) -> nn.BatchNorm2d:
@@ -132,7 +168,7 @@ class EfficientNetLite0(nn.Module):
     def head_features(self, x: torch.Tensor) -> torch.Tensor:
         """Last block output → pooled 1280-vector."""
         x = F.relu6(self._bn1(self._conv_head(x)))
-        return x.mean(dim=(2, 3))
+        return spatial_mean(x)
 
     def forward_features(self, x: torch.Tensor) -> torch.Tensor:
         return self.head_features(self.run_blocks(self.stem(x)))

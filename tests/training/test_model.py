@@ -89,3 +89,32 @@ def test_both_backbones_start_from_imagenet():
     for bb in (net.backbone_a, net.backbone_b):
         for (k, a), (_, b) in zip(bb.state_dict().items(), ref.state_dict().items()):
             assert torch.equal(a, b), k
+
+
+def test_training_speed_ups_change_no_numbers():
+    """Two CPU training speed-ups in the network: the pooled features hand back a dense gradient
+    in the input's layout, and a strided depthwise convolution under bf16 autocast runs in fp32.
+    Both give what the plain ops give; outside training they are the plain ops."""
+    from hallnav.training.model import SameConv2d, spatial_mean
+
+    torch.manual_seed(0)
+    for layout in (torch.contiguous_format, torch.channels_last):
+        leaf = torch.randn(2, 6, 5, 7).contiguous(memory_format=layout).requires_grad_(True)
+        w = torch.randn(2, 6)
+        grads = {}
+        for name, pool in (("ours", spatial_mean), ("plain", lambda t: t.mean(dim=(2, 3)))):
+            x = leaf * 1                                         # a layer's output: see its gradient as is
+            x.register_hook(lambda g, name=name: grads.__setitem__(name, g))
+            (pool(x) * w).sum().backward()
+        assert torch.equal(spatial_mean(leaf), leaf.mean(dim=(2, 3))) and torch.allclose(grads["ours"], grads["plain"])
+        assert grads["ours"].is_contiguous(memory_format=layout)
+    assert not grads["plain"].is_contiguous(memory_format=torch.channels_last)   # autograd's own: NCHW
+    strided, flat = SameConv2d(8, 8, 5, 2, groups=8), SameConv2d(8, 8, 5, 1, groups=8)
+    x = torch.randn(2, 8, 23, 40)
+    with torch.no_grad():
+        want = strided(x)
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            got, other = strided(x.bfloat16()), flat(x)
+    assert got.dtype == torch.float32 and torch.allclose(got, strided(x.bfloat16().float()), atol=1e-5)
+    assert torch.allclose(got, want, atol=0.05)                 # only the input's bf16 rounding
+    assert other.dtype == torch.bfloat16                        # stride 1 stays in autocast's hands

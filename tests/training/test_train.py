@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from hallnav.edge.inference import PerceptionModel
-from hallnav.training.data import AugmentConfig, DatasetError, geometric, open_dataset, photometric
+from hallnav.training.data import AugmentConfig, DatasetError, geometric, mirror, open_dataset, photometric
 from hallnav.training.train import TrainConfig, TrainError, load_config, train
 
 TINY = TrainConfig(seed=0, threads=2, val_fraction=0.25, batch_size=8, head_epochs=2, head_restart_epochs=2,
@@ -290,6 +290,34 @@ def test_cpu_training_reuses_freed_memory_instead_of_faulting_it_in_again():
     assert faults["kept"] < 0.6 * faults["default"], faults
 
 
+def test_the_cache_does_not_depend_on_how_many_workers_built_it(toy_data, tmp_path):
+    """Caching runs one trunk session per core side by side; each batch draws its augmentation
+    from its own generator, so one worker and two give the same cache, row for row."""
+    from hallnav.training.data import open_dataset
+    from hallnav.training.train import Trainer
+
+    built = []
+    for threads in (1, 2):
+        cfg = dataclasses.replace(TINY, threads=threads, copies_flip=1)
+        t = Trainer(open_dataset(toy_data), cfg, tmp_path / f"w{threads}", {"map": "toy", "map_hash": "0badc0de",
+                                                                             "hallway_ids": [1]})
+        (tmp_path / f"w{threads}" / "cache").mkdir(parents=True)
+        assert t._trunk_runners().qsize() == threads
+        t.build_cache()
+        built.append(t)
+    one, two = built
+    assert len(one.cache["train"]) == 3 * len(one.train_idx) > 3 * 8 // 2     # more than one batch per worker
+    for key in one.cache:
+        assert torch.equal(one.cache[key], two.cache[key]), key
+    assert np.array_equal(one.copy_goal, two.copy_goal) and np.array_equal(one.copy_image, two.copy_image)
+    geo = one.copy_geo & one.data.labels.mask["goal"][one.copy_image]
+    assert geo.any() and not np.allclose(one.copy_goal[geo], one.data.labels.goal[one.copy_image[geo]])
+    photo = ~one.copy_geo & ~one.copy_flip                          # augmented, not the frame as it is
+    r = int(np.flatnonzero(photo)[0])
+    plain = one._trunk_runners().get()(one.data.load_image(int(one.copy_image[r]))[None])[0]
+    assert (one.cache["train"][r].float() - plain[0]).abs().max() > 0.05
+
+
 def test_driveable_backbone_can_be_unfrozen_deeper(toy_data, tmp_path):
     """driveable_from_block trains more of backbone B than of A, from a cache at both depths."""
     from hallnav.training.data import open_dataset
@@ -460,8 +488,8 @@ def test_mirrored_copies_carry_mirrored_labels_and_never_reach_localisation(toy_
     # what is cached for a mirrored copy is the trunk of the mirrored frame (and not of the frame)
     r = rows[0]
     frame = d.load_image(int(t.copy_image[r]))
-    trunk = t._trunk_runner()
-    mirrored = trunk(np.ascontiguousarray(frame[None, :, ::-1]))[0]
+    trunk = t._trunk_runners().get()
+    mirrored = trunk(mirror(frame)[None])[0]
     plain = trunk(frame[None])[0]
     cached = t.cache["train"][r].float()
     assert torch.allclose(cached, mirrored[0], atol=2e-2)
