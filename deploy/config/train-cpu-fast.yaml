@@ -1,6 +1,6 @@
-# The shipped model's configuration (2 cores with bf16 units). 114 min from a fresh dataset on a
-# machine with 10-40 % of the CPU stolen by the host: 25 min caching three copies per frame, then
-# phase 1 and 13,950 phase-2 steps (README, "The network"):
+# The shipped model's configuration (2 cores with bf16 units). 57 min 38 s from a fresh dataset on
+# this 2-core machine: 14.4 min caching three copies per frame, then phase 1 and 13,950 phase-2
+# steps at 0.18 s (README, "The network"):
 #
 #   hallnav dataset generate --map deploy/maps/default.yaml --n 6000 --seed 0 --pedestrians-share 0.6 \
 #       --out data/train --workers 2
@@ -25,4 +25,4 @@ finetune_steps: 13950           # cosine cycles 450+900+1800+3600+7200 (ends at 
 restart_steps: 450
 ema_decay: 0.999                # ships the weight average: no gain at a trough, a safe stop if the budget cuts in
 eval_every: 1800
-time_budget_min: 120            # a safe stop (caching included); the shipped run took 114 min
+time_budget_min: 60             # the issue's bound (caching included); a stop mid-cycle ships the weight average

@@ -38,8 +38,8 @@ TEST_SEED = 73313            # pose seed; training used pose seed 0, the recorde
 TASKS = ("hallway", "driveable", "intersection", "goal")
 
 # Tasks where the shipped model does not reach Table 1, with the measured figure (xfail strict).
-# None now: held out (600 frames, pose seed 9001) `4e334e60ed2e` scores localisation 0.55 %,
-# driveable 0.78 %, intersection 0.00 % and goal 2.07 %, all at or below Table 1.
+# None now: held out (600 frames, pose seed 9001) `9cd9689daaba` scores localisation 0.55 %,
+# driveable 0.77 %, intersection 0.00 % and goal 2.02 %, all at or below Table 1.
 BELOW_PAPER: dict[str, str] = {}
 RATE_FLOOR = 0.005
 
