@@ -12,7 +12,7 @@ import torch
 
 from hallnav.edge.inference import PerceptionModel
 from hallnav.training.data import AugmentConfig, DatasetError, geometric, mirror, open_dataset, photometric
-from hallnav.training.train import TrainConfig, TrainError, load_config, train
+from hallnav.training.train import CACHE_BATCH, TrainConfig, TrainError, load_config, train
 
 TINY = TrainConfig(seed=0, threads=2, val_fraction=0.25, batch_size=8, head_epochs=2, head_restart_epochs=2,
                    finetune_steps=8, restart_steps=4, train_from_block=15, copies_photo=1, copies_geo=1,
@@ -306,7 +306,7 @@ def test_the_cache_does_not_depend_on_how_many_workers_built_it(toy_data, tmp_pa
         t.build_cache()
         built.append(t)
     one, two = built
-    assert len(one.cache["train"]) == 3 * len(one.train_idx) > 3 * 8 // 2     # more than one batch per worker
+    assert len(one.cache["train"]) == 3 * len(one.train_idx) > 2 * CACHE_BATCH   # more than one batch per worker
     for key in one.cache:
         assert torch.equal(one.cache[key], two.cache[key]), key
     assert np.array_equal(one.copy_goal, two.copy_goal) and np.array_equal(one.copy_image, two.copy_image)
