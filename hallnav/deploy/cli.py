@@ -63,7 +63,8 @@ def _add_demo(root) -> None:
 
 
 def _router(args: argparse.Namespace) -> int:
-    from hallnav.deploy import router, systemd
+    from hallnav.deploy import router
+    from hallnav.shared import systemd
 
     _setup_logging()
     if args.check:

@@ -31,7 +31,7 @@ import threading
 from dataclasses import dataclass
 from pathlib import Path
 
-from hallnav.deploy import systemd
+from hallnav.shared import systemd
 from hallnav.shared.errors import CommandError
 
 log = logging.getLogger(__name__)

@@ -87,7 +87,7 @@ class RouteResult:
 
 def route_steps(map_: Map, start: int, dest: int, stop_at: float | None) -> list[RouteStep]:
     """The mission service's plan from hallway ``start`` to hallway ``dest``, stopping at ``stop_at``."""
-    from hallnav.offboard.planner import plan_route
+    from hallnav.shared.route import plan_route
 
     plan = plan_route(map_, start, str(dest))
     return list(plan.steps[:-1]) + [RouteStep(dest, "none", stop_at)]
@@ -183,7 +183,7 @@ def run_route(cfg: C.EdgeConfig, map_: Map, spec: RouteSpec, source=None, pedest
 
 def _replan(loop: EdgeLoop, map_: Map, spec: RouteSpec, robot: str, n: int) -> bool:
     """What the mission service does on ``off_route``: plan again from where the robot says it is."""
-    from hallnav.offboard.planner import PlanError
+    from hallnav.shared.route import PlanError
     from hallnav.shared.messages import Command
 
     here = loop.pipeline.localisation.filtered

@@ -30,19 +30,11 @@ from hallnav.edge.config import EdgeConfig, SimCameraConfig
 from hallnav.edge.loop import EdgeLoop
 from hallnav.shared import keys
 from hallnav.shared import messages as M
+from hallnav.shared import systemd
 from hallnav.shared.mapfile import Map
 from hallnav.shared.session import declare_publisher, open_session, payload_bytes
 
 log = logging.getLogger(__name__)
-
-
-def _systemd():
-    """hallnav.deploy.systemd if it is there (it is optional for the edge)."""
-    try:
-        from hallnav.deploy import systemd
-    except ImportError:
-        return None
-    return systemd
 
 
 class ZenohOutbox:
@@ -112,13 +104,10 @@ class EdgeNode:
         parts = self._parts or self._parts_factory(self.cfg, self.map, publish_cmd_vel=publish_cmd_vel)
         self.parts = parts
         self.outbox = ZenohOutbox(s, self.robot)
-        watchdog = None
-        sd = _systemd()
-        if sd is not None:
-            watchdog = sd.Watchdog()
+        watchdog = systemd.Watchdog()
         self.loop = EdgeLoop(self.cfg, self.map, parts.camera, parts.source, parts.drive, self.outbox,
                              lockstep=self.lockstep, model_hash=parts.model_hash, recorder=self.recorder,
-                             on_iteration=watchdog.kick if watchdog is not None else None)
+                             on_iteration=watchdog.kick)
         parts.camera.connect()
         self._declared.append(s.declare_queryable(keys.cmd(self.robot), self._on_command, complete=True))
         self._declared.append(s.liveliness().declare_subscriber(keys.OFFBOARD_ALIVE, self._on_offboard_alive,
@@ -189,9 +178,7 @@ class EdgeNode:
 
     def close(self) -> None:
         """Stop the robot, then undeclare everything and close the session."""
-        sd = _systemd()
-        if sd is not None:
-            sd.notify_stopping()
+        systemd.notify_stopping()
         if self.loop is not None:
             self.loop.halt()
             self.loop.close()
@@ -230,15 +217,8 @@ class EdgeNode:
 def run_node(cfg: EdgeConfig, map_: Map, lockstep: bool | None = None, max_seconds: float | None = None,
              recorder=None) -> int:
     """``hallnav edge``: the node until SIGTERM/SIGINT or ``max_seconds``."""
-    sd = _systemd()
     node = EdgeNode(cfg, map_, lockstep=lockstep, recorder=recorder)
-    if sd is not None:
-        sd.install_stop_handlers(node.stop_event)
-    else:
-        import signal
-
-        for sig in (signal.SIGTERM, signal.SIGINT):
-            signal.signal(sig, lambda *_: node.stop_event.set())
+    systemd.install_stop_handlers(node.stop_event)
     node.open()
     try:
         frames = node.run(max_seconds=max_seconds)

@@ -78,7 +78,7 @@ def _cmd_offboard(args: argparse.Namespace) -> int:
 
 
 def _cmd_route(args: argparse.Namespace) -> int:
-    from hallnav.offboard import planner
+    from hallnav.shared import route as planner
     from hallnav.shared.mapfile import MapError, load_map
 
     try:

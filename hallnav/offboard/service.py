@@ -54,7 +54,8 @@ from typing import Any, Callable
 
 import zenoh
 
-from hallnav.offboard import planner
+from hallnav.shared import route as planner
+from hallnav.shared import systemd
 from hallnav.offboard.config import OffboardConfig
 from hallnav.offboard.store import MissionRow, Store
 from hallnav.offboard.telemetry import (
@@ -163,18 +164,6 @@ def _percentile(values: list[float], q: float) -> float | None:
         return None
     ordered = sorted(values)
     return ordered[min(len(ordered) - 1, int(round(q * (len(ordered) - 1))))]
-
-
-def _load_watchdog() -> tuple[Any, Callable[[], Any], Callable[[], Any]]:
-    """The systemd helpers, or no-ops while hallnav.deploy.systemd is absent."""
-    try:
-        from hallnav.deploy import systemd
-    except ImportError:
-        class _NoWatchdog:
-            def kick(self) -> bool:
-                return False
-        return _NoWatchdog(), (lambda *a: False), (lambda *a: False)
-    return systemd.Watchdog(), systemd.notify_ready, systemd.notify_stopping
 
 
 class MissionService:
@@ -320,8 +309,8 @@ class MissionService:
 
     # --- the loop --------------------------------------------------------------
     def run(self, stop: threading.Event) -> None:
-        watchdog, notify_ready, notify_stopping = _load_watchdog()
-        notify_ready(f"mission service on map {self.map.name}")
+        watchdog = systemd.Watchdog()
+        systemd.notify_ready(f"mission service on map {self.map.name}")
         try:
             while not stop.is_set():
                 try:
@@ -341,7 +330,7 @@ class MissionService:
                 self._guard(self._tick)
                 watchdog.kick()
         finally:
-            notify_stopping()
+            systemd.notify_stopping()
 
     def _guard(self, fn: Callable, *args: Any) -> None:
         try:
@@ -906,14 +895,7 @@ class MissionService:
 
 def run_service(cfg: OffboardConfig) -> int:
     """Open, serve until SIGTERM/SIGINT, close (the ``hallnav offboard`` command)."""
-    try:
-        from hallnav.deploy.systemd import install_stop_handlers
-        stop = install_stop_handlers()
-    except ImportError:
-        import signal
-        stop = threading.Event()
-        for sig in (signal.SIGTERM, signal.SIGINT):
-            signal.signal(sig, lambda *_: stop.set())
+    stop = systemd.install_stop_handlers()
     service = MissionService(cfg)
     try:
         # The router may be down at boot (or a client config may refuse to open without it):

@@ -116,7 +116,7 @@ def test_network_gets_round_a_chair_in_the_middle_of_the_hallway_as_in_the_demo(
     1.2 m free; the network smooths that gap shut, so the robot stops before it and sweeps. With the sweep
     at 50 deg and headings within 60 deg of the goal it stood there until the timeout (measured); it
     has to look 60-70 deg round to see and take the gap."""
-    from hallnav.offboard.planner import plan_route
+    from hallnav.shared.route import plan_route
 
     cfg = C.load_edge_config(REPO / "deploy" / "config" / "edge.yaml",
                              {"perception": {"model": str(MODEL), "threads": 1}})

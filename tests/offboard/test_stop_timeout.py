@@ -43,7 +43,7 @@ QUICK_CLOSE = textwrap.dedent(
 PESTERED_LOOP = textwrap.dedent(
     """\
     import os, signal, sys, threading, time
-    from hallnav.deploy.systemd import install_stop_handlers
+    from hallnav.shared.systemd import install_stop_handlers
     from hallnav.offboard.config import OffboardConfig
     from hallnav.offboard.service import MissionService
     from hallnav.shared.session import SessionConfig

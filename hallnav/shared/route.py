@@ -13,7 +13,7 @@ leave the hallway it is in when that one is closed (it is already there).
 
 Usage::
 
-    from hallnav.offboard.planner import plan_route
+    from hallnav.shared.route import plan_route
     plan = plan_route(m, start=1, dest="library", closed={25})
     print(plan.length, [s.hallway for s in plan.steps])
 """

@@ -11,7 +11,7 @@ import uuid
 
 import pytest
 
-from hallnav.deploy import systemd
+from hallnav.shared import systemd
 
 
 def _bind(address: str) -> socket.socket:

@@ -8,7 +8,7 @@ import random
 
 import pytest
 
-from hallnav.offboard import planner
+from hallnav.shared import route as planner
 from hallnav.shared.mapfile import load_map, parse_map
 
 
