@@ -1,19 +1,18 @@
 # hallnav edge configuration (hallnav/edge/config.py is the reference; every key
 # is checked at load and a bad one fails as one line naming it).
 #
-#   hallnav edge --config deploy/config/edge.yaml               # sim camera + sim body, lockstep
+#   hallnav edge --profile local                                # this file: sim camera + sim body, lockstep
 #   hallnav edge --config deploy/config/edge.yaml --realtime    # the same at wall-clock pace (demos)
 #
-# On the robot: camera {type: v4l2}, drive {type: zenoh}, and zenoh.config_file
-# pointing at deploy/zenoh/edge.json5.
+# On the robot: camera {type: v4l2}, drive {type: zenoh}, and zenoh.connect
+# naming the router (the login is in the zenoh config file).
 edge:
   robot: r1
-  map: deploy/maps/default.yaml        # relative paths: cwd, then next to this file, then the repo
+  map: ../maps/default.yaml            # relative paths: from this file's folder
 
   zenoh:                               # hallnav.shared.session.SessionConfig
-    mode: peer
-    connect: [tcp/127.0.0.1:7447]      # the hallnav router (hallnav router) or a peer
-    # config_file: deploy/zenoh/edge.json5
+    config_file: ../zenoh/edge.json5   # a client of the router, logged in as "edge"
+    connect: [tcp/127.0.0.1:7447]      # the hallnav router (overrides the file's endpoint)
 
   camera:
     type: sim                          # v4l2 | gstreamer | file | folder | sim | synthetic
@@ -39,8 +38,7 @@ edge:
 
   perception:
     type: network                      # network | sim_oracle (TEST/DEV ONLY: the sim's ground-truth labels)
-    model: models/default.pt
-    backend: auto                      # auto | onnxruntime | torch
+    model: ../../models/default.onnx  # exported by ./run setup (hallnav export)
     threads: 1                         # intra-op threads (0: runtime default; 1 is fastest on 2 cores)
     confidence: 0.6                    # localisation confidence gate (paper A)
     window: 10                         # mode of the last N confident localisations

@@ -1,14 +1,16 @@
 # The mission service (`hallnav offboard --config deploy/config/offboard.yaml`).
-# Relative paths are taken from the directory the service starts in.
+# Relative paths are taken from this file's folder. `--profile local` runs it on
+# this machine (router on tcp/127.0.0.1:7447, log in ~/.local/state/hallnav/).
 offboard:
-  map: deploy/maps/default.yaml
+  map: ../maps/default.yaml
   # "any": serve every robot whose edge appears on the network; or a list: [r1, r2]
   robots: any
   # SQLite log of missions, events and operator commands; a restarted service
-  # resumes the missions that were underway from it. Tests pass --db /tmp/...
+  # resumes the missions that were underway from it. Its folder must exist
+  # (systemd's StateDirectory makes /var/lib/hallnav); --db FILE overrides it.
   db: /var/lib/hallnav/offboard.db
   zenoh:
-    config_file: deploy/zenoh/offboard.json5
+    config_file: ../zenoh/offboard.json5
   telemetry_hz: 2.0        # per-robot JSON telemetry (plus on change)
   fleet_hz: 1.0            # hallnav/fleet/telemetry
   dispatch_timeout_s: 2.0  # how long an edge has to acknowledge a command

@@ -1,6 +1,7 @@
 """Deployment commands: ``hallnav router`` and ``hallnav demo``.
 
 Usage:
+    hallnav router --profile local          # this machine only: tcp/127.0.0.1:7447, shipped logins
     hallnav router --config /etc/hallnav/zenoh/router.json5
     hallnav router --listen tcp/127.0.0.1:7447 --check
 
@@ -12,6 +13,9 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
+
+from hallnav.shared import profiles
+from hallnav.shared.errors import CommandError
 
 
 def register(groups: dict) -> None:
@@ -42,6 +46,7 @@ def _add_router(root) -> None:
     p.add_argument("--listen", action="append", metavar="ENDPOINT",
                    help="listen endpoint, e.g. tcp/0.0.0.0:7447; repeat for several; "
                         "replaces the config's listen.endpoints")
+    profiles.add_option(p)
     p.add_argument("--check", action="store_true",
                    help="validate the config and credentials file, print the plan, exit")
     p.set_defaults(func=_router)
@@ -67,6 +72,12 @@ def _router(args: argparse.Namespace) -> int:
     from hallnav.shared import systemd
 
     _setup_logging()
+    try:
+        profile = profiles.selected(args.profile)
+    except ValueError as exc:
+        raise CommandError(str(exc), 2) from None
+    if profile is not None and not args.listen:
+        args.listen = [profile.endpoint]
     if args.check:
         _config, plan = router.load_router_config(args.config, args.listen)
         print(f"{plan.config_path}: ok; {plan.summary()}")

@@ -38,11 +38,10 @@ from pathlib import Path
 import yaml
 
 from hallnav.deploy.procs import ProcessGroup, hallnav_argv
-from hallnav.shared import keys
+from hallnav.shared import keys, paths
 from hallnav.shared.errors import CommandError
 
-REPO = Path(__file__).resolve().parents[2]
-EDGE_TEMPLATE = REPO / "deploy" / "config" / "edge.yaml"
+EDGE_TEMPLATE = paths.shipped("deploy/config/edge.yaml")
 DEFAULT_DESTINATIONS = ("library", "lab")
 FINAL_STATES = ("arrived", "canceled", "failed")
 
@@ -107,8 +106,7 @@ def _write_configs(work: Path, args: argparse.Namespace, port: int, robots: list
         if args.oracle:
             cfg["perception"] = {"type": "sim_oracle"}
         else:
-            cfg["perception"]["model"] = str(Path(args.model).resolve()) if args.model else \
-                str((REPO / cfg["perception"]["model"]).resolve())
+            cfg["perception"]["model"] = str(Path(args.model).resolve())
         paths[robot] = work / f"edge-{robot}.yaml"
         paths[robot].write_text(yaml.safe_dump({"edge": cfg}))
     return paths
@@ -314,10 +312,31 @@ def run(args: argparse.Namespace) -> int:
             m.resolve(dest)
     except MapError as exc:
         raise CommandError(str(exc), 3) from None
-    model = Path(args.model) if args.model else REPO / "models" / "default.pt"
-    if not model.exists() and not args.oracle:
-        raise CommandError(f"no model at {model}: pass --model FILE (a checkpoint trained for this map)", 1)
+    if not args.oracle:
+        args.model = str(robot_model(Path(args.model) if args.model else None))
     return Demo(args).run()
+
+
+def robot_model(model: Path | None) -> Path:
+    """The exported model the edges run: ``model`` (.onnx as is, a .pt exported once and cached),
+    by default the shipped models/default.onnx, exported from models/default.pt when it is missing."""
+    from hallnav.shared.modelfile import ModelError
+    from hallnav.training.checkpoint import exported
+
+    shipped_onnx, shipped_pt = paths.shipped("models/default.onnx"), paths.shipped("models/default.pt")
+    if model is None:
+        if shipped_onnx.is_file() and not (shipped_pt.is_file() and
+                                           shipped_pt.stat().st_mtime > shipped_onnx.stat().st_mtime):
+            return shipped_onnx
+        model = shipped_pt
+    if not model.exists():
+        raise CommandError(f"no model at {model}: pass --model FILE (trained for this map)", 1)
+    if model.suffix == ".onnx":
+        return model.resolve()
+    try:
+        return exported(model)
+    except ModelError as exc:
+        raise CommandError(str(exc), 2) from None
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -333,7 +352,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--furniture", type=int, default=6,
                    help="tables and chairs along the hallways (default 6; 0 and --pedestrians 0: an empty building)")
     p.add_argument("--seed", type=int, default=0, help="world seed (default 0)")
-    p.add_argument("--model", help="perception model (default: models/default.pt)")
+    p.add_argument("--model", help="perception model, .onnx or a .pt checkpoint (default: models/default.onnx)")
     p.add_argument("--oracle", action="store_true",
                    help="perceive with the simulator's ground-truth labels instead of the network "
                         "(tests the plumbing without a model; not a navigation result)")

@@ -31,15 +31,14 @@ import threading
 from dataclasses import dataclass
 from pathlib import Path
 
-from hallnav.shared import systemd
+from hallnav.shared import paths, systemd
 from hallnav.shared.errors import CommandError
 
 log = logging.getLogger(__name__)
 
-# A source checkout's config first (development, the demo), else the installed one.
-_REPO_CONFIG = Path(__file__).resolve().parents[2] / "deploy" / "zenoh" / "router.json5"
+# The deployment's config where deploy/install.sh puts it, else the shipped one.
 _INSTALLED_CONFIG = Path("/etc/hallnav/zenoh/router.json5")
-DEFAULT_CONFIG = _REPO_CONFIG if _REPO_CONFIG.is_file() else _INSTALLED_CONFIG
+DEFAULT_CONFIG = _INSTALLED_CONFIG if _INSTALLED_CONFIG.is_file() else paths.shipped("deploy/zenoh/router.json5")
 
 # Config entries that name files, resolved against the config file's folder.
 PATH_KEYS = (

@@ -1,7 +1,9 @@
-"""Assemble the edge's parts from its config: sim, camera, perception source, drive.
+"""Assemble the edge's parts from its config: camera, perception source, drive.
 
-The node and the closed-loop evaluation build the same parts the same way,
-so what the evaluation measures is what ``hallnav edge`` runs.
+The node and the closed-loop evaluation (hallnav.sim.evaluate) build the same
+parts the same way, so what the evaluation measures is what ``hallnav edge``
+runs. The ``sim`` camera and body read a simulation that hallnav.sim builds
+and registers here: the edge never imports the simulator.
 """
 
 from __future__ import annotations
@@ -26,29 +28,15 @@ class Parts:
     model_hash: str
 
 
-_WORLDS: dict = {}
+# The simulator behind the ``sim`` camera and body: hallnav.sim registers it
+# (register_sim), because the edge itself never imports the simulator.
+_SIM_FACTORY: Callable[[C.EdgeConfig, Map], Any] | None = None
 
 
-def make_sim(cfg: C.EdgeConfig, map_: Map, start: tuple[int, float] | None = None, seed: int | None = None,
-             pedestrians: int | None = None, furniture: int | None = None):
-    """The simulation behind the sim camera and sim body.
-
-    The building (``sim.world_seed``: its textures, what the network was
-    trained to recognise) is built once per process and shared; ``seed``
-    draws the crowd, the furniture and the lighting noise of one run.
-    """
-    from hallnav.sim.simulation import Simulation
-    from hallnav.sim.world import World
-
-    if start is None and cfg.sim.start is not None:
-        start = (int(cfg.sim.start[0]), float(cfg.sim.start[1]))
-    key = (map_.hash, cfg.sim.world_seed)
-    if key not in _WORLDS:
-        _WORLDS[key] = World.from_map(map_, cfg.sim.world_seed)
-    seed = cfg.sim.seed if seed is None else seed
-    furniture = cfg.sim.furniture if furniture is None else furniture
-    return Simulation(map_, seed=seed, start=start, camera=cfg.geometry.model(), world=_WORLDS[key],
-                      pedestrians=cfg.sim.pedestrians if pedestrians is None else pedestrians, furniture=furniture)
+def register_sim(factory: Callable[[C.EdgeConfig, Map], Any]) -> None:
+    """Name the function that builds a simulation for an edge config (hallnav.sim.harness.make_sim)."""
+    global _SIM_FACTORY
+    _SIM_FACTORY = factory
 
 
 def make_source(cfg: C.EdgeConfig, map_: Map):
@@ -62,7 +50,7 @@ def make_source(cfg: C.EdgeConfig, map_: Map):
         from hallnav.edge.inference import ModelError
 
         try:
-            return NetworkPerception(pc.model, pc.backend, map_.hash, pc.threads)
+            return NetworkPerception(pc.model, map_.hash, pc.threads)
         except ModelError as exc:
             raise CommandError(f"perception: {exc}", 2) from None
     raise CommandError(f"perception: no implementation for {type(pc).__name__}", 2)
@@ -73,7 +61,10 @@ def make_parts(cfg: C.EdgeConfig, map_: Map, publish_cmd_vel: Callable[[bytes], 
     """Everything but the loop; ``sim``/``source`` may be passed in (tests, evaluation)."""
     needs_sim = isinstance(cfg.camera, C.SimCameraConfig) or isinstance(cfg.drive, C.SimDriveConfig)
     if needs_sim and sim is None:
-        sim = make_sim(cfg, map_)
+        if _SIM_FACTORY is None:
+            raise CommandError("camera or drive type sim: the simulator is not available in this process "
+                               "(hallnav.sim registers it; run 'hallnav edge')", 2)
+        sim = _SIM_FACTORY(cfg, map_)
     camera = make_camera(cfg.camera, sim=sim)
     if source is None:
         source = make_source(cfg, map_)

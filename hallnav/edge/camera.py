@@ -28,10 +28,11 @@ from typing import Any, Callable
 import numpy as np
 
 from hallnav.edge import config as C
+from hallnav.shared.contract import INPUT_HEIGHT, INPUT_WIDTH
 
 log = logging.getLogger(__name__)
 
-WIDTH, HEIGHT = 640, 360
+WIDTH, HEIGHT = INPUT_WIDTH, INPUT_HEIGHT
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp")
 
 

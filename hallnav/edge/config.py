@@ -16,8 +16,8 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from hallnav.shared import keys
-from hallnav.shared.config import ConfigError, Registry, build, load_yaml
+from hallnav.shared import keys, paths
+from hallnav.shared.config import ConfigError, Registry, load_config
 from hallnav.shared.session import SessionConfig
 
 LINK_POLICIES = ("stop", "finish_hallway")
@@ -182,18 +182,15 @@ perceptions = Registry(PerceptionConfig)
 @perceptions.register("network")
 @dataclass
 class NetworkPerceptionConfig(PerceptionConfig):
-    """The shipped network through hallnav.edge.inference (onnxruntime or torch)."""
+    """The network, exported to ONNX (``hallnav export``), on hallnav.edge.inference."""
 
     type: str = "network"
 
-    model: str = "models/default.pt"
-    backend: str = "auto"
+    model: str = "models/default.onnx"
     threads: int = 1  # intra-op threads; 0: the runtime's default (on 2 CPU cores 1 is faster: no spin-waiting pool)
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        if self.backend not in ("auto", "onnxruntime", "torch"):
-            raise ValueError(f"backend must be auto, onnxruntime or torch, got {self.backend!r}")
         if self.threads < 0:
             raise ValueError(f"threads must be >= 0, got {self.threads}")
 
@@ -430,19 +427,7 @@ class EdgeConfig:
         return isinstance(self.camera, SimCameraConfig) or isinstance(self.drive, SimDriveConfig)
 
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
-
-
-def resolve_path(value: str, base: Path | None = None) -> Path:
-    """A relative path from config: as given if it exists, else next to the config, else in the repo."""
-    path = Path(value).expanduser()
-    if path.is_absolute() or path.exists():
-        return path
-    for root in ([base] if base else []) + [REPO_ROOT]:
-        candidate = root / path
-        if candidate.exists():
-            return candidate
-    return path
+EDGE_PATHS = ("map", "perception.model", "zenoh.config_file")
 
 
 def load_edge_config(path: str | Path | None = None, overrides: dict | None = None) -> EdgeConfig:
@@ -450,34 +435,11 @@ def load_edge_config(path: str | Path | None = None, overrides: dict | None = No
 
     ``overrides`` is a nested dict merged over the YAML (the CLI's --robot,
     --connect …); the merge happens before validation, so a bad override is
-    reported like a bad file.
+    reported like a bad file. Paths (map, model, Zenoh config file) follow
+    hallnav.shared.config.load_config: relative to the file that names them,
+    to the working directory on the command line, else the shipped files.
     """
-    data: dict = {}
-    where = "edge"
-    if path is not None:
-        raw = load_yaml(path)
-        if isinstance(raw, dict) and "edge" in raw:
-            raw = raw["edge"]
-        if raw is not None and not isinstance(raw, dict):
-            raise ConfigError(f"{path}: expected a mapping with an 'edge:' section")
-        data = raw or {}
-    merged = _merge(data, overrides or {})
-    try:
-        cfg = build(EdgeConfig, merged, where)
-    except ConfigError as exc:
-        raise ConfigError(f"{path}: {exc}" if path else str(exc)) from None
-    base = Path(path).resolve().parent if path else None
-    cfg.map = str(resolve_path(cfg.map, base))
+    cfg = load_config(EdgeConfig, path, "edge", overrides, EDGE_PATHS)
     if isinstance(cfg.perception, NetworkPerceptionConfig):
-        cfg.perception.model = str(resolve_path(cfg.perception.model, base))
+        cfg.perception.model = str(paths.resolve(cfg.perception.model, paths.data_root()))
     return cfg
-
-
-def _merge(base: dict, over: dict) -> dict:
-    out = dict(base)
-    for key, value in over.items():
-        if isinstance(value, dict) and isinstance(out.get(key), dict) and "type" not in value:
-            out[key] = _merge(out[key], value)
-        else:
-            out[key] = value
-    return out

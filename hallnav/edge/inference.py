@@ -2,18 +2,16 @@
 
 Usage:
     from hallnav.edge.inference import PerceptionModel
-    model = PerceptionModel.load("models/default.pt", expect_map_hash=map_.hash)
+    model = PerceptionModel.load("models/default.onnx", expect_map_hash=map_.hash)
     pred = model.infer(rgb)          # rgb: (360,640,3) uint8 RGB
     pred.hallway_probs.argmax(), pred.goal
 
-Backends: ``onnxruntime`` (the fast one, used when installed) and ``torch``
-(eager PyTorch, the fallback). ONNX Runtime uses the best execution provider it
-has: TensorRT (fp16, engines cached next to the ONNX cache) or CUDA with
-NVIDIA's onnxruntime-gpu wheel on a Jetson, the CPU otherwise;
-``HALLNAV_ORT_PROVIDERS=CPUExecutionProvider`` forces one. A ``.pt`` checkpoint is exported to ONNX once and
-cached as ``$HALLNAV_CACHE_DIR/<model_hash>.onnx`` (default ``~/.cache/hallnav``),
-written atomically; later loads, and any ``.onnx`` path, need no torch at all —
-this module imports torch only inside the torch and export paths.
+The robot runs an exported model (``hallnav export``: ONNX with the model's
+metadata inside, hallnav.shared.modelfile) on ONNX Runtime; it needs neither
+torch nor the training code. ONNX Runtime uses the best execution provider it
+has: TensorRT (fp16, engines cached in ``$HALLNAV_CACHE_DIR/trt``, default
+``~/.cache/hallnav``) or CUDA with NVIDIA's onnxruntime-gpu wheel on a Jetson,
+the CPU otherwise; ``HALLNAV_ORT_PROVIDERS=CPUExecutionProvider`` forces one.
 
 Every failure to load or to accept a frame is a ``ModelError`` with a one-line
 message naming the file or the frame and what was expected.
@@ -21,23 +19,19 @@ message naming the file or the frame and what was expected.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
-INPUT_WIDTH, INPUT_HEIGHT = 640, 360
-FORMAT = "hallnav-model"
-META_KEY = "hallnav"
-BACKENDS = ("auto", "onnxruntime", "torch")
+from hallnav.shared.contract import INPUT_HEIGHT, INPUT_WIDTH
+from hallnav.shared.modelfile import META_KEY, ModelError, check_meta
 
-
-class ModelError(ValueError):
-    """A model file or an input frame the runtime cannot use; the message is one line."""
+__all__ = ["ModelError", "PerceptionModel", "RawPrediction", "cache_dir", "timed_infer"]
 
 
 @dataclass
@@ -54,94 +48,36 @@ def cache_dir() -> Path:
     return Path(os.environ.get("HALLNAV_CACHE_DIR") or Path.home() / ".cache" / "hallnav")
 
 
-def weights_hash(state_dict) -> str:
-    """Short content hash of a state dict (names, dtypes, shapes and bytes), 12 hex digits."""
-    import torch
-
-    h = hashlib.sha256()
-    for name in sorted(state_dict):
-        t = state_dict[name].detach().cpu().contiguous()
-        h.update(name.encode())
-        h.update(str(t.dtype).encode())
-        h.update(str(tuple(t.shape)).encode())
-        h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes())
-    return h.hexdigest()[:12]
-
-
-def read_checkpoint(path: str | Path) -> dict:
-    """Load and validate a hallnav ``.pt`` checkpoint (needs torch); raises ModelError."""
-    path = Path(path)
-    try:
-        import torch
-    except ImportError:
-        raise ModelError(f"{path}: a .pt model needs torch; install it or load an exported .onnx") from None
-    try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=True)
-    except FileNotFoundError:
-        raise ModelError(f"{path}: model file not found") from None
-    except Exception as exc:  # torch raises many types for a damaged zip/pickle
-        raise ModelError(f"{path}: not a readable model file (corrupt or truncated?): "
-                         f"{type(exc).__name__}") from None
-    if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
-        raise ModelError(f"{path}: not a hallnav model (expected format {FORMAT!r})")
-    for key in ("state_dict", "meta", "arch"):
-        if key not in ckpt:
-            raise ModelError(f"{path}: hallnav model without {key!r}")
-    digest = weights_hash(ckpt["state_dict"])
-    if digest != ckpt["meta"].get("model_hash"):
-        raise ModelError(f"{path}: weights do not match their recorded hash "
-                         f"{ckpt['meta'].get('model_hash')!r} (got {digest}); the file is damaged")
-    return ckpt
-
-
-def _check_meta(path: Path, meta: dict, expect_map_hash: str | None) -> None:
-    size = meta.get("input_size")
-    if list(size or []) != [INPUT_WIDTH, INPUT_HEIGHT]:
-        raise ModelError(f"{path}: model input size {size}, this runtime expects "
-                         f"[{INPUT_WIDTH}, {INPUT_HEIGHT}]")
-    if expect_map_hash is not None and meta.get("map_hash") != expect_map_hash:
-        raise ModelError(f"{path}: model was trained for map {meta.get('map')!r} "
-                         f"(hash {meta.get('map_hash')}), but the map in use has hash "
-                         f"{expect_map_hash}; use a model trained for this map")
-
-
 class PerceptionModel:
     """A loaded network behind one ``infer`` call, whichever backend runs it."""
 
-    def __init__(self, path: Path, meta: dict, backend: str, runner):
+    def __init__(self, path: Path, meta: dict, backend: str, runner: Callable[[np.ndarray], list]):
+        """``runner`` maps a uint8 (N,360,640,3) batch to the four output arrays (OUTPUTS order)."""
         self.path = path
         self.meta = meta
         self.backend = backend
         self._run = runner
 
     @classmethod
-    def load(cls, path, backend: str = "auto", expect_map_hash: str | None = None,
-             threads: int | None = None) -> "PerceptionModel":
-        """Open ``path`` (.pt checkpoint or exported .onnx) on ``backend``.
+    def load(cls, path, expect_map_hash: str | None = None, threads: int | None = None) -> "PerceptionModel":
+        """Open an exported ``.onnx`` model on ONNX Runtime.
 
         ``expect_map_hash`` refuses a model trained for another map;
         ``threads`` caps the runtime's intra-op threads (default: the runtime's own).
         """
         path = Path(path)
-        if backend not in BACKENDS:
-            raise ModelError(f"unknown inference backend {backend!r}; expected one of {', '.join(BACKENDS)}")
+        if path.suffix == ".pt":
+            raise ModelError(f"{path}: a training checkpoint; the robot runs the exported model: "
+                             f"hallnav export --model {path} --out {path.with_suffix('.onnx')}")
         if not path.is_file():
-            raise ModelError(f"{path}: model file not found")
-        if backend == "auto":
-            backend = "onnxruntime" if _has_onnxruntime() else "torch"
-        if path.suffix == ".onnx":
-            if backend == "torch":
-                raise ModelError(f"{path}: an .onnx model runs on onnxruntime, not torch; load the .pt instead")
-            if not _has_onnxruntime():
-                raise ModelError(f"{path}: an .onnx model needs onnxruntime (pip install onnxruntime)")
-            meta, runner = _open_onnx(path, threads)
-        elif backend == "onnxruntime":
-            onnx_path, meta = _cached_onnx(path)
-            _, runner = _open_onnx(onnx_path, threads)
-        else:
-            meta, runner = _open_torch(read_checkpoint(path), threads)
-        _check_meta(path, meta, expect_map_hash)
-        return cls(path, meta, backend, runner)
+            hint = (f"; make it with: hallnav export --model {path.with_suffix('.pt')} --out {path}"
+                    if path.with_suffix(".pt").is_file() else "")
+            raise ModelError(f"{path}: model file not found{hint}")
+        if not _has_onnxruntime():
+            raise ModelError(f"{path}: an .onnx model needs onnxruntime (pip install onnxruntime)")
+        meta, runner = _open_onnx(path, threads)
+        check_meta(path, meta, expect_map_hash)
+        return cls(path, meta, "onnxruntime", runner)
 
     def infer(self, rgb: np.ndarray) -> RawPrediction:
         """Run one (360,640,3) uint8 RGB frame; raises ModelError on any other input."""
@@ -209,7 +145,10 @@ def _open_onnx(path: Path, threads: int | None):
     raw = session.get_modelmeta().custom_metadata_map.get(META_KEY)
     if raw is None:
         raise ModelError(f"{path}: ONNX file without hallnav metadata; export it with 'hallnav export'")
-    meta = json.loads(raw)
+    try:
+        meta = json.loads(raw)
+    except ValueError:
+        raise ModelError(f"{path}: its hallnav metadata is not JSON; export it again with 'hallnav export'") from None
     inputs = session.get_inputs()
     if len(inputs) != 1 or list(inputs[0].shape[1:]) != [INPUT_HEIGHT, INPUT_WIDTH, 3]:
         raise ModelError(f"{path}: ONNX input {[i.shape for i in inputs]}, expected one (N,360,640,3) uint8")
@@ -219,54 +158,6 @@ def _open_onnx(path: Path, threads: int | None):
         return session.run(None, {name: batch})
 
     return meta, run
-
-
-def _cached_onnx(path: Path) -> tuple[Path, dict]:
-    """Export ``path`` once to the cache; a damaged cache entry is rebuilt."""
-    ckpt = read_checkpoint(path)
-    meta = ckpt["meta"]
-    target = cache_dir() / f"{meta['model_hash']}.onnx"
-    if target.is_file():
-        try:
-            cached_meta, _ = _open_onnx(target, 1)
-        except ModelError:
-            cached_meta = None
-        if cached_meta == json.loads(json.dumps(meta)):
-            return target, meta
-        target.unlink(missing_ok=True)   # damaged, or same weights with other metadata: re-export
-    from hallnav.training.export import export_onnx
-
-    export_onnx(torch_net(ckpt), meta, target)
-    return target, meta
-
-
-def torch_net(ckpt: dict):
-    """The checkpoint's network as fp32 torch module in eval mode (needs hallnav.training)."""
-    from hallnav.training.model import build_model
-
-    net = build_model(ckpt["arch"], pretrained=False)
-    try:
-        net.load_state_dict({k: v.float() for k, v in ckpt["state_dict"].items()}, strict=True)
-    except RuntimeError as exc:
-        raise ModelError(f"checkpoint weights do not fit architecture {ckpt['arch']!r}: "
-                         f"{str(exc).splitlines()[0]}") from None
-    return net.float().eval()
-
-
-def _open_torch(ckpt: dict, threads: int | None):
-    import torch
-
-    from hallnav.training.model import RuntimeWrapper
-
-    if threads:
-        torch.set_num_threads(threads)
-    wrapper = RuntimeWrapper(torch_net(ckpt)).eval()
-
-    def run(batch: np.ndarray):
-        with torch.inference_mode():
-            return [t.numpy() for t in wrapper(torch.from_numpy(batch))]
-
-    return ckpt["meta"], run
 
 
 def timed_infer(model: PerceptionModel, rgb: np.ndarray) -> tuple[RawPrediction, float]:

@@ -113,8 +113,7 @@ class EdgeNode:
         self._declared.append(s.liveliness().declare_subscriber(keys.OFFBOARD_ALIVE, self._on_offboard_alive,
                                                                 history=True))
         self._declared.append(s.liveliness().declare_token(keys.edge_alive(self.robot)))
-        if sd is not None:
-            sd.notify_ready(f"edge {self.robot}: map {self.map.name} ({self.map.hash}), model {parts.model_hash}")
+        systemd.notify_ready(f"edge {self.robot}: map {self.map.name} ({self.map.hash}), model {parts.model_hash}")
 
     # -- callbacks: decode and hand off, nothing else --------------------------------------
 

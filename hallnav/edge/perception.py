@@ -30,9 +30,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from hallnav.shared.camera import CameraModel
+from hallnav.shared.contract import COLUMN_WIDTH_PX, NUM_COLUMNS, NUM_HALLWAY_CLASSES
 
-NUM_COLUMNS = 64
-COLUMN_WIDTH_PX = 10
 
 
 # --- filters --------------------------------------------------------------------
@@ -193,11 +192,10 @@ class PerceptionPipeline:
 class NetworkPerception:
     """The shipped network; ``infer(frame) -> (RawPrediction, ms)``."""
 
-    def __init__(self, model_path: str, backend: str = "auto", map_hash: str | None = None, threads: int = 0):
+    def __init__(self, model_path: str, map_hash: str | None = None, threads: int = 0):
         from hallnav.edge.inference import PerceptionModel
 
-        self.model = PerceptionModel.load(model_path, backend=backend, expect_map_hash=map_hash,
-                                          threads=threads or None)
+        self.model = PerceptionModel.load(model_path, expect_map_hash=map_hash, threads=threads or None)
         self.model_hash = str(self.model.meta.get("model_hash", "unknown"))[:16]
         self.name = f"network:{self.model.backend}"
 
@@ -236,11 +234,11 @@ class SimOraclePerception:
         labels = getattr(frame, "labels", None)
         if labels is None:
             raise ValueError("sim_oracle perception needs the sim camera (frames without labels)")
-        probs = np.zeros(NUM_COLUMNS, dtype=np.float32)
+        probs = np.zeros(NUM_HALLWAY_CLASSES, dtype=np.float32)
         hallway = _label(labels, "hallway")
         if hallway is None:
             hallway = self._facing(frame)
-        if hallway is not None and 1 <= int(hallway) < NUM_COLUMNS:
+        if hallway is not None and 1 <= int(hallway) < NUM_HALLWAY_CLASSES:
             probs[int(hallway)] = 1.0
         else:
             probs[0] = 1.0  # "no hallway": gated out by the confidence filter's ID check

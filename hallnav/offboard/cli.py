@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from hallnav.shared import paths, profiles
 from hallnav.shared.errors import CommandError
 
 from hallnav.offboard.operator import EXIT_TABLE
@@ -24,6 +25,7 @@ from hallnav.offboard.operator import EXIT_TABLE
 
 def _link_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("connection")
+    profiles.add_option(g)
     g.add_argument("--connect", metavar="ENDPOINT", default=None,
                    help="Zenoh router or peer to connect to (default tcp/127.0.0.1:7447, "
                         "or the endpoints of --zenoh-config)")
@@ -39,7 +41,16 @@ def _link(args: argparse.Namespace):
     from hallnav.offboard.operator import Link
     if args.timeout <= 0:
         raise CommandError(f"--timeout must be > 0 s, got {args.timeout}", 2)
-    return Link(args.connect, args.zenoh_config, args.user, args.password, args.timeout)
+    try:
+        profile = profiles.selected(args.profile)
+    except ValueError as exc:
+        raise CommandError(str(exc), 2) from None
+    connect, zenoh_config = args.connect, args.zenoh_config
+    if profile is not None:
+        zenoh = profile.zenoh("operator")
+        connect = connect or zenoh["connect"][0]
+        zenoh_config = zenoh_config or zenoh["config_file"]
+    return Link(connect, zenoh_config, args.user, args.password, args.timeout)
 
 
 def _operator_command(root, name: str, help_: str, description: str, robot: bool = True,
@@ -67,14 +78,37 @@ def _cmd_offboard(args: argparse.Namespace) -> int:
 
     logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     try:
-        cfg = load(args.config)
+        over: dict = {}
+        profile = profiles.selected(args.profile)
+        if profile is not None:
+            over["db"] = profile.offboard_db
         if args.db:
-            cfg.db = args.db
+            over["db"] = args.db
+        zenoh_over = profiles.zenoh_overrides("offboard", args.profile, args.connect, args.zenoh_config)
+        if zenoh_over:
+            over["zenoh"] = zenoh_over
+        cfg = load(args.config, over)
+        _check_db_folder(cfg.db, made=profile is not None and not args.db)
         return run_service(cfg)
-    except (ConfigError, MapError) as exc:
+    except (ConfigError, MapError, ValueError) as exc:
         raise CommandError(str(exc), 2) from None
     except RuntimeError as exc:
         raise CommandError(str(exc), 1) from None
+
+
+def _check_db_folder(db: str, made: bool) -> None:
+    """The mission log's folder must exist (systemd's StateDirectory makes /var/lib/hallnav); a
+    profile's own state folder is made. Never create a system folder behind the operator's back."""
+    import logging
+    from pathlib import Path
+
+    folder = Path(db).parent
+    if made:
+        folder.mkdir(parents=True, exist_ok=True)
+    if not folder.is_dir():
+        raise CommandError(f"db: folder {folder} does not exist; pass --db FILE, use --profile local, "
+                           "or install the service with deploy/install.sh", 2)
+    logging.getLogger("hallnav.offboard").info("mission log: %s", db)
 
 
 def _cmd_route(args: argparse.Namespace) -> int:
@@ -178,10 +212,18 @@ def register(groups: dict) -> None:
         description=("Run the mission service: answers hallnav/<r>/mission/request, plans routes on the map, "
                      "dispatches them to the robots' edges, tracks progress, replans, publishes JSON telemetry "
                      "and logs missions, events and operator commands to SQLite. Stops on SIGTERM/SIGINT.\n\n"
-                     "example: hallnav offboard --config deploy/config/offboard.yaml --db /tmp/offboard.db"),
+                     "examples:\n"
+                     "  hallnav offboard --profile local          # on this machine, with hallnav router --profile local\n"
+                     "  hallnav offboard --config /etc/hallnav/offboard.yaml\n"
+                     "  hallnav offboard --config deploy/config/offboard.yaml --db /tmp/offboard.db "
+                     "--connect tcp/10.0.0.5:7447"),
         formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--config", required=True, metavar="FILE", help="offboard YAML config (deploy/config/offboard.yaml)")
-    p.add_argument("--db", default=None, metavar="FILE", help="SQLite file (overrides the config's db)")
+    p.add_argument("--config", metavar="FILE", default=str(paths.shipped("deploy/config/offboard.yaml")),
+                   help="offboard YAML config (default: the shipped deploy/config/offboard.yaml)")
+    p.add_argument("--db", default=None, metavar="FILE",
+                   help="SQLite file (overrides the config's db; with --profile local: "
+                        f"{profiles.PROFILES['local'].offboard_db})")
+    profiles.add_link_options(p, "offboard")
     p.add_argument("--log-level", default="info", choices=("debug", "info", "warning", "error"))
     p.set_defaults(func=_cmd_offboard)
 
@@ -219,11 +261,17 @@ def register(groups: dict) -> None:
                           "example: hallnav estop r1")
     p.set_defaults(func=_cmd_estop)
 
+    hallway_help = {
+        "close-hallway": ("close a hallway (both directions): routes avoid it",
+                          "Close a physical hallway (give either directed ID): routes avoid it, and every mission "
+                          "whose remaining route uses it is replanned."),
+        "open-hallway": ("reopen a closed hallway (both directions) for planning",
+                         "Reopen a physical hallway closed with close-hallway (give either directed ID): "
+                         "routes may use it again; missions already underway keep their route."),
+    }
     for name, op in (("close-hallway", "close_hallway"), ("open-hallway", "open_hallway")):
-        p = _operator_command(root, name, f"{name.split('-')[0]} a hallway (both directions) for planning",
-                              f"{name.split('-')[0].capitalize()} a physical hallway (give either directed ID). "
-                              "Closing replans every mission whose remaining route uses it.\n\n"
-                              f"example: hallnav {name} 25", robot=False,
+        short, long_ = hallway_help[name]
+        p = _operator_command(root, name, short, f"{long_}\n\nexample: hallnav {name} 25", robot=False,
                               extra=(("hallway", {"metavar": "ID", "type": _hallway_id,
                                                   "help": "directed hallway ID"}),))
         p.set_defaults(func=_cmd_hallway(op))

@@ -12,7 +12,8 @@ Example::
       dispatch_timeout_s: 2.0
       replan: {confidence: 0.8, persistence: 5, cooldown_s: 3.0}
 
-Relative paths (map, db) are taken from the directory the service starts in.
+Relative paths (map, db, zenoh.config_file) are taken from the folder of the
+config file that names them; on the command line, from the working directory.
 """
 
 from __future__ import annotations
@@ -95,6 +96,9 @@ class OffboardConfig:
         return self.robots == "any" or robot in self.robots
 
 
-def load(path: str | Path) -> OffboardConfig:
-    """Load ``offboard:`` from a YAML file; ConfigError names the key at fault."""
-    return load_config(OffboardConfig, path, section="offboard")
+PATH_FIELDS = ("map", "db", "zenoh.config_file")
+
+
+def load(path: str | Path, overrides: dict | None = None) -> OffboardConfig:
+    """Load ``offboard:`` from a YAML file, then ``overrides``; ConfigError names the key at fault."""
+    return load_config(OffboardConfig, path, "offboard", overrides, PATH_FIELDS)

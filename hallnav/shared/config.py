@@ -24,6 +24,8 @@ from typing import Any, TypeVar
 
 import yaml
 
+from hallnav.shared import paths
+
 T = TypeVar("T")
 
 
@@ -159,15 +161,68 @@ def load_yaml(path: str | Path) -> Any:
         raise ConfigError(f"{where}: not valid YAML: {getattr(exc, 'problem', exc)}") from None
 
 
-def load_config(cls: type[T], path: str | Path, section: str | None = None) -> T:
-    """Load ``cls`` from a YAML file (optionally one top-level ``section`` of it)."""
-    data = load_yaml(path)
-    where = section or Path(path).stem
-    if section is not None:
-        if not isinstance(data, dict) or section not in data:
-            raise ConfigError(f"{path}: missing top-level section {section!r}")
-        data = data[section]
+def resolve_paths(data: Any, fields: tuple[str, ...], base: Path | None) -> Any:
+    """``data`` with the dotted ``fields`` that name files made absolute (hallnav.shared.paths):
+    relative to ``base`` (a config file's folder), or to the working directory when None."""
+    if not isinstance(data, dict):
+        return data
+    out = dict(data)
+    for dotted in fields:
+        head, _, rest = dotted.partition(".")
+        if head not in out:
+            continue
+        if rest:
+            out[head] = resolve_paths(out[head], (rest,), base)
+        elif isinstance(out[head], (str, Path)) and str(out[head]):
+            out[head] = str(paths.resolve(out[head], base))
+    return out
+
+
+def merge(base: dict, over: dict) -> dict:
+    """``over`` merged into ``base``; a section that names its own ``type`` replaces the old one."""
+    out = dict(base)
+    for key, value in over.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict) and "type" not in value:
+            out[key] = merge(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
+def load_config(cls: type[T], path: str | Path | None, section: str | None = None,
+                overrides: dict | None = None, path_fields: tuple[str, ...] = ()) -> T:
+    """Load ``cls`` from a YAML file (optionally one top-level ``section`` of it), then overrides.
+
+    ``path_fields`` (dotted keys) name files: relative to the config file's folder
+    when they come from the file, to the working directory when they come from
+    ``overrides`` (the command line), to the shipped files when neither names them.
+    """
+    data: Any = {}
+    where = section or (Path(path).stem if path else "config")
+    if path is not None:
+        data = load_yaml(path)
+        if section is not None:
+            if not isinstance(data, dict) or section not in data:
+                raise ConfigError(f"{path}: missing top-level section {section!r}")
+            data = data[section]
+        if data is None:
+            data = {}
+        if not isinstance(data, dict):
+            raise ConfigError(f"{path}: expected a mapping{f' under {section!r}' if section else ''}")
+        data = resolve_paths(data, path_fields, Path(path).resolve().parent)
+    merged = merge(data, resolve_paths(overrides or {}, path_fields, None))
+    merged = resolve_paths(_defaults_named(cls, merged, path_fields), path_fields, paths.data_root())
     try:
-        return build(cls, data, where)
+        return build(cls, merged, where)
     except ConfigError as exc:
-        raise ConfigError(f"{path}: {exc}") from None
+        raise ConfigError(f"{path}: {exc}" if path else str(exc)) from None
+
+
+def _defaults_named(cls: type, data: dict, path_fields: tuple[str, ...]) -> dict:
+    """``data`` plus the class defaults of top-level path fields it leaves out (so they resolve too)."""
+    out = dict(data)
+    defaults = {f.name: f.default for f in dataclasses.fields(cls) if f.default is not dataclasses.MISSING}
+    for dotted in path_fields:
+        if "." not in dotted and dotted not in out and isinstance(defaults.get(dotted), str):
+            out[dotted] = defaults[dotted]
+    return out

@@ -49,12 +49,12 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 
+from hallnav.shared.contract import INPUT_HEIGHT, INPUT_WIDTH, NUM_COLUMNS, TASKS
+
 FORMAT = "hallnav-dataset"
 VERSION = 1
-WIDTH, HEIGHT = 640, 360
-NUM_COLUMNS = 64  # one driveable value per 10-px column slice (paper A §3.2)
+WIDTH, HEIGHT = INPUT_WIDTH, INPUT_HEIGHT
 JPEG_QUALITY = 95
-TASKS = ("hallway", "driveable", "intersection", "goal")
 SOURCES = ("sim", "recorded", "labelme")
 OPTIONAL_FIELDS = ("pose", "meta", "prediction", "command")
 MANIFEST = "manifest.json"

@@ -29,8 +29,10 @@ from typing import Any
 import numpy as np
 import yaml
 
+from hallnav.shared.contract import MAX_HALLWAY_ID
+
 MIN_ID = 1
-MAX_ID = 63  # the localisation head has 64 outputs; 0 is never a hallway (paper A)
+MAX_ID = MAX_HALLWAY_ID
 
 TURNS = ("straight", "left", "right", "back")
 

@@ -24,10 +24,10 @@ from typing import Any, Callable, ClassVar
 import msgpack
 
 from hallnav.shared import keys
+from hallnav.shared.contract import NUM_COLUMNS
 
 SCHEMA_VERSION = 1
 MAX_PAYLOAD = 64 * 1024  # no hallnav message is near this; bigger is hostile or broken
-DRIVEABLE_COLUMNS = 64
 INT64_MAX = 2**63 - 1
 
 
@@ -297,7 +297,7 @@ class Prediction(Message):
     hallway: int = checked(Int(0, 63))  # raw argmax directed ID
     hallway_conf: float = checked(Float(0.0, 1.0))
     hallway_filtered: int | None = checked(Optional(Int(1, 63)))  # mode of the last confident outputs
-    driveable: bytes = checked(Bytes(DRIVEABLE_COLUMNS))  # per column: driveable fraction of height x 255
+    driveable: bytes = checked(Bytes(NUM_COLUMNS))  # per column: driveable fraction of height x 255
     intersection: float = checked(Float(0.0, 1.0))
     goal: tuple[float, float] = checked(Pair(Float(0.0, 1.0)))  # normalised image x, y
     infer_ms: float = checked(Float(0.0, 1e6))

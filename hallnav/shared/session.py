@@ -75,12 +75,52 @@ class SessionConfig:
 
 
 def open_session(cfg: SessionConfig) -> zenoh.Session:
-    """Open a Zenoh session; raises RuntimeError with the endpoints on failure."""
+    """Open a Zenoh session; raises RuntimeError with one line that says why on failure."""
+    config = cfg.to_zenoh()
     try:
-        return zenoh.open(cfg.to_zenoh())
+        return zenoh.open(config)
     except zenoh.ZError as exc:
-        where = ", ".join(cfg.connect or cfg.listen) or cfg.config_file or "default endpoints"
-        raise RuntimeError(f"cannot open Zenoh session ({cfg.mode or 'mode from file'}, {where}): {exc}") from None
+        raise RuntimeError(_why_not_open(cfg, config, exc)) from None
+
+
+def _why_not_open(cfg: SessionConfig, config: zenoh.Config, exc: Exception) -> str:
+    """Tell "nobody listens there" from "the router refused this login" (zenoh says neither)."""
+    endpoints = _json_value(config, "connect/endpoints") or []
+    user = _json_value(config, "transport/auth/usrpwd/user")
+    source = f" (from {cfg.config_file})" if cfg.config_file else ""
+    reachable = [e for e in endpoints if _tcp_reachable(e)]
+    if endpoints and not reachable:
+        return (f"cannot open Zenoh session: nothing listens at {', '.join(endpoints)}; "
+                "start the router (hallnav router) or fix --connect")
+    if reachable:
+        login = f"user {user!r}{source}" if user else f"no login{source}"
+        return (f"cannot open Zenoh session: the router at {reachable[0]} refused it with {login}; "
+                "check user and password (--zenoh-config FILE with the role's login, or --profile local)")
+    where = ", ".join(cfg.listen) or cfg.config_file or "default endpoints"
+    first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+    return f"cannot open Zenoh session ({cfg.mode or 'mode from file'}, {where}): {first}"
+
+
+def _json_value(config: zenoh.Config, key: str):
+    try:
+        return json.loads(config.get_json(key))
+    except Exception:   # the key is absent from this config
+        return None
+
+
+def _tcp_reachable(endpoint: str, timeout: float = 0.5) -> bool:
+    """Whether a TCP/TLS endpoint accepts a connection (other protocols: unknown, assume yes)."""
+    import socket
+
+    proto, _, address = endpoint.partition("/")
+    if proto not in ("tcp", "tls"):
+        return True
+    host, _, port = address.split("#")[0].rpartition(":")
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout):
+            return True
+    except (OSError, ValueError):
+        return False
 
 
 def payload_bytes(sample_or_query) -> bytes:

@@ -41,6 +41,7 @@ from typing import Any, Iterator
 import numpy as np
 
 from hallnav.shared.dataset import DatasetWriter, encode_jpeg
+from hallnav.shared.progress import Progress
 
 ROBOT_RADIUS_M = 0.30
 MAX_HEADING_DEG = 30.0          # paper A: images more than 30 degrees off-axis are not collected
@@ -336,45 +337,6 @@ def make_frames(map_path: str | Path, seed: int, specs: list[SampleSpec], worker
         yield from pool.imap(_worker_make, specs, chunksize=4)
 
 
-class Progress:
-    """One stderr line redrawn in place: done/total, rate, elapsed and ETA."""
-
-    def __init__(self, total: int, label: str, stream=None):
-        self.total, self.label = max(int(total), 1), label
-        self.stream = stream if stream is not None else sys.stderr
-        self.done = 0
-        self.t0 = time.monotonic()
-        self._last = -1.0
-        self._tty = hasattr(self.stream, "isatty") and self.stream.isatty()
-
-    def update(self, n: int = 1) -> None:
-        self.done += n
-        now = time.monotonic()
-        if now - self._last >= (0.25 if self._tty else 5.0) or self.done >= self.total:
-            self._last = now
-            self._draw(now)
-
-    def _draw(self, now: float) -> None:
-        elapsed = now - self.t0
-        rate = self.done / elapsed if elapsed > 0 else 0.0
-        eta = (self.total - self.done) / rate if rate > 0 else float("nan")
-        frac = min(self.done / self.total, 1.0)
-        bar = "#" * int(frac * 24)
-        eta_s = f"{eta:4.0f}s" if math.isfinite(eta) else "   ?"
-        end = "\033[K" if self._tty else "\n"
-        self.stream.write(f"\r{self.label} [{bar:<24}] {self.done}/{self.total} "
-                          f"{rate:5.1f} frames/s, {elapsed:4.0f}s elapsed, eta {eta_s}{end}")
-        self.stream.flush()
-
-    def close(self) -> None:
-        if self._tty:
-            self._draw(time.monotonic())
-            self.stream.write("\n")
-        elif self.done < self.total:  # the last update already printed the final line otherwise
-            self._draw(time.monotonic())
-        self.stream.flush()
-
-
 def generate(map_path: str | Path, out: str | Path, n: int, seed: int, pedestrians_share: float = 0.5,
              approach_share: float = APPROACH_SHARE, workers: int = 1, overwrite: bool = False,
              progress: bool = True, camera: Any = None) -> tuple[Path, float]:
@@ -387,7 +349,7 @@ def generate(map_path: str | Path, out: str | Path, n: int, seed: int, pedestria
     specs = plan_samples(map_, n, seed, pedestrians_share, approach_share)
     extra = {"generator": {"pedestrians_share": pedestrians_share, "approach_share": approach_share,
                            "robot_radius_m": ROBOT_RADIUS_M, "max_heading_deg": MAX_HEADING_DEG}}
-    bar = Progress(n, f"generate {Path(out).name}") if progress else None
+    bar = Progress(n, f"generate {Path(out).name}", unit="frames") if progress else None
     t0 = time.monotonic()
     with DatasetWriter(out, map=map_, camera=camera, seed=seed, source="sim", overwrite=overwrite,
                        extra=extra) as writer:

@@ -1,11 +1,11 @@
-"""`hallnav dataset generate | check | show | import-labelme`: make, validate and look at datasets.
+"""`hallnav dataset generate | generate-test | check | show`: make, validate and look at datasets.
 
 Usage:
     hallnav dataset generate --map deploy/maps/default.yaml --n 6000 --seed 1 --out data/sim --workers 2
     hallnav dataset check data/sim
     hallnav dataset show data/sim --index 12 -o frame12.png
     hallnav dataset show data/sim --index 12 --birdseye -o frame12.png
-    hallnav dataset import-labelme --map deploy/maps/default.yaml --out data/real labelme/*.json
+    hallnav dataset generate-test --n 600 --seed 9001 --out data/test     # new poses, same building
 
 The format (DIR/images/*.jpg, DIR/labels.jsonl, DIR/manifest.json) is described
 in hallnav/shared/dataset.py and the README. Every command exits non-zero with
@@ -22,7 +22,9 @@ from hallnav.shared.errors import CommandError
 
 
 def register(groups: dict) -> None:
-    """Add generate, check, show and import-labelme to ``hallnav dataset``."""
+    """Add generate, generate-test, check and show to ``hallnav dataset``."""
+    from hallnav.sim import heldout
+
     sub = groups["dataset"]
     fmt = argparse.RawDescriptionHelpFormatter
 
@@ -73,22 +75,16 @@ def register(groups: dict) -> None:
     p.add_argument("-o", "--output", type=Path, required=True, help="image to write (.png or .jpg)")
     p.set_defaults(func=cmd_show)
 
-    p = sub.add_parser(
-        "import-labelme", help="convert LabelMe annotations of real images into a dataset",
-        formatter_class=fmt,
-        description=(
-            "Convert LabelMe JSON files: a polygon labelled 'driveable' (or 'free') becomes the 64\n"
-            "column boundaries, a point labelled 'goal' the goal; the hallway from flags or a label\n"
-            "'hallway:ID', the intersection from the flag 'intersection' (or 'no_intersection').\n"
-            "Shapes labelled 'not_driveable', 'exclude' or 'obstacle' are cut out of the polygons;\n"
-            "each 10-px slice takes the lowest of its columns.\n"
-            "Images are resized to 640x360. See hallnav/training/labelme.py for the exact rules.\n\n"
-            "example:\n  hallnav dataset import-labelme --map deploy/maps/default.yaml --out data/real labelme/"))
-    p.add_argument("--map", type=Path, default=None, help="map file the hallway IDs refer to (default map)")
-    p.add_argument("--out", type=Path, required=True, help="dataset folder to create")
+    p = sub.add_parser("generate-test", help="held-out sim frames: new poses, same building",
+                       description=heldout.__doc__, formatter_class=fmt)
+    p.add_argument("--map", type=Path, default=None, help="map file (default: the shipped default map)")
+    p.add_argument("--n", type=int, required=True, help="number of frames")
+    p.add_argument("--seed", type=int, required=True, help="seed of poses, crowds and lighting")
+    p.add_argument("--world-seed", type=int, default=0, help="seed of the building's appearance (default 0)")
+    p.add_argument("--out", required=True, help="dataset folder to create")
+    p.add_argument("--workers", type=int, default=1, help="render processes (default 1)")
     p.add_argument("--overwrite", action="store_true", help="replace OUT if it exists")
-    p.add_argument("inputs", nargs="+", type=Path, metavar="FILE_OR_FOLDER", help="LabelMe .json files or folders")
-    p.set_defaults(func=cmd_import_labelme)
+    p.set_defaults(func=cmd_generate_test)
 
 
 def _map_path(path: Path | None) -> Path:
@@ -167,16 +163,17 @@ def cmd_show(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_import_labelme(args: argparse.Namespace) -> int:
+def cmd_generate_test(args: argparse.Namespace) -> int:
     from hallnav.shared.dataset import DatasetError
-    from hallnav.training.labelme import LabelmeError, import_labelme
+    from hallnav.sim.heldout import generate_heldout
 
-    map_path = _map_path(args.map)
     try:
-        out, n = import_labelme(args.inputs, args.out, map_path, overwrite=args.overwrite)
-    except (LabelmeError, DatasetError) as exc:
-        raise CommandError(str(exc)) from None
-    print(f"imported {n} frames into {out}")
+        out, fps = generate_heldout(_map_path(args.map), args.out, args.n, args.seed, args.world_seed,
+                                    args.workers, args.overwrite)
+    except (DatasetError, ValueError) as exc:
+        raise CommandError(str(exc), 2) from None
+    print(f"wrote {args.n} frames to {out} (world seed {args.world_seed}, pose seed {args.seed}, "
+          f"{fps:.1f} frames/s)")
     return 0
 
 

@@ -35,11 +35,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hallnav.shared.camera import CameraModel
+from hallnav.shared.contract import NUM_COLUMNS
 from hallnav.sim import textures as tx
 from hallnav.sim.world import (CEIL_RES_M, CEILING_H_M, RES_M, SHADOW_RES_M, SEM_FLOOR, SEM_OBJECT, SEM_PERSON,
                                SEM_WALL, PoseInfo, World)
 
-N_SLICES = 64
 N_BINS = 1280
 MAX_RANGE_M = 80.0
 
@@ -531,8 +531,8 @@ class Renderer:
         info = self.world.locate(pose, front_m=self.front_m)
         drive = (sem == SEM_FLOOR)[::-1]
         n = np.where(drive.all(axis=0), H, np.argmin(drive, axis=0))
-        slices = W // N_SLICES
-        driveable = (n[: slices * N_SLICES].reshape(N_SLICES, slices).min(axis=1) / H).astype(np.float32)
+        slices = W // NUM_COLUMNS
+        driveable = (n[: slices * NUM_COLUMNS].reshape(NUM_COLUMNS, slices).min(axis=1) / H).astype(np.float32)
         goal = self.goal_point(pose, info) if info.hallway is not None else None
         return Labels(info.hallway, driveable, info.intersection, goal), info
 

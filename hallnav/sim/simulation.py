@@ -78,3 +78,25 @@ class Simulation:
 
     def ground_truth(self) -> PoseInfo:
         return self.world.locate(self.body.pose, front_m=self.body.config.radius_m)
+
+
+_WORLDS: dict = {}
+
+
+def make_sim(cfg, map_: Map, start: tuple[int, float] | None = None, seed: int | None = None,
+             pedestrians: int | None = None, furniture: int | None = None) -> Simulation:
+    """The simulation behind an edge config's sim camera and sim body (``cfg``: an EdgeConfig).
+
+    The building (``sim.world_seed``: its textures, what the network was
+    trained to recognise) is built once per process and shared; ``seed``
+    draws the crowd, the furniture and the lighting noise of one run.
+    """
+    if start is None and cfg.sim.start is not None:
+        start = (int(cfg.sim.start[0]), float(cfg.sim.start[1]))
+    key = (map_.hash, cfg.sim.world_seed)
+    if key not in _WORLDS:
+        _WORLDS[key] = World.from_map(map_, cfg.sim.world_seed)
+    seed = cfg.sim.seed if seed is None else seed
+    furniture = cfg.sim.furniture if furniture is None else furniture
+    return Simulation(map_, seed=seed, start=start, camera=cfg.geometry.model(), world=_WORLDS[key],
+                      pedestrians=cfg.sim.pedestrians if pedestrians is None else pedestrians, furniture=furniture)

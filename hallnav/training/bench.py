@@ -94,14 +94,15 @@ def run_bench(model_path: str | Path, threads: int | None, runs: int, int8: bool
               calib_dir: str | None = None) -> dict:
     import torch
 
-    from hallnav.edge.inference import PerceptionModel, read_checkpoint, torch_net
+    from hallnav.edge.inference import PerceptionModel
+    from hallnav.training.checkpoint import load_model, read_checkpoint, torch_net
     from hallnav.training.export import export_onnx, quantize_int8
 
     threads = threads or os.cpu_count() or 1
     torch.set_num_threads(threads)
     frame = np.random.default_rng(0).integers(0, 256, (360, 640, 3), dtype=np.uint8)
-    eager = PerceptionModel.load(model_path, backend="torch", threads=threads)
-    fast = PerceptionModel.load(model_path, backend="onnxruntime", threads=threads)
+    eager = load_model(model_path, backend="torch", threads=threads)
+    fast = load_model(model_path, backend="onnxruntime", threads=threads)
     res = {"model": str(model_path), "model_hash": eager.meta.get("model_hash"), "threads": threads,
            "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
            "torch": torch.__version__}

@@ -24,16 +24,11 @@ DEFAULT_MODEL = Path(__file__).resolve().parents[2] / "models" / "default.pt"
 @contextmanager
 def _user_errors():
     """Turn the package's one-line errors into CommandError (exit code 1 or 2)."""
-    from hallnav.edge.inference import ModelError
+    from hallnav.shared.mapfile import MapError
+    from hallnav.shared.modelfile import ModelError
     from hallnav.training.data import DatasetError
 
-    errors: tuple[type[Exception], ...] = (ModelError, DatasetError)
-    try:
-        from hallnav.shared.mapfile import MapError
-
-        errors += (MapError,)
-    except ImportError:
-        pass
+    errors: tuple[type[Exception], ...] = (ModelError, DatasetError, MapError)
     try:
         yield
     except errors as exc:
@@ -79,7 +74,7 @@ def _eval(args) -> int:
 
 def _export(args) -> int:
     with _user_errors():
-        from hallnav.edge.inference import torch_net, read_checkpoint
+        from hallnav.training.checkpoint import read_checkpoint, torch_net
         from hallnav.training.export import export_onnx, quantize_int8
 
         ckpt = read_checkpoint(args.model)
@@ -118,13 +113,16 @@ def _select(args) -> int:
     return 0
 
 
-def _generate_test(args) -> int:
+def _import_labelme(args) -> int:
     with _user_errors():
-        from hallnav.training.simdata import generate_heldout
+        from hallnav.shared.mapfile import default_map_path
+        from hallnav.training.labelme import LabelmeError, import_labelme
 
-        out, fps = generate_heldout(args.map, args.out, args.n, args.seed, args.world_seed, args.workers,
-                                    args.overwrite)
-    print(f"wrote {args.n} frames to {out} (world seed {args.world_seed}, pose seed {args.seed}, {fps:.1f} frames/s)")
+        try:
+            out, n = import_labelme(args.inputs, args.out, args.map or default_map_path(), overwrite=args.overwrite)
+        except LabelmeError as exc:
+            raise CommandError(str(exc), 2) from None
+    print(f"imported {n} frames into {out}")
     return 0
 
 
@@ -183,16 +181,24 @@ def register(groups) -> None:
     p.add_argument("--all", action="store_true", help="rank labelled frames too")
     p.set_defaults(func=_select)
 
-    p = groups["dataset"].add_parser("generate-test", help="held-out sim frames: new poses, same building",
-                                     description=_doc("simdata"), **raw)
-    p.add_argument("--map", default=str(Path(__file__).resolve().parents[2] / "deploy" / "maps" / "default.yaml"))
-    p.add_argument("--n", type=int, required=True, help="number of frames")
-    p.add_argument("--seed", type=int, required=True, help="seed of poses, crowds and lighting")
-    p.add_argument("--world-seed", type=int, default=0, help="seed of the building's appearance (default 0)")
-    p.add_argument("--out", required=True, help="dataset folder to create")
-    p.add_argument("--workers", type=int, default=1)
-    p.add_argument("--overwrite", action="store_true")
-    p.set_defaults(func=_generate_test)
+    p = groups["dataset"].add_parser(
+        "import-labelme", help="convert LabelMe annotations of real images into a dataset",
+        **raw,
+        description=(
+            "Convert LabelMe JSON files: a polygon labelled 'driveable' (or 'free') becomes the 64\n"
+            "column boundaries, a point labelled 'goal' the goal; the hallway from flags or a label\n"
+            "'hallway:ID', the intersection from the flag 'intersection' (or 'no_intersection').\n"
+            "Shapes labelled 'not_driveable', 'exclude' or 'obstacle' are cut out of the polygons;\n"
+            "each 10-px slice takes the lowest of its columns.\n"
+            "Images are resized to 640x360. See hallnav/training/labelme.py for the exact rules.\n\n"
+            "example:\n  hallnav dataset import-labelme --map deploy/maps/default.yaml --out data/real labelme/"))
+    p.add_argument("--map", type=Path, default=None, help="map file the hallway IDs refer to (default map)")
+    p.add_argument("--out", type=Path, required=True, help="dataset folder to create")
+    p.add_argument("--overwrite", action="store_true", help="replace OUT if it exists")
+    p.add_argument("inputs", nargs="+", type=Path, metavar="FILE_OR_FOLDER", help="LabelMe .json files or folders")
+    p.set_defaults(func=_import_labelme)
+
+
 
     p = groups["bench"].add_parser("inference", help="ms per frame: torch eager vs fast runtime, FLOPs, matmul",
                                    description=_doc("bench"), **raw)

@@ -21,9 +21,10 @@ from pathlib import Path
 import numpy as np
 
 from hallnav.edge.inference import PerceptionModel
+from hallnav.training.checkpoint import load_model, read_checkpoint
 from hallnav.training.data import Dataset, open_dataset
 from hallnav.training.metrics import counts, format_errors, hallway_confusion, task_errors
-from hallnav.training.progress import Progress
+from hallnav.shared.progress import Progress
 
 
 def predict_dataset(model: PerceptionModel, data: Dataset, batch: int = 8,
@@ -43,7 +44,7 @@ def predict_dataset(model: PerceptionModel, data: Dataset, batch: int = 8,
 
 def evaluate(model_path: str | Path, data_dir: str | Path, backend: str = "auto") -> dict:
     data = open_dataset(data_dir)
-    model = PerceptionModel.load(model_path, backend=backend, expect_map_hash=data.map_hash)
+    model = load_model(model_path, backend=backend, expect_map_hash=data.map_hash)
     probs, drive, inter, goal = predict_dataset(model, data)
     errors = task_errors(probs, drive, inter, goal, data.labels)
     return {"model": str(model_path), "model_hash": model.meta.get("model_hash"), "backend": model.backend,
@@ -76,8 +77,6 @@ def write_json(result: dict, path: str | Path) -> None:
 def record_in_model(model_path: str | Path, result: dict) -> None:
     """Add ``result``'s errors to the checkpoint's metadata, atomically; weights untouched."""
     import torch
-
-    from hallnav.edge.inference import read_checkpoint
 
     ckpt = read_checkpoint(model_path)
     ckpt["meta"].setdefault("metrics", {})["test"] = {

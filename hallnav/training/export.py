@@ -22,9 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-from hallnav.training.model import INPUT_SIZE, RUNTIME_OUTPUTS
+from hallnav.shared.contract import INPUT_SIZE
+from hallnav.shared.modelfile import META_KEY, OUTPUTS
 
-META_KEY = "hallnav"
 OPSET = 17
 
 
@@ -51,8 +51,8 @@ def export_onnx(net, meta: dict, out: str | Path) -> Path:
         with torch.no_grad(), warnings.catch_warnings():
             warnings.simplefilter("ignore")   # tracer notes about the static SAME-padding arithmetic
             torch.onnx.export(wrapper, (dummy,), str(tmp), input_names=["rgb"],
-                              output_names=list(RUNTIME_OUTPUTS), opset_version=OPSET,
-                              dynamic_axes={n: {0: "batch"} for n in ("rgb", *RUNTIME_OUTPUTS)},
+                              output_names=list(OUTPUTS), opset_version=OPSET,
+                              dynamic_axes={n: {0: "batch"} for n in ("rgb", *OUTPUTS)},
                               do_constant_folding=True, dynamo=False)
         model = onnx.load(str(tmp))
         entry = model.metadata_props.add()

@@ -15,9 +15,11 @@ def parity(model_path: str | Path, onnx_path: str | Path, frames: list[np.ndarra
     Raises ModelError when any output differs by more than TOLERANCE (fp32 export;
     an INT8 file is compared but not held to it).
     """
-    from hallnav.edge.inference import ModelError, PerceptionModel
+    from hallnav.edge.inference import PerceptionModel
+    from hallnav.shared.modelfile import ModelError
+    from hallnav.training.checkpoint import load_model
 
-    torch_model = PerceptionModel.load(model_path, backend="torch")
+    torch_model = load_model(model_path, backend="torch")
     ort_model = PerceptionModel.load(onnx_path)
     if frames is None:
         rng = np.random.default_rng(0)

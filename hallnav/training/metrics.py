@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hallnav.training.model import INPUT_SIZE
+from hallnav.shared.contract import INPUT_SIZE
 
 # Paper A, Table 1 (fractions, not percent) — the figures to beat.
 PAPER_TABLE1 = {"hallway": 0.011, "driveable": 0.008, "intersection": 0.010, "goal": 0.021}

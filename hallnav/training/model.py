@@ -30,11 +30,9 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-INPUT_SIZE = (640, 360)          # width, height — paper A's camera frames
-NUM_HALLWAY_CLASSES = 64         # paper A: 64 for future expansion; index = directed ID
-NUM_COLUMNS = 64                 # driveable boundary: one value per 10-px column slice
+from hallnav.shared.contract import INPUT_SIZE, NUM_COLUMNS, NUM_HALLWAY_CLASSES, TASKS
+
 FEATURES = 1280
-TASKS = ("hallway", "driveable", "intersection", "goal")
 
 # EfficientNet-Lite0 stages: (repeats, kernel, stride, expand ratio, in, out).
 LITE0_STAGES = ((1, 3, 1, 1, 32, 16), (2, 3, 2, 6, 16, 24), (2, 5, 2, 6, 24, 40),
@@ -281,7 +279,7 @@ class RuntimeWrapper(nn.Module):
                 torch.sigmoid(out.intersection_logit), out.goal)
 
 
-RUNTIME_OUTPUTS = ("hallway_probs", "driveable", "intersection", "goal")
+
 
 # "hallnet-lite0-gs03": the same network with the goal head's LeakyReLUs at negative
 # slope 0.3 (Keras's default; paper A names LeakyReLU, not its slope). With two

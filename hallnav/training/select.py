@@ -23,11 +23,13 @@ from pathlib import Path
 
 import numpy as np
 
-from hallnav.edge.inference import ModelError, PerceptionModel
+from hallnav.shared.contract import TASKS
+
+from hallnav.shared.modelfile import ModelError
+from hallnav.training.checkpoint import load_model
 from hallnav.training.data import open_dataset
 from hallnav.training.evaluate import predict_dataset
 
-TASKS = ("hallway", "driveable", "intersection", "goal")
 
 
 def disagreement(outputs: list[tuple[np.ndarray, ...]]) -> dict[str, np.ndarray]:
@@ -48,7 +50,7 @@ def select(model_paths: list[str], data_dir: str | Path, k: int, include_labelle
     if len(model_paths) < 2:
         raise ModelError(f"active learning needs at least 2 models (paper A uses 4), got {len(model_paths)}")
     data = open_dataset(data_dir)
-    models = [PerceptionModel.load(p, expect_map_hash=data.map_hash) for p in model_paths]
+    models = [load_model(p, expect_map_hash=data.map_hash) for p in model_paths]
     hashes = [m.meta.get("model_hash") for m in models]
     if len(set(hashes)) < len(hashes):
         raise ModelError(f"the models must differ (train them from different seeds); hashes {hashes}")

@@ -63,11 +63,13 @@ import torch
 import torch.nn.functional as F
 import yaml
 
-from hallnav.edge.inference import FORMAT as MODEL_FORMAT, weights_hash
+from hallnav.shared.modelfile import FORMAT as MODEL_FORMAT
+from hallnav.training.checkpoint import weights_hash
 from hallnav.training.data import AugmentConfig, Dataset, geometric, mirror, open_dataset, photometric
 from hallnav.training.metrics import counts, format_errors, task_errors
-from hallnav.training.model import INPUT_SIZE, TASKS, HallNet, build_model, count_parameters
-from hallnav.training.progress import Progress
+from hallnav.shared.contract import INPUT_SIZE, TASKS
+from hallnav.training.model import HallNet, build_model, count_parameters
+from hallnav.shared.progress import Progress
 
 NUM_BLOCKS = 16
 # Tasks whose labels survive a left-right mirror (copies_flip): driveable's 64 columns run the other

@@ -42,7 +42,7 @@ def test_help_is_the_manual():
 @pytest.mark.parametrize("yaml_text, message", [
     ("edge:\n  camera: {type: usb}\n", "edge.camera.type: unknown type 'usb'"),
     ("edge:\n  map: /nonexistent/map.yaml\n", "cannot read map file"),
-    ("edge:\n  perception: {type: network, model: /nonexistent.pt}\n  camera: {type: synthetic}\n"
+    ("edge:\n  perception: {type: network, model: /nonexistent.onnx}\n  camera: {type: synthetic}\n"
      "  drive: {type: zenoh}\n  zenoh: {mode: peer}\n", "model file not found"),
 ])
 def test_bad_config_exits_2_with_one_line(tmp_path, yaml_text, message):

@@ -217,7 +217,7 @@ print(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
 
 def test_weighted_round_robin_gives_tasks_extra_turns_and_equal_weights_are_the_paper(toy_data, tmp_path):
     from hallnav.training.data import open_dataset
-    from hallnav.training.model import TASKS
+    from hallnav.shared.contract import TASKS
     from hallnav.training.train import Trainer, task_cycle
 
     assert task_cycle(list(TASKS), None) == list(TASKS) == task_cycle(list(TASKS), {t: 1 for t in TASKS})

@@ -34,7 +34,8 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from hallnav.edge import config as C
-from hallnav.edge.build import make_parts, make_sim
+from hallnav.edge.build import make_parts
+from hallnav.sim.simulation import make_sim
 from hallnav.edge.loop import EdgeLoop, ListOutbox
 from hallnav.shared.mapfile import Map
 from hallnav.shared.messages import RouteStep

@@ -13,7 +13,7 @@ import os
 import pytest
 
 from hallnav.edge import config as C
-from hallnav.edge.evaluate import RouteSpec, eval_routes, route_steps, run_route
+from hallnav.sim.evaluate import RouteSpec, eval_routes, route_steps, run_route
 from hallnav.shared.mapfile import load_map
 from hallnav.shared.messages import RouteStep
 
@@ -78,7 +78,7 @@ def test_only_reruns_the_numbered_routes_of_the_sample(default_map):
     """--only 20 drives the 20th route of the seed's sample (as the report numbers it), not another."""
     import numpy as np
 
-    from hallnav.edge.evaluate import check_route_numbers, random_route
+    from hallnav.sim.evaluate import check_route_numbers, random_route
 
     rng = np.random.default_rng(1)
     sample = [random_route(default_map, rng) for _ in range(20)]
@@ -132,7 +132,8 @@ def test_a_creep_of_a_few_centimetres_neither_restarts_the_wait_nor_the_sweep(de
     centimetres and stops again. Measured with a better-trained network in the demo's world: every creep
     restarted the 6 s wait and the sweep from scratch, so it never reached the real gap 60-70 deg round.
     Only blocked_progress_m of driving ends the wait. Real loop, real sim body; the calls are the loop's."""
-    from hallnav.edge.build import make_parts, make_sim
+    from hallnav.edge.build import make_parts
+    from hallnav.sim.simulation import make_sim
     from hallnav.edge.loop import EdgeLoop, ListOutbox
 
     cfg = C.load_edge_config(None, {"perception": {"type": "sim_oracle"}})
@@ -170,7 +171,8 @@ def test_after_a_sweep_finds_a_way_the_robot_steers_for_the_hallway_not_the_goal
     then the goal point again. Real loop, real sim body (oracle perception); the calls are the loop's."""
     import math
 
-    from hallnav.edge.build import make_parts, make_sim
+    from hallnav.edge.build import make_parts
+    from hallnav.sim.simulation import make_sim
     from hallnav.edge.loop import EdgeLoop, ListOutbox
     from hallnav.shared.messages import Command
 
@@ -232,7 +234,7 @@ def test_acceptance_twenty_random_routes_with_the_network(default_map):
 
 
 def test_bench_runs_over_real_zenoh(default_map):
-    from hallnav.edge.bench import run_bench
+    from hallnav.sim.edge_bench import run_bench
 
     cfg = C.load_edge_config(None, {"perception": {"type": "sim_oracle"}})
     report = run_bench(cfg, default_map, frames=15, warmup=3)

@@ -80,7 +80,7 @@ class UyvyReplayCamera(CameraSource):
 
 
 def _sim_frames(cfg: C.EdgeConfig, map_, n: int = 6):
-    from hallnav.edge.build import make_sim
+    from hallnav.sim.simulation import make_sim
     from hallnav.shared.camera import rgb_to_uyvy_1080p
 
     sim = make_sim(cfg, map_, start=(min(map_.directed), 0.2), pedestrians=3)

@@ -25,7 +25,7 @@ def generate_heldout(map_path: str | Path, out: str | Path, n: int, seed: int, w
     from hallnav.shared.dataset import DatasetWriter
     from hallnav.shared.mapfile import load_map
     from hallnav.sim.collect import APPROACH_SHARE, make_frames, plan_samples
-    from hallnav.training.progress import Progress
+    from hallnav.shared.progress import Progress
 
     map_ = load_map(map_path)
     camera = CameraModel()
@@ -33,7 +33,7 @@ def generate_heldout(map_path: str | Path, out: str | Path, n: int, seed: int, w
     extra = {"generator": {"world_seed": world_seed, "pose_seed": seed, "pedestrians_share": 0.5,
                            "approach_share": APPROACH_SHARE}}
     t0 = time.monotonic()
-    with Progress(n, f"generate {Path(out).name}") as bar, \
+    with Progress(n, f"generate {Path(out).name}", unit="frames") as bar, \
             DatasetWriter(out, map=map_, camera=camera, seed=seed, source="sim", overwrite=overwrite,
                           extra=extra) as writer:
         for jpeg, labels, meta, pose in make_frames(map_path, world_seed, specs, workers, camera):

@@ -6,7 +6,7 @@ import io
 import re
 import time
 
-from hallnav.training.progress import Progress
+from hallnav.shared.progress import Progress
 
 
 def _eta(text: str) -> float:

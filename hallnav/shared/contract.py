@@ -1,0 +1,16 @@
+"""The numbers of the perception contract, in one place (paper A §3-4).
+
+Every package that reads a frame, a label, a network output or a message
+takes these from here: the camera frame the network sees, the driveable
+boundary's columns, the localisation classes, and the four tasks.
+"""
+
+from __future__ import annotations
+
+INPUT_WIDTH, INPUT_HEIGHT = 640, 360        # the network's frame (paper A's camera, downscaled)
+INPUT_SIZE = (INPUT_WIDTH, INPUT_HEIGHT)
+NUM_COLUMNS = 64                            # driveable boundary: one value per column slice
+COLUMN_WIDTH_PX = INPUT_WIDTH // NUM_COLUMNS  # 10 px
+NUM_HALLWAY_CLASSES = 64                    # localisation outputs; output i is directed hallway ID i
+MAX_HALLWAY_ID = NUM_HALLWAY_CLASSES - 1    # 0 is never a hallway, so IDs are 1..63
+TASKS = ("hallway", "driveable", "intersection", "goal")
