@@ -12,12 +12,15 @@ They use the shared message machinery, so a dashboard written in Python can
 decode them strictly with ``PoseTelemetry.from_json(payload)``; any other
 client just reads the JSON (encoding ``application/json``). Times ``t`` are
 Unix seconds (float) of the moment the service produced the value.
+
+``robot_telemetry`` and ``fleet_telemetry`` build the values from the mission
+service's per-robot state (``mission.RobotState``), with the clock passed in.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar, Iterable
 
 from hallnav.shared.messages import (
     MODES,
@@ -36,6 +39,9 @@ from hallnav.shared.messages import (
     Str,
     checked,
 )
+
+if TYPE_CHECKING:
+    from hallnav.offboard.mission import RobotState
 
 MISSION_STATES = ("idle", "planned", "dispatched", "underway", "paused", "arrived", "canceled", "failed")
 ACTIVE_STATES = ("planned", "dispatched", "underway", "paused")
@@ -167,3 +173,54 @@ TELEMETRY_CLASSES: dict[str, type[Message]] = {
     "safety": SafetyTelemetry,
     "health": HealthTelemetry,
 }
+
+
+def percentile(values: list[float], q: float) -> float | None:
+    """The ``q`` quantile (0..1) of ``values`` by nearest rank; None for no values."""
+    if not values:
+        return None
+    ordered = sorted(values)
+    return ordered[min(len(ordered) - 1, int(round(q * (len(ordered) - 1))))]
+
+
+def robot_telemetry(r: RobotState, kind: str, map_hash: str, wall: float, mono: float) -> Message:
+    """The value of ``hallnav/<r>/telemetry/<kind>`` at Unix time ``wall`` (``mono``: the monotonic
+    clock the robot state's times are on, for ages); ``map_hash``: the map the service plans on."""
+    st, p, m = r.status, r.last_pred, r.mission
+    if kind == "pose":
+        return PoseTelemetry(robot=r.name, t=wall, hallway=r.hallway, hallway_raw=p.hallway if p else None,
+                             hallway_conf=p.hallway_conf if p else 0.0, intersection=p.intersection if p else 0.0,
+                             goal=p.goal if p else None, seq=p.seq if p else 0,
+                             age_s=max(0.0, mono - r.pred_mono) if r.pred_mono is not None else None)
+    if kind == "mission":
+        return MissionTelemetry(robot=r.name, t=wall, id=m.id if m else None, state=m.state if m else "idle",
+                                dest=m.dest if m else None, dest_hallway=m.dest_hallway if m else None,
+                                steps=m.steps if m else (), step=m.step if m else None,
+                                replans=m.replans if m else 0, reason=m.reason if m else "")
+    if kind == "safety":
+        return SafetyTelemetry(robot=r.name, t=wall, state=st.safety if st else UNKNOWN,
+                               reason=st.safety_reason if st else "", mode=st.mode if st else UNKNOWN,
+                               last_events=tuple(r.last_events))
+    if kind != "health":
+        raise ValueError(f"telemetry kind must be one of {', '.join(TELEMETRY_CLASSES)}, got {kind!r}")
+    lat = list(r.latencies)
+    return HealthTelemetry(
+        robot=r.name, t=wall, frame_hz=st.frame_hz if st else 0.0, infer_ms=st.infer_ms if st else 0.0,
+        e2e_ms=st.e2e_ms if st else 0.0, edge_drops=st.drops if st else 0, predictions=r.predictions,
+        seq_gaps=r.seq_gaps, events=r.events, decode_errors=sum(r.decode_errors.values()),
+        decode_errors_by_key=dict(r.decode_errors), latency_p50_ms=percentile(lat, 0.50),
+        latency_p99_ms=percentile(lat, 0.99), link="up" if r.link_up else "down",
+        link_changes=r.link_changes, edge_alive=r.alive, map_match=(st.map == map_hash) if st else None)
+
+
+def fleet_telemetry(robots: Iterable[RobotState], map_hash: str, decode_errors: int, wall: float) -> FleetTelemetry:
+    """The fleet line at Unix time ``wall``; ``decode_errors``: bad payloads of no known robot."""
+    entries = []
+    for r in robots:
+        st, m = r.status, r.mission
+        entries.append(FleetEntry(robot=r.name, alive=r.alive, link="up" if r.link_up else "down",
+                                  mode=st.mode if st else UNKNOWN, safety=st.safety if st else UNKNOWN,
+                                  hallway=r.hallway, mission=m.id if m else None,
+                                  state=m.state if m else "idle", dest=m.dest if m else None,
+                                  step=m.step if m else None))
+    return FleetTelemetry(t=wall, map=map_hash, robots=tuple(entries), decode_errors=decode_errors)
