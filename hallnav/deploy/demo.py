@@ -289,8 +289,8 @@ class Demo:
             return
 
     def _summary(self) -> None:
-        print("\nsummary")
-        print(f"  {'robot':6} {'destination':14} {'result':10} {'time s':>7} {'dist m':>7} {'stops':>5} {'collisions':>10}")
+        print("\nsummary (wall s: wall-clock seconds from the request to the mission's end)")
+        print(f"  {'robot':6} {'destination':14} {'result':10} {'wall s':>7} {'dist m':>7} {'stops':>5} {'collisions':>10}")
         for robot in self.robots:
             for leg in robot.legs:
                 took = (leg.ended or time.monotonic()) - leg.started

@@ -242,7 +242,8 @@ class MissionService:
             self.session.get(keys.cmd(command.robot), handler, payload=command.pack(), encoding=BYTES,
                              timeout=self.cfg.dispatch_timeout_s)
         except zenoh.ZError as exc:
-            self._step("ack", lambda now: self.core.on_ack(token, None, f"cannot query the edge: {exc}", now))
+            why = f"cannot query the edge: {exc}"
+            self._step("ack", lambda now: self.core.on_ack(token, None, why, now))
 
     # queries the adapter answers alone ---------------------------------------------
     def _answer_telemetry_query(self, query: Any) -> None:

@@ -1,31 +1,63 @@
-"""Write files so that a reader never sees half of one: temp name, fsync, rename."""
+"""Write files so that a reader never sees half of one: temp name, fsync, rename.
+
+Every file hallnav writes goes through here: ``write_bytes``/``write_text``/
+``write_json``/``write_image`` for data in memory, and ``target(path)`` for a
+library that wants a file name of its own (``torch.save``, ``onnx.save``,
+``np.save``): it yields a temporary path in the same folder, then fsyncs and
+renames it over ``path``, or removes it if the block raised. Files get the
+usual permissions (0666 less the umask), not the 0600 of a temporary file.
+"""
 
 from __future__ import annotations
 
+import contextlib
+import json
 import os
 import tempfile
 from pathlib import Path
+from typing import Any, Iterator
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+@contextlib.contextmanager
+def target(path: str | Path, suffix: str = "") -> Iterator[Path]:
+    """A temporary file beside ``path`` to write to; on success it replaces ``path``.
+
+    ``suffix`` is kept at the end of the temporary name for writers that go by it (".png", ".npy").
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=f".partial{suffix}", dir=path.parent)
+    os.close(fd)
+    tmp = Path(name)
+    try:
+        yield tmp
+        with open(tmp, "rb+") as f:
+            os.fsync(f.fileno())
+        os.chmod(tmp, 0o666 & ~_umask())
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 def write_bytes(path: str | Path, data: bytes) -> Path:
     """Write ``data`` to ``path`` atomically (same-directory temp file + rename)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    with target(path) as tmp:
+        tmp.write_bytes(data)
+    return Path(path)
 
 
 def write_text(path: str | Path, text: str) -> Path:
     return write_bytes(path, text.encode())
+
+
+def write_json(path: str | Path, data: Any, indent: int | None = 1) -> Path:
+    return write_text(path, json.dumps(data, indent=indent) + "\n")
 
 
 def write_image(path: str | Path, image_bgr) -> Path:

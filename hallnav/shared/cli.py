@@ -60,6 +60,6 @@ def register(groups: dict) -> None:
         description="Draw a map like paper A's Figure 2: intersections as numbered vertices, each "
                     "directed hallway ID beside its edge on the side of travel, places marked.")
     render.add_argument("file", help="map YAML file")
-    render.add_argument("-o", "--output", default="map.png", help="output image (.png or .jpg; default map.png)")
+    render.add_argument("-o", "--output", required=True, help="output image to write (.png or .jpg)")
     render.add_argument("--scale", type=float, default=14.0, help="pixels per metre (default 14)")
     render.set_defaults(func=_render)

@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from hallnav.shared import paths
 from hallnav.shared.contract import MAX_HALLWAY_ID
 
 MIN_ID = 1
@@ -382,10 +383,8 @@ def load_map(path: str | Path) -> Map:
 
 
 def default_map_path() -> Path:
-    """The map shipped in deploy/maps/ (found next to the source tree or installed data)."""
-    here = Path(__file__).resolve()
-    for base in (here.parents[2] / "deploy" / "maps", here.parents[1] / "data"):
-        candidate = base / "default.yaml"
-        if candidate.exists():
-            return candidate
-    raise MapError("default map deploy/maps/default.yaml not found; pass --map FILE")
+    """The map shipped in deploy/maps/ (the source tree's, or the wheel's installed copy)."""
+    candidate = paths.shipped("deploy/maps/default.yaml")
+    if candidate.exists():
+        return candidate
+    raise MapError(f"default map {candidate} not found; pass --map FILE")

@@ -1,11 +1,12 @@
 """Connection profiles: one word that sets where every process connects and how it logs in.
 
 ``local`` runs the whole system by hand on one machine: the router listens on
-``tcp/127.0.0.1:7447`` with the shipped access control, and every service and
-operator command connects there with its shipped login (deploy/zenoh/*.json5,
-demo passwords). ``--profile local`` on any command, or ``HALLNAV_PROFILE=local``
-in the environment, selects it; explicit ``--connect`` / ``--zenoh-config``
-still win.
+``tcp/127.0.0.1:7447`` (``$HALLNAV_LOCAL_ENDPOINT`` to move it) with the
+shipped access control, and every service and operator command connects there
+with its shipped login (deploy/zenoh/*.json5, demo passwords); the mission log
+goes to ``~/.local/state/hallnav/offboard.db``. ``--profile local`` on any
+command, or ``HALLNAV_PROFILE=local`` in the environment, selects it; explicit
+``--connect`` / ``--zenoh-config`` / ``--db`` still win.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from dataclasses import dataclass
 from hallnav.shared import paths
 
 ENV = "HALLNAV_PROFILE"
+LOCAL_ENDPOINT_ENV = "HALLNAV_LOCAL_ENDPOINT"
 ROLES = ("edge", "offboard", "operator", "dashboard")
 
 
@@ -38,15 +40,21 @@ PROFILES = {
 }
 
 
+def _local() -> Profile:
+    endpoint = os.environ.get(LOCAL_ENDPOINT_ENV) or PROFILES["local"].endpoint
+    if not endpoint.startswith(("tcp/127.", "tcp/localhost:", "tcp/[::1]:")):
+        raise ValueError(f"{LOCAL_ENDPOINT_ENV}: {endpoint!r} is not a loopback endpoint like tcp/127.0.0.1:7447")
+    return Profile("local", endpoint, PROFILES["local"].offboard_db)
+
+
 def selected(name: str | None) -> Profile | None:
     """The profile ``name`` (a --profile value), else $HALLNAV_PROFILE, else None."""
     name = name or os.environ.get(ENV) or None
     if name is None:
         return None
     if name not in PROFILES:
-        source = "--profile" if name else ENV
-        raise ValueError(f"{source}: unknown profile {name!r}; expected one of {', '.join(PROFILES)}")
-    return PROFILES[name]
+        raise ValueError(f"{ENV}: unknown profile {name!r}; expected one of {', '.join(PROFILES)}")
+    return _local() if name == "local" else PROFILES[name]
 
 
 def add_option(parser) -> None:

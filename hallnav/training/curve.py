@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hallnav.shared import atomic
 from hallnav.training.metrics import PAPER_TABLE1
 
 COLOURS = {"hallway": (200, 80, 30), "driveable": (40, 160, 40), "intersection": (30, 30, 200),
@@ -76,7 +77,5 @@ def plot_history(history: Path, out: Path) -> Path:
     _panel(img, 70, 40, 380, 320, "phase 2 training loss", loss, True, "loss (log)")
     _panel(img, 580, 40, 380, 320, "validation error, % of paper A Table 1", val, True, "% of paper (log)",
            hline=2.0)
-    tmp = out.with_name(f".{out.name}.partial.png")
-    cv2.imwrite(str(tmp), img)
-    tmp.replace(out)
+    atomic.write_image(out, img)
     return out

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from hallnav.edge.inference import PerceptionModel
+from hallnav.shared import atomic
 from hallnav.training.checkpoint import load_model, read_checkpoint
 from hallnav.training.data import Dataset, open_dataset
 from hallnav.training.metrics import counts, format_errors, hallway_confusion, task_errors
@@ -67,11 +68,7 @@ def format_report(result: dict) -> str:
 
 
 def write_json(result: dict, path: str | Path) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.partial")
-    tmp.write_text(json.dumps(result, indent=1))
-    os.replace(tmp, path)
+    atomic.write_json(path, result)
 
 
 def record_in_model(model_path: str | Path, result: dict) -> None:
@@ -82,7 +79,5 @@ def record_in_model(model_path: str | Path, result: dict) -> None:
     ckpt["meta"].setdefault("metrics", {})["test"] = {
         "errors": result["errors"], "counts": result["counts"], "frames": result["frames"],
         "data_seed": result["data_seed"], "world_seed": result.get("world_seed")}
-    path = Path(model_path)
-    tmp = path.with_name(f".{path.name}.partial")
-    torch.save(ckpt, tmp)
-    os.replace(tmp, path)
+    with atomic.target(model_path) as tmp:
+        torch.save(ckpt, tmp)

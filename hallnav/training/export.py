@@ -22,17 +22,11 @@ from pathlib import Path
 
 import numpy as np
 
+from hallnav.shared import atomic
 from hallnav.shared.contract import INPUT_SIZE
 from hallnav.shared.modelfile import META_KEY, OUTPUTS
 
 OPSET = 17
-
-
-def _atomic_target(out: Path) -> Path:
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent)
-    os.close(fd)
-    return Path(tmp)
 
 
 def export_onnx(net, meta: dict, out: str | Path) -> Path:
@@ -46,8 +40,7 @@ def export_onnx(net, meta: dict, out: str | Path) -> Path:
     wrapper = RuntimeWrapper(net.float().eval()).eval()
     w, h = INPUT_SIZE
     dummy = torch.zeros(1, h, w, 3, dtype=torch.uint8)
-    tmp = _atomic_target(out)
-    try:
+    with atomic.target(out) as tmp:
         with torch.no_grad(), warnings.catch_warnings():
             warnings.simplefilter("ignore")   # tracer notes about the static SAME-padding arithmetic
             torch.onnx.export(wrapper, (dummy,), str(tmp), input_names=["rgb"],
@@ -59,9 +52,6 @@ def export_onnx(net, meta: dict, out: str | Path) -> Path:
         entry.key, entry.value = META_KEY, json.dumps(meta, sort_keys=True)
         onnx.checker.check_model(model)
         onnx.save(model, str(tmp))
-        os.replace(tmp, out)
-    finally:
-        tmp.unlink(missing_ok=True)
     return out
 
 
@@ -86,9 +76,9 @@ def quantize_int8(fp32_path: str | Path, out: str | Path, calibration: list[np.n
             return None if frame is None else {"rgb": frame[None]}
 
     out = Path(out)
-    pre = _atomic_target(out)
-    tmp = _atomic_target(out)
-    try:
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=out.parent) as work, atomic.target(out) as tmp:
+        pre = Path(work) / "pre.onnx"
         quant_pre_process(str(fp32_path), str(pre), skip_symbolic_shape=True)
         quantize_static(str(pre), str(tmp), _Frames(), quant_format=QuantFormat.QDQ,
                         per_channel=True, activation_type=QuantType.QUInt8,
@@ -102,8 +92,4 @@ def quantize_int8(fp32_path: str | Path, out: str | Path, calibration: list[np.n
                 entry = model.metadata_props.add()
                 entry.key, entry.value = META_KEY, json.dumps(meta, sort_keys=True)
         onnx.save(model, str(tmp))
-        os.replace(tmp, out)
-    finally:
-        pre.unlink(missing_ok=True)
-        tmp.unlink(missing_ok=True)
     return out

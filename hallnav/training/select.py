@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hallnav.shared import atomic
 from hallnav.shared.contract import TASKS
 
 from hallnav.shared.modelfile import ModelError
@@ -85,8 +86,4 @@ class _Subset:
 
 
 def write_selection(result: dict, out: str | Path) -> None:
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.partial")
-    tmp.write_text(json.dumps(result, indent=1))
-    os.replace(tmp, out)
+    atomic.write_json(out, result)

@@ -88,7 +88,7 @@ def test_sigterm_stops_the_robot_and_closes_the_session(tmp_path, zenoh_hub, def
 
 
 def test_record_writes_a_dataset(tmp_path, zenoh_hub, default_map_path):
-    from hallnav.shared.dataset import read_dataset
+    from hallnav.shared.dataset_reader import read_dataset
 
     _, port = zenoh_hub
     cfg = tmp_path / "edge.yaml"

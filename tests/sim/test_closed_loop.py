@@ -19,8 +19,16 @@ from hallnav.shared.messages import RouteStep
 
 from tests.conftest import REPO
 
-MODEL = REPO / "models" / "default.pt"
-needs_model = pytest.mark.skipif(not MODEL.is_file(), reason="models/default.pt (the shipped network) not there yet")
+needs_model = pytest.mark.skipif(not (REPO / "models" / "default.pt").is_file(),
+                                 reason="models/default.pt (the shipped network) not there yet")
+
+
+@pytest.fixture(scope="module")
+def shipped_onnx():
+    """The exported shipped network the edge runs (models/default.onnx, made from the .pt when missing)."""
+    from hallnav.deploy.demo import robot_model
+
+    return robot_model(None)
 
 
 @pytest.fixture(scope="module")
@@ -91,13 +99,13 @@ def test_only_reruns_the_numbered_routes_of_the_sample(default_map):
 
 
 @needs_model
-def test_network_localises_detects_and_turns_closed_loop(default_map):
+def test_network_localises_detects_and_turns_closed_loop(default_map, shipped_onnx):
     """The network drives (localisation, intersection, goal point, driveable) a route with a turn.
 
     An empty building (no pedestrians, no furniture): obstacle handling with
     the network is what the acceptance run below measures.
     """
-    cfg = C.load_edge_config(None, {"perception": {"type": "network", "model": str(MODEL), "threads": 1}})
+    cfg = C.load_edge_config(None, {"perception": {"type": "network", "model": str(shipped_onnx), "threads": 1}})
     spec = spec_for(default_map, 1, 0.3, 17, 0.5, seed=11)
     result = run_route(cfg, default_map, spec, pedestrians=0, furniture=0, block=False)
     assert_passed(result)
@@ -110,7 +118,7 @@ def test_network_localises_detects_and_turns_closed_loop(default_map):
 
 
 @needs_model
-def test_network_gets_round_a_chair_in_the_middle_of_the_hallway_as_in_the_demo(default_map):
+def test_network_gets_round_a_chair_in_the_middle_of_the_hallway_as_in_the_demo(default_map, shipped_onnx):
     """The demo's first leg (hallway 1 to the library, its world: seed 0, 4 pedestrians, 6 furniture
     groups), the goto after 150 idle frames. A chair on the middle side of the table at x = 14 m leaves
     1.2 m free; the network smooths that gap shut, so the robot stops before it and sweeps. With the sweep
@@ -119,7 +127,7 @@ def test_network_gets_round_a_chair_in_the_middle_of_the_hallway_as_in_the_demo(
     from hallnav.shared.route import plan_route
 
     cfg = C.load_edge_config(REPO / "deploy" / "config" / "edge.yaml",
-                             {"perception": {"model": str(MODEL), "threads": 1}})
+                             {"perception": {"model": str(shipped_onnx), "threads": 1}})
     plan = plan_route(default_map, 1, "library")
     spec = RouteSpec(1, 0.15, plan.dest, plan.stop_at, list(plan.steps), seed=0)
     result = run_route(cfg, default_map, spec, pedestrians=4, furniture=6, block=False, idle_frames=150,
@@ -223,9 +231,9 @@ def test_after_a_sweep_finds_a_way_the_robot_steers_for_the_hallway_not_the_goal
 
 @pytest.mark.slow
 @needs_model
-def test_acceptance_twenty_random_routes_with_the_network(default_map):
+def test_acceptance_twenty_random_routes_with_the_network(default_map, shipped_onnx):
     """The acceptance run: at least 19 of 20 arrive in the right hallway, no collisions, every intrusion handled."""
-    cfg = C.load_edge_config(None, {"perception": {"type": "network", "model": str(MODEL), "threads": 1}})
+    cfg = C.load_edge_config(None, {"perception": {"type": "network", "model": str(shipped_onnx), "threads": 1}})
     workers = max(1, min(8, (os.cpu_count() or 2)))
     summary = eval_routes(cfg, default_map, n=20, seed=1, workers=workers, progress=False)
     assert summary.arrived_right_hallway >= 19, summary.line()

@@ -1,4 +1,4 @@
-"""The edge runtime: torch and ONNX Runtime agree, the ONNX cache, and bad input."""
+"""The runtimes: the edge's ONNX Runtime and training's torch agree, the export cache, and bad input."""
 
 from __future__ import annotations
 
@@ -10,11 +10,12 @@ import pytest
 
 from conftest import make_model_file
 from hallnav.edge.inference import ModelError, PerceptionModel
+from hallnav.training.checkpoint import load_model
 
 
 @pytest.fixture(scope="module")
 def loaded(model_file):
-    return PerceptionModel.load(model_file, backend="torch"), PerceptionModel.load(model_file, backend="onnxruntime")
+    return load_model(model_file, backend="torch"), load_model(model_file, backend="onnxruntime")
 
 
 @pytest.fixture(scope="module")
@@ -40,7 +41,7 @@ def test_onnxruntime_matches_torch(loaded, frames):
 
 
 def test_metadata_and_onnx_cache(model_file, cache):
-    m = PerceptionModel.load(model_file)
+    m = load_model(model_file)
     assert m.backend == "onnxruntime"
     for key in ("map", "map_hash", "model_hash", "input_size", "hallway_ids", "created", "metrics"):
         assert key in m.meta
@@ -48,15 +49,15 @@ def test_metadata_and_onnx_cache(model_file, cache):
     cached = cache / f"{m.meta['model_hash']}.onnx"
     assert cached.is_file()
     stamp = cached.stat().st_mtime_ns
-    PerceptionModel.load(model_file)
+    load_model(model_file)
     assert cached.stat().st_mtime_ns == stamp            # exported once, then reused
     cached.write_bytes(b"garbage")                        # a damaged cache entry is rebuilt
-    again = PerceptionModel.load(model_file)
+    again = load_model(model_file)
     assert again.infer(np.zeros((360, 640, 3), np.uint8)).goal.shape == (2,)
 
 
 def test_onnx_file_loads_without_torch(model_file, cache, tmp_path):
-    m = PerceptionModel.load(model_file)
+    m = load_model(model_file)
     onnx_path = cache / f"{m.meta['model_hash']}.onnx"
     code = (
         "import sys; sys.modules['torch'] = None\n"       # any 'import torch' now fails
@@ -73,9 +74,9 @@ def test_onnx_file_loads_without_torch(model_file, cache, tmp_path):
 
 def test_model_for_another_map_is_refused(model_file, cache):
     with pytest.raises(ModelError, match="trained for map 'toy'.*hash 0badc0de.*deadbeef"):
-        PerceptionModel.load(model_file, backend="torch", expect_map_hash="deadbeef")
+        load_model(model_file, backend="torch", expect_map_hash="deadbeef")
     with pytest.raises(ModelError, match="trained for map"):
-        PerceptionModel.load(model_file, backend="onnxruntime", expect_map_hash="deadbeef")
+        load_model(model_file, backend="onnxruntime", expect_map_hash="deadbeef")
 
 
 @pytest.mark.parametrize("damage", ["garbage", "truncated", "flipped", "missing", "not-hallnav"])
@@ -96,12 +97,17 @@ def test_damaged_model_file_is_one_clear_error(model_file, tmp_path, cache, dama
         torch.save({"weights": torch.zeros(3)}, bad)
     for backend in ("torch", "onnxruntime"):
         with pytest.raises(ModelError) as err:
-            PerceptionModel.load(bad, backend=backend)
+            load_model(bad, backend=backend)
         msg = str(err.value)
         assert "\n" not in msg and str(bad) in msg
         expected = {"garbage": "corrupt", "truncated": "corrupt", "flipped": "damaged", "missing": "not found",
                     "not-hallnav": "not a hallnav model"}[damage]
         assert expected in msg
+
+
+def test_the_edge_runtime_refuses_a_training_checkpoint_and_names_the_export(model_file):
+    with pytest.raises(ModelError, match=r"a training checkpoint; .*hallnav export --model .*\.pt --out .*\.onnx"):
+        PerceptionModel.load(model_file)
 
 
 def test_damaged_onnx_file_is_one_clear_error(tmp_path):
@@ -126,7 +132,7 @@ def test_bad_frame_is_one_clear_error(loaded, frame, expected):
 
 def test_unknown_backend(model_file):
     with pytest.raises(ModelError, match="unknown inference backend 'tensorrt'"):
-        PerceptionModel.load(model_file, backend="tensorrt")
+        load_model(model_file, backend="tensorrt")
 
 
 def test_export_command_writes_onnx_with_parity(model_file, tmp_path):
@@ -134,7 +140,7 @@ def test_export_command_writes_onnx_with_parity(model_file, tmp_path):
 
     out = tmp_path / "m.onnx"
     assert main(["export", "--model", str(model_file), "--out", str(out)]) == 0
-    assert PerceptionModel.load(out).meta["model_hash"] == PerceptionModel.load(model_file, backend="torch").meta["model_hash"]
+    assert PerceptionModel.load(out).meta["model_hash"] == load_model(model_file, backend="torch").meta["model_hash"]
 
 
 def test_cli_bad_model_exits_with_one_line(tmp_path, capsys, toy_data):

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from conftest import make_model_file
-from hallnav.edge.inference import ModelError
+from hallnav.shared.modelfile import ModelError
 from hallnav.training.select import disagreement, score
 from toydata import write_toy_dataset
 

@@ -71,7 +71,7 @@ def result(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def recorded():
-    from hallnav.edge.inference import read_checkpoint
+    from hallnav.training.checkpoint import read_checkpoint
 
     meta = read_checkpoint(SHIPPED)["meta"]
     assert "test" in meta.get("metrics", {}), "shipped model has no recorded test errors (hallnav eval --record)"
