@@ -37,7 +37,7 @@ from pathlib import Path
 
 import yaml
 
-from hallnav.deploy.procs import ProcessGroup, hallnav_argv
+from hallnav.deploy.procs import ProcessGroup, hallnav_argv, wait_listening
 from hallnav.shared import keys, paths
 from hallnav.shared.errors import CommandError
 
@@ -148,8 +148,7 @@ class Demo:
                  f"{'real-time' if self.args.realtime else 'lockstep'} sim; logs in {work}")
         with ProcessGroup(work) as procs:
             procs.start("router", hallnav_argv("router", "--config", str(paths["router"])))
-            time.sleep(1.0)
-            procs.check_alive()
+            wait_listening(port, procs)
             procs.start("offboard", hallnav_argv("offboard", "--config", str(paths["offboard"])))
             for robot in self.robots:
                 procs.start(f"edge-{robot.name}", hallnav_argv("edge", "--config", str(paths[robot.name]), "--quiet"))
@@ -255,8 +254,8 @@ class Demo:
                 robot.odometry = status.odometry_m
                 if status.hallway != robot.hallway and status.hallway is not None:
                     robot.hallway = status.hallway
-                    self.say(f"{robot.name}: in hallway {status.hallway} ({status.mode}, {status.frame_hz:.1f} frames/s, "
-                             f"inference {status.infer_ms:.0f} ms)")
+                    self.say(f"{robot.name}: in hallway {status.hallway} ({status.mode}, "
+                             f"{status.frame_hz:.1f} frames/s, inference {status.infer_ms:.0f} ms)")
                 if status.safety != robot.safety:
                     # Slow-downs come and go with every pedestrian; stops are worth a line.
                     if status.safety in ("stop", "estop") or robot.safety in ("stop", "estop"):
@@ -290,13 +289,15 @@ class Demo:
 
     def _summary(self) -> None:
         print("\nsummary (wall s: wall-clock seconds from the request to the mission's end)")
-        print(f"  {'robot':6} {'destination':14} {'result':10} {'wall s':>7} {'dist m':>7} {'stops':>5} {'collisions':>10}")
+        print(f"  {'robot':6} {'destination':14} {'result':10} {'wall s':>7} {'dist m':>7} {'stops':>5} "
+              f"{'collisions':>10}")
         for robot in self.robots:
             for leg in robot.legs:
                 took = (leg.ended or time.monotonic()) - leg.started
-                dist = (leg.odometry_end if leg.odometry_end is not None else robot.odometry) - (leg.odometry_start or 0.0)
-                print(f"  {robot.name:6} {leg.dest:14} {leg.state:10} {took:7.1f} {dist:7.1f} {leg.stops:5d} {leg.collisions:10d}"
-                      + (f"  {leg.reason}" if leg.reason and leg.state != "arrived" else ""))
+                end = leg.odometry_end if leg.odometry_end is not None else robot.odometry
+                dist = end - (leg.odometry_start or 0.0)
+                print(f"  {robot.name:6} {leg.dest:14} {leg.state:10} {took:7.1f} {dist:7.1f} {leg.stops:5d} "
+                      f"{leg.collisions:10d}" + (f"  {leg.reason}" if leg.reason and leg.state != "arrived" else ""))
             for dest in robot.destinations[len(robot.legs):]:
                 print(f"  {robot.name:6} {dest:14} {'not sent':10}")
 
@@ -357,5 +358,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="perceive with the simulator's ground-truth labels instead of the network "
                         "(tests the plumbing without a model; not a navigation result)")
     p.add_argument("--timeout", type=float, default=600.0, help="give up after this many seconds (default 600)")
-    p.add_argument("--startup-timeout", type=float, default=180.0, help="seconds to wait for the services (default 180)")
+    p.add_argument("--startup-timeout", type=float, default=180.0,
+                   help="seconds to wait for the services (default 180)")
     p.add_argument("--logs", metavar="DIR", help="keep configs and service logs here (default: a temp folder)")

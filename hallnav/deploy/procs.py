@@ -2,16 +2,23 @@
 
 Every child gets its own process group and a log file; ``stop_all`` sends
 SIGTERM (the services stop the robot and close their Zenoh sessions on it),
-waits, then SIGKILLs whatever is left, so nothing outlives the caller — also
-on Ctrl-C, since callers use ``ProcessGroup`` as a context manager.
+waits, then SIGKILLs whatever is left, so nothing outlives the caller. Used as
+a context manager, the group also stops its children when the caller gets
+SIGINT (Ctrl-C), SIGTERM (``timeout``, systemd, CI) or SIGHUP (a closed
+terminal): those signals end the ``with`` block, whose exit stops them. And
+each child asks the kernel for SIGTERM should its parent die without a word
+(SIGKILL, a crash): PR_SET_PDEATHSIG.
 """
 
 from __future__ import annotations
 
+import ctypes
 import os
 import signal
+import socket
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -49,7 +56,7 @@ class ProcessGroup:
         log = open(log_path, "wb")
         full_env = {**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})}
         popen = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                 env=full_env, start_new_session=True)
+                                 env=full_env, start_new_session=True, preexec_fn=_die_with_parent)
         log.close()
         child = Child(name, popen, log_path)
         self.children.append(child)
@@ -78,11 +85,45 @@ class ProcessGroup:
             _signal_group(child.popen, signal.SIGKILL)
         return {c.name: c.popen.returncode for c in self.children}
 
-    def __enter__(self) -> "ProcessGroup":
+    def __enter__(self) -> ProcessGroup:
+        self._handlers: dict[int, object] = {}
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGTERM, signal.SIGHUP):
+                self._handlers[sig] = signal.signal(sig, _exit_on_signal)
         return self
 
     def __exit__(self, *exc) -> None:
-        self.stop_all()
+        try:
+            self.stop_all()
+        finally:
+            for sig, handler in self._handlers.items():
+                signal.signal(sig, handler)
+
+
+def _exit_on_signal(signum: int, _frame) -> None:
+    """SIGTERM/SIGHUP in the parent: leave the ``with`` block (its exit stops the children), then exit."""
+    raise SystemExit(128 + signum)
+
+
+def _die_with_parent() -> None:
+    """In the child, before exec: SIGTERM when the parent dies (Linux; elsewhere nothing)."""
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM, 0, 0, 0)   # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
+def wait_listening(port: int, group: ProcessGroup, timeout: float = 60.0, host: str = "127.0.0.1") -> None:
+    """Wait until ``host:port`` accepts TCP connections (a router is up), checking the group's children."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        group.check_alive()
+        try:
+            with socket.create_connection((host, port), timeout=0.5):
+                return
+        except OSError:
+            time.sleep(0.1)
+    raise RuntimeError(f"nothing listens on {host}:{port} after {timeout:.0f} s")
 
 
 def _signal_group(popen: subprocess.Popen, sig: int) -> None:

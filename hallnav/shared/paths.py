@@ -10,6 +10,7 @@ in the source tree when hallnav runs from a checkout, else in
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
@@ -19,9 +20,9 @@ _SOURCE_ROOT = Path(__file__).resolve().parents[2]
 def resolve(value: str | Path, base: str | Path | None) -> Path:
     """``value`` from a config file in folder ``base`` (None: the working directory)."""
     path = Path(value).expanduser()
-    if path.is_absolute() or base is None:
-        return path.absolute()
-    return (Path(base) / path).absolute()
+    if not path.is_absolute():
+        path = (Path(base) if base is not None else Path.cwd()) / path
+    return Path(os.path.normpath(path.absolute()))
 
 
 def data_root() -> Path:
