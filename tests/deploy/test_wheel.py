@@ -38,15 +38,17 @@ def installed(tmp_path_factory):
     subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
                     "-w", str(work / "dist"), str(REPO)], check=True, capture_output=True, timeout=300)
     env_dir = work / "env"
-    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(env_dir)], check=True, timeout=120)
+    subprocess.run([sys.executable, "-m", "venv", str(env_dir)], check=True, timeout=300)
     python = env_dir / "bin" / "python"
+    wheel = next((work / "dist").glob("hallnav-*.whl"))
+    # The new environment's own pip, before it can see this venv: another pip would uninstall
+    # this venv's editable hallnav to put the wheel elsewhere.
+    subprocess.run([str(python), "-m", "pip", "install", "--no-deps", "--no-index", "-q", str(wheel)],
+                   check=True, capture_output=True, timeout=300)
     site = Path(subprocess.run([str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
                                capture_output=True, text=True, check=True).stdout.strip())
     # This venv's dependencies, but not its editable hallnav (its .pth files are not read from here).
     (site / "deps.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")
-    wheel = next((work / "dist").glob("hallnav-*.whl"))
-    subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "-q", "--prefix", str(env_dir),
-                    str(wheel)], check=True, capture_output=True, timeout=300)
     empty = work / "cwd"
     empty.mkdir()
     return env_dir, python, empty
