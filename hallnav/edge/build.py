@@ -8,8 +8,9 @@ and registers here: the edge never imports the simulator.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 from hallnav.edge import config as C
 from hallnav.edge.camera import CameraSource, make_camera

@@ -21,14 +21,18 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from hallnav.edge import config as C
 from hallnav.shared.contract import INPUT_HEIGHT, INPUT_WIDTH
+
+if TYPE_CHECKING:
+    import cv2  # for annotations only; the code imports cv2 where it uses it
 
 log = logging.getLogger(__name__)
 
@@ -123,7 +127,7 @@ class CameraSource:
     def stats(self) -> dict:
         return {}
 
-    def __enter__(self) -> "CameraSource":
+    def __enter__(self) -> CameraSource:
         self.connect()
         return self
 
@@ -241,7 +245,7 @@ class _Pacer:
 class _CaptureCamera(ThreadedCamera):
     """A camera read through one ``cv2.VideoCapture`` (``self.cap``, opened by ``_open``)."""
 
-    cap = None
+    cap: cv2.VideoCapture | None = None
 
     def _close(self) -> None:
         if self.cap is not None:
@@ -272,7 +276,7 @@ class V4L2Camera(_CaptureCamera):
         if not cap.isOpened():
             raise CameraError(f"camera {self.cfg.device}: cannot open V4L2 device (is it plugged in, and "
                               "readable by this user?)")
-        cap.set(cv2.CAP_PROP_FOURCC, cv2.VideoWriter_fourcc(*"UYVY"))
+        cap.set(cv2.CAP_PROP_FOURCC, cv2.VideoWriter.fourcc(*"UYVY"))
         cap.set(cv2.CAP_PROP_FRAME_WIDTH, self.cfg.width)
         cap.set(cv2.CAP_PROP_FRAME_HEIGHT, self.cfg.height)
         cap.set(cv2.CAP_PROP_FPS, self.cfg.fps)

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from hallnav.shared import keys, paths
-from hallnav.shared.config import ConfigError, Registry, load_config
+from hallnav.shared.config import Registry, load_config
 from hallnav.shared.session import SessionConfig
 
 LINK_POLICIES = ("stop", "finish_hallway")

@@ -93,7 +93,7 @@ class LocalPlanner:
         in_lane = (lateral <= hw) & (along > 0.0)
         free_ray = np.clip(np.where(in_lane, along, np.inf).min(axis=1, initial=np.inf) - front, 0.0, cap)
         near = pts[np.hypot(pts[:, 0], pts[:, 1]) < 2.5] if pts.size else pts
-        best = None
+        best: tuple[float, float, float, float, float] | None = None  # cost, heading, free, v, w
         for k, th in enumerate(candidates):
             w, v = self._command(float(th), v_des)
             free = float(free_ray[k])
@@ -112,6 +112,8 @@ class LocalPlanner:
                 cost += 100.0  # blocked: only if every heading is
             if best is None or cost < best[0]:
                 best = (cost, float(th), free, v, w)
+        if best is None:  # only a spread that leaves out even the goal bearing (negative, or a NaN bearing)
+            raise ValueError(f"no candidate heading within {spread} rad of the goal bearing {goal_bearing}")
         _, th, free, v, w = best
         if free * math.cos(th) < self.min_free_m:  # no heading makes progress: stop and wait
             return Plan(0.0, 0.0, True, free, th)
@@ -277,6 +279,8 @@ class RouteExecutor:
         self._first_leg = False
         self._hold_yaw: float | None = None
         self._hold_then: str | None = None  # what follows a finish-hallway hold
+        self._axis_yaw: float | None = None  # set by _enter_step for each step
+        self._entry_yaw: float | None = None
         self.finish_hallway = False
 
     # -- commands ------------------------------------------------------------------
@@ -437,8 +441,8 @@ class RouteExecutor:
 
     def _enter_step(self, entry_odom: float) -> None:
         self.phase = FOLLOW
-        self._axis_yaw: float | None = None
-        self._entry_yaw: float | None = None
+        self._axis_yaw = None
+        self._entry_yaw = None
         self._entry_odom = entry_odom
         self._agree_odom = entry_odom
         self._armed = False
@@ -556,4 +560,5 @@ class RouteExecutor:
         run = inp.recent_confident[-2 * self.cfg.turn_confirm_frames:]
         if len(run) == 2 * self.cfg.turn_confirm_frames and len(set(run)) == 1 and run[0] != step.hallway:
             self._off_route_sent = True
-            events.append(("off_route", f"localised in hallway {run[0]}, route step {self.index} expects {step.hallway}"))
+            events.append(("off_route",
+                           f"localised in hallway {run[0]}, route step {self.index} expects {step.hallway}"))

@@ -28,8 +28,8 @@ from __future__ import annotations
 import math
 import struct
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 from hallnav.edge.config import DriveConfig
 from hallnav.shared.messages import CmdVel

@@ -22,9 +22,9 @@ from __future__ import annotations
 import json
 import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -59,7 +59,7 @@ class PerceptionModel:
         self._run = runner
 
     @classmethod
-    def load(cls, path, expect_map_hash: str | None = None, threads: int | None = None) -> "PerceptionModel":
+    def load(cls, path, expect_map_hash: str | None = None, threads: int | None = None) -> PerceptionModel:
         """Open an exported ``.onnx`` model on ONNX Runtime.
 
         ``expect_map_hash`` refuses a model trained for another map;
@@ -103,7 +103,7 @@ class PerceptionModel:
 
 def _has_onnxruntime() -> bool:
     try:
-        import onnxruntime  # noqa: F401
+        import onnxruntime  # noqa: F401 - imported only to learn whether it loads
     except ImportError:
         return False
     return True

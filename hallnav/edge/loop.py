@@ -22,14 +22,22 @@ import logging
 import math
 import queue
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable, Protocol
+from typing import Protocol
 
 import numpy as np
 
 from hallnav.edge.config import EdgeConfig
-from hallnav.edge.control import (ControlInputs, Intent, LocalPlanner, ObstacleMemory, RouteExecutor, centring_offset,
-                                  recovery_turn)
+from hallnav.edge.control import (
+    ControlInputs,
+    Intent,
+    LocalPlanner,
+    ObstacleMemory,
+    RouteExecutor,
+    centring_offset,
+    recovery_turn,
+)
 from hallnav.edge.drive import Drive, VelocityLimiter
 from hallnav.edge.perception import InferenceWorker, Perceived, PerceptionPipeline
 from hallnav.edge.safety import ESTOP, STOP, Safety
@@ -90,7 +98,7 @@ class EdgeLoop:
 
     def __init__(self, cfg: EdgeConfig, map_: Map, camera, source, drive: Drive, outbox: Outbox,
                  lockstep: bool = False, model_hash: str = "none", recorder=None,
-                 on_iteration: Callable[[], None] | None = None, inline_inference: bool | None = None) -> None:
+                 on_iteration: Callable[[], object] | None = None, inline_inference: bool | None = None) -> None:
         self.cfg = cfg
         self.map = map_
         self.map_hash = map_.hash
@@ -134,9 +142,9 @@ class EdgeLoop:
         self.drops = 0
         self.decode_errors = 0
         self.e2e_ms = 0.0
-        self._last_send = None
+        self._last_send: float | None = None
         self._last_status_at = -math.inf
-        self._last_status_key = None
+        self._last_status_key: tuple[str, str, int | None, str | None] | None = None
         self._last_intent: Intent = Intent("stop")
         self.collisions = 0
         self.iterations = 0
@@ -240,7 +248,7 @@ class EdgeLoop:
     # -- commands -------------------------------------------------------------------------------------
 
     def _drain_commands(self) -> list[tuple[str, str]]:
-        events = []
+        events: list[tuple[str, str]] = []
         while True:
             try:
                 kind, item, reply = self.commands.get_nowait()
@@ -432,7 +440,8 @@ class EdgeLoop:
         return self._pass_until is not None
 
     def _fresh(self, now: float) -> bool:
-        return self.last_prediction_at is not None and now - self.last_prediction_at <= self.safety.cfg.stale_frames * self.period_s
+        return (self.last_prediction_at is not None
+                and now - self.last_prediction_at <= self.safety.cfg.stale_frames * self.period_s)
 
     def _drive(self, v: float, w: float):
         if self.lockstep:

@@ -21,16 +21,15 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from typing import Callable
+from collections.abc import Callable
 
 import zenoh
 
 from hallnav.edge.build import Parts, make_parts
 from hallnav.edge.config import EdgeConfig, SimCameraConfig
 from hallnav.edge.loop import EdgeLoop
-from hallnav.shared import keys
+from hallnav.shared import keys, systemd
 from hallnav.shared import messages as M
-from hallnav.shared import systemd
 from hallnav.shared.mapfile import Map
 from hallnav.shared.session import declare_publisher, open_session, payload_bytes
 
@@ -81,26 +80,25 @@ class EdgeNode:
         self.decode_errors = 0
         self.stop_event = threading.Event()
         self._declared: list = []
-        self._cmd_vel = None
+        self._cmd_vel: zenoh.Publisher | None = None
         self.outbox: ZenohOutbox | None = None
 
     # -- set-up ---------------------------------------------------------------------
 
-    def open(self) -> "EdgeNode":
+    def open(self) -> EdgeNode:
         self.session = open_session(self.cfg.zenoh)
         try:
-            self._open_declarations()
+            self._open_declarations(self.session)
         except BaseException:
             self.close()
             raise
         return self
 
-    def _open_declarations(self) -> None:
-        s = self.session
+    def _open_declarations(self, s: zenoh.Session) -> None:
         publish_cmd_vel = None
         if getattr(self.cfg.drive, "type", "") == "zenoh":
-            self._cmd_vel = declare_publisher(s, keys.cmd_vel(self.robot), "latest")
-            publish_cmd_vel = self._cmd_vel.put
+            cmd_vel = self._cmd_vel = declare_publisher(s, keys.cmd_vel(self.robot), "latest")
+            publish_cmd_vel = cmd_vel.put
         parts = self._parts or self._parts_factory(self.cfg, self.map, publish_cmd_vel=publish_cmd_vel)
         self.parts = parts
         self.outbox = ZenohOutbox(s, self.robot)
@@ -114,6 +112,11 @@ class EdgeNode:
                                                                 history=True))
         self._declared.append(s.liveliness().declare_token(keys.edge_alive(self.robot)))
         systemd.notify_ready(f"edge {self.robot}: map {self.map.name} ({self.map.hash}), model {parts.model_hash}")
+
+    def _opened_loop(self) -> EdgeLoop:
+        if self.loop is None:
+            raise RuntimeError("EdgeNode is not open: call open() (or use it as a context manager) first")
+        return self.loop
 
     # -- callbacks: decode and hand off, nothing else --------------------------------------
 
@@ -138,16 +141,16 @@ class EdgeNode:
             finally:
                 q.drop()
 
-        self.loop.submit_command(cmd, reply)
+        self._opened_loop().submit_command(cmd, reply)
 
     def _on_offboard_alive(self, sample: zenoh.Sample) -> None:
-        self.loop.set_offboard_alive(sample.kind == zenoh.SampleKind.PUT)
+        self._opened_loop().set_offboard_alive(sample.kind == zenoh.SampleKind.PUT)
 
     # -- running ------------------------------------------------------------------------------
 
     def run(self, max_seconds: float | None = None, max_frames: int | None = None) -> int:
         """Iterate until ``stop_event``, the time/frame limit, or a finished camera; then stop the robot."""
-        loop = self.loop
+        loop = self._opened_loop()
         t_end = None if max_seconds is None else time.monotonic() + max_seconds
         pace = (not self.lockstep) and isinstance(self.cfg.camera, SimCameraConfig)
         frames = 0
@@ -206,7 +209,7 @@ class EdgeNode:
         if self.recorder is not None:
             self.recorder.close()
 
-    def __enter__(self) -> "EdgeNode":
+    def __enter__(self) -> EdgeNode:
         return self.open()
 
     def __exit__(self, *exc) -> None:

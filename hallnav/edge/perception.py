@@ -32,8 +32,6 @@ import numpy as np
 from hallnav.shared.camera import CameraModel
 from hallnav.shared.contract import COLUMN_WIDTH_PX, NUM_COLUMNS, NUM_HALLWAY_CLASSES
 
-
-
 # --- filters --------------------------------------------------------------------
 
 

@@ -44,7 +44,8 @@ class Recorder:
                           "hallway_filtered": perceived.hallway_filtered,
                           "driveable": [round(float(x), 4) for x in perceived.driveable],
                           "intersection": round(perceived.intersection, 4),
-                          "goal": [round(float(g), 4) for g in perceived.goal], "infer_ms": round(perceived.infer_ms, 2)}
+                          "goal": [round(float(g), 4) for g in perceived.goal],
+                          "infer_ms": round(perceived.infer_ms, 2)}
         pose = None
         if frame.pose is not None:
             pose = {"x": float(frame.pose[0]), "y": float(frame.pose[1]), "theta": float(frame.pose[2])}

@@ -19,8 +19,8 @@ from __future__ import annotations
 import logging
 import time
 from collections import deque
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from typing import Callable, Iterator
 
 import numpy as np
 
@@ -75,8 +75,9 @@ class LoopTimer:
             self.missed += 1
             if now - self._last_warn >= self._warn_every_s:
                 self._last_warn = now
-                worst = max(current, key=current.get) if current else "?"
-                log.warning("edge loop missed its %.0f ms deadline: %.1f ms (slowest stage %s %.1f ms; %d missed so far)",
+                worst = max(current, key=lambda stage: current[stage]) if current else "?"
+                log.warning("edge loop missed its %.0f ms deadline: %.1f ms "
+                            "(slowest stage %s %.1f ms; %d missed so far)",
                             self.deadline_s * 1000.0, total_ms, worst, current.get(worst, 0.0), self.missed)
         current["total"] = total_ms
         return current

@@ -79,6 +79,7 @@ def run_bench(args) -> int:
         "zenoh": {"mode": "peer", "listen": [f"tcp/127.0.0.1:{port}"]}}}))
     service = subprocess.Popen([sys.executable, "-m", "hallnav.cli", "offboard", "--config", str(config),
                                 "--log-level", "warning"], stderr=subprocess.PIPE, text=True)
+    assert service.stderr is not None  # stderr=PIPE
     sessions = []
     try:
         n_sessions = max(1, min(args.sessions or args.robots, args.robots))
@@ -163,11 +164,13 @@ def run_bench(args) -> int:
     p99s = [h["latency_p99_ms"] for h in health.values() if h["latency_p99_ms"] is not None]
     decode = sum(h["decode_errors"] for h in health.values())
     print(f"hallnav bench offboard: {args.robots} robots x {args.hz:g} Hz for {args.seconds:g} s "
-          f"({n_sessions} Zenoh client sessions) on {os.cpu_count()} x {_cpu_model()}, Python {platform.python_version()}")
+          f"({n_sessions} Zenoh client sessions) on {os.cpu_count()} x {_cpu_model()}, "
+          f"Python {platform.python_version()}")
     print(f"  robots seen by the service  {len(health)} of {args.robots}")
     print(f"  predictions published       {published} ({published / seconds:.0f}/s)")
     print(f"  predictions handled         {handled} ({handled / seconds:.0f}/s)")
-    print(f"  drops                       {published - handled} ({100.0 * (published - handled) / max(1, published):.2f} %)")
+    dropped = published - handled
+    print(f"  drops                       {dropped} ({100.0 * dropped / max(1, published):.2f} %)")
     print(f"  decode errors               {decode}")
     print(f"  service CPU                 {(cpu1 - cpu0) / seconds:.2f} cores")
     if p50s:

@@ -17,10 +17,9 @@ from __future__ import annotations
 import argparse
 import sys
 
+from hallnav.offboard.operator import EXIT_TABLE
 from hallnav.shared import paths, profiles
 from hallnav.shared.errors import CommandError
-
-from hallnav.offboard.operator import EXIT_TABLE
 
 
 def _link_options(p: argparse.ArgumentParser) -> None:
@@ -213,7 +212,8 @@ def register(groups: dict) -> None:
                      "dispatches them to the robots' edges, tracks progress, replans, publishes JSON telemetry "
                      "and logs missions, events and operator commands to SQLite. Stops on SIGTERM/SIGINT.\n\n"
                      "examples:\n"
-                     "  hallnav offboard --profile local          # on this machine, with hallnav router --profile local\n"
+                     "  hallnav offboard --profile local          "
+                     "# on this machine, with hallnav router --profile local\n"
                      "  hallnav offboard --config /etc/hallnav/offboard.yaml\n"
                      "  hallnav offboard --config deploy/config/offboard.yaml --db /tmp/offboard.db "
                      "--connect tcp/10.0.0.5:7447"),

@@ -47,8 +47,9 @@ import collections
 import logging
 import math
 import uuid
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable, Union
+from typing import Any
 
 from hallnav.offboard.config import OffboardConfig
 from hallnav.offboard.store import MissionRow, Store
@@ -78,7 +79,7 @@ class Now:
     mono: float
     wall: float
 
-    def after(self, seconds: float) -> "Now":
+    def after(self, seconds: float) -> Now:
         return Now(self.mono + seconds, self.wall + seconds)
 
 
@@ -123,7 +124,7 @@ class PublishFleet:
     value: FleetTelemetry
 
 
-Effect = Union[Send, Reply, Publish, PublishFleet]
+Effect = Send | Reply | Publish | PublishFleet
 OnAck = Callable[[Ack | None, str, Now], None]
 
 
@@ -301,7 +302,7 @@ class Missions:
             r.in_junction = False
         if kind in ("intersection", "turn_start", "turn_done") and m is not None:
             m.off_count = 0
-        if not active:
+        if m is None or not active:
             return self.take()
         if kind in ("turn_done", "intersection", "turn_start", "mission_started") and m.state == "dispatched":
             self.set_state(r, "underway")

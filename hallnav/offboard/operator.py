@@ -105,7 +105,7 @@ class Operator:
         except RuntimeError as exc:
             raise CommandError(f"offboard unreachable: {exc}", EXIT_OFFBOARD_UNREACHABLE) from None
 
-    def __enter__(self) -> "Operator":
+    def __enter__(self) -> Operator:
         return self
 
     def __exit__(self, *exc: Any) -> None:
@@ -141,7 +141,8 @@ class Operator:
             raise CommandError(f"timed out: the mission service did not answer {op} for {robot} within {timeout:g} s"
                                + (f" ({problem})" if problem else ""), EXIT_TIMEOUT)
         if not reply.ok:
-            raise CommandError(f"{reply.code.replace('_', ' ')}: {reply.reason}", EXIT_CODES.get(reply.code, EXIT_ERROR))
+            raise CommandError(f"{reply.code.replace('_', ' ')}: {reply.reason}",
+                               EXIT_CODES.get(reply.code, EXIT_ERROR))
         return reply
 
     def edge_command(self, robot: str, kind: str, timeout: float | None = None) -> Ack:

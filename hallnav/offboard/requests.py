@@ -27,7 +27,7 @@ import json
 import logging
 import time
 import uuid
-from typing import Callable
+from collections.abc import Callable
 
 from hallnav.offboard.mission import Effect, Mission, Missions, Now, Request, RobotState
 from hallnav.offboard.telemetry import ACTIVE_STATES
@@ -44,6 +44,8 @@ FLEET_ROBOT = "all"
 def handle(core: Missions, ctx: Request, now: Now) -> list[Effect]:
     """One decoded operator request (``ctx.request``); its replies, now or later, are effects."""
     req = ctx.request
+    if req is None:
+        raise ValueError("requests.handle needs a decoded request; bad_request answers one that did not decode")
     if req.op in ("close_hallway", "open_hallway"):
         _op_hallway(core, ctx, req, now)
         return core.take()
@@ -79,15 +81,16 @@ def bad_request(core: Missions, ctx: Request, robot: str, problem: str) -> list[
 
 def _offline(core: Missions, ctx: Request, req: MissionRequest, r: RobotState | None) -> None:
     m = r.mission if r is not None else None
-    if req.op == "cancel" and m is not None and m.state in ACTIVE_STATES:
-        core.set_state(r, "canceled", "canceled while the robot was offline", wait=True)
-        core.reply(ctx, r.name, "ok", "robot offline: mission canceled here only", m)
-        return
-    if req.op in ("pause", "stop") and m is not None and m.state == "paused":
-        core.reply(ctx, r.name, "ok", "robot offline: mission already paused", m)
-        return
-    if req.op == "estop" and m is not None and m.state in ACTIVE_STATES:
-        core.set_state(r, "failed", "emergency stop", wait=True)
+    if r is not None and m is not None:
+        if req.op == "cancel" and m.state in ACTIVE_STATES:
+            core.set_state(r, "canceled", "canceled while the robot was offline", wait=True)
+            core.reply(ctx, r.name, "ok", "robot offline: mission canceled here only", m)
+            return
+        if req.op in ("pause", "stop") and m.state == "paused":
+            core.reply(ctx, r.name, "ok", "robot offline: mission already paused", m)
+            return
+        if req.op == "estop" and m.state in ACTIVE_STATES:
+            core.set_state(r, "failed", "emergency stop", wait=True)
     core.reply(ctx, req.robot, "robot_offline",
                f"robot {req.robot} is offline (no liveliness token {keys.edge_alive(req.robot)})", m)
 

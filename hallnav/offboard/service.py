@@ -24,7 +24,8 @@ import os
 import queue
 import threading
 import time
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import zenoh
 
@@ -63,7 +64,7 @@ class MissionService:
         self.session: zenoh.Session | None = None
         self._declared: list[Any] = []
         self._publishers: dict[tuple[str, str], Any] = {}
-        self._fleet_pub = None
+        self._fleet_pub: zenoh.Publisher | None = None
 
     @property
     def robots(self) -> dict:
@@ -72,8 +73,7 @@ class MissionService:
 
     # --- Zenoh ---------------------------------------------------------------
     def start(self) -> None:
-        self.session = open_session(self.cfg.zenoh)
-        s = self.session
+        s = self.session = open_session(self.cfg.zenoh)
         self._declared += [
             s.declare_subscriber(keys.ANY_PREDICTION, self._cb_message(Prediction, "prediction")),
             s.declare_subscriber(keys.ANY_STATUS, self._cb_message(EdgeStatus, "status")),
@@ -83,8 +83,8 @@ class MissionService:
             s.declare_queryable(keys.MAP, lambda q: self.queue.put(("map_query", q))),
             s.liveliness().declare_subscriber(keys.ANY_EDGE_ALIVE, self._cb_alive, history=True),
         ]
-        self._fleet_pub = declare_publisher(s, keys.FLEET_TELEMETRY, "json")
-        self._declared.append(self._fleet_pub)
+        self._fleet_pub = fleet_pub = declare_publisher(s, keys.FLEET_TELEMETRY, "json")
+        self._declared.append(fleet_pub)
         self._declared.append(s.liveliness().declare_token(keys.OFFBOARD_ALIVE))
         log.info("mission service up: map %s (%s), %d closed hallways, db %s", self.map.name, self.core.map_hash,
                  len(self.core.closed), self.store.path)
@@ -99,7 +99,7 @@ class MissionService:
                 for entity in reversed(self._declared):
                     try:
                         entity.undeclare()
-                    except Exception:  # noqa: BLE001 - closing anyway
+                    except Exception:  # closing anyway
                         pass
                 self.session.close()
             self.session = None
@@ -113,7 +113,12 @@ class MissionService:
             return None
         return robot if self.cfg.allows(robot) else None
 
-    def _cb_message(self, cls: type, what: str) -> Callable[[Any], None]:
+    def _live_session(self) -> zenoh.Session:
+        if self.session is None:
+            raise RuntimeError("the mission service is not started: call start() first")
+        return self.session
+
+    def _cb_message(self, cls: type[Prediction | EdgeStatus | Event], what: str) -> Callable[[Any], None]:
         def callback(sample: Any) -> None:
             robot = self._robot_of(str(sample.key_expr), what)
             if robot is None:
@@ -125,7 +130,7 @@ class MissionService:
                 return
             if message.robot != robot:
                 self.queue.put(("bad", robot, what, f"{cls.__name__}.robot: {message.robot!r} on the key of {robot!r}"))
-            elif what == "event":
+            elif isinstance(message, Event):
                 self.store.add_event(message)  # persisted, then forwarded to the loop
             else:
                 self.queue.put((what, robot, message))
@@ -185,7 +190,8 @@ class MissionService:
         if kind in ("telemetry_query", "map_query"):
             self._guard(kind, getattr(self, f"_answer_{kind}"), *args)
         elif kind == "request":
-            self._step(kind, lambda now: requests.handle(core, *args, now))
+            (ctx,) = args
+            self._step(kind, lambda now: requests.handle(core, ctx, now))
         elif kind == "bad_request":
             self._step(kind, lambda now: requests.bad_request(core, *args))
         elif kind == "bad":
@@ -196,7 +202,7 @@ class MissionService:
     def _guard(self, what: str, fn: Callable, *args: Any) -> Any:
         try:
             return fn(*args)
-        except Exception:  # noqa: BLE001 - a bug in one handler must not stop every robot
+        except Exception:  # a bug in one handler must not stop every robot
             self.internal_errors += 1
             log.exception("internal error in %s", what)
             return None
@@ -226,20 +232,23 @@ class MissionService:
             pub = self._publishers.get((effect.robot, effect.kind))
             if pub is None:
                 key = keys.telemetry(effect.robot, effect.kind)
-                pub = self._publishers[effect.robot, effect.kind] = declare_publisher(self.session, key, "json")
+                pub = declare_publisher(self._live_session(), key, "json")
+                self._publishers[effect.robot, effect.kind] = pub
                 self._declared.append(pub)
             pub.put(effect.value.to_json())
         elif isinstance(effect, PublishFleet):
+            if self._fleet_pub is None:
+                raise RuntimeError("the mission service is not started: call start() first")
             self._fleet_pub.put(effect.value.to_json())
         else:
             raise TypeError(f"unknown effect {effect!r}")
 
     def _send(self, command: Command) -> None:
         token = command.id
-        handler = zenoh.handlers.Callback(lambda reply: self._cb_ack(token, reply),
-                                          lambda: self.queue.put(("ack_done", token)))
+        handler: zenoh.handlers.Callback[zenoh.Reply] = zenoh.handlers.Callback(
+            lambda reply: self._cb_ack(token, reply), lambda: self.queue.put(("ack_done", token)))
         try:
-            self.session.get(keys.cmd(command.robot), handler, payload=command.pack(), encoding=BYTES,
+            self._live_session().get(keys.cmd(command.robot), handler, payload=command.pack(), encoding=BYTES,
                              timeout=self.cfg.dispatch_timeout_s)
         except zenoh.ZError as exc:
             why = f"cannot query the edge: {exc}"

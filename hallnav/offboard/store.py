@@ -22,9 +22,10 @@ import queue
 import sqlite3
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from hallnav.shared.messages import Event, RouteStep
 
@@ -141,7 +142,8 @@ class Store:
         out = []
         for r in rows:
             if r[5] in states:
-                out.append(MissionRow(r[0], r[1], r[2], r[3], r[4], r[5], _steps_from(r[6]), r[7], r[8], r[9], r[10], r[11]))
+                out.append(MissionRow(r[0], r[1], r[2], r[3], r[4], r[5], _steps_from(r[6]),
+                                      r[7], r[8], r[9], r[10], r[11]))
         return out
 
     def closed_hallways(self) -> set[int]:

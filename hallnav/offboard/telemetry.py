@@ -19,8 +19,9 @@ service's per-robot state (``mission.RobotState``), with the clock passed in.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, ClassVar, Iterable
+from typing import TYPE_CHECKING, Any, ClassVar
 
 from hallnav.shared.messages import (
     MODES,

@@ -145,7 +145,7 @@ class CameraModel:
         return asdict(self)
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "CameraModel":
+    def from_dict(cls, d: dict[str, Any]) -> CameraModel:
         """Inverse of ``to_dict``; unknown keys are an error naming the key."""
         if not isinstance(d, dict):
             raise ValueError(f"camera model must be a mapping, got {type(d).__name__}")

@@ -25,7 +25,8 @@ def _check(args: argparse.Namespace) -> int:
     print(f"{args.file}: ok: map {m.name!r}, hash {m.hash}")
     print(f"  {len(m.intersections)} intersections, {len(m.hallways)} hallways ({len(m.directed)} directed IDs), "
           f"{total:.1f} m of hallway, {loops} independent loop(s), {curved} curved")
-    print(f"  places: {', '.join(f'{p.name} (hallway {p.hallway} at {p.at:.2f})' for p in m.places.values()) or 'none'}")
+    places = ", ".join(f"{p.name} (hallway {p.hallway} at {p.at:.2f})" for p in m.places.values())
+    print(f"  places: {places or 'none'}")
     return 0
 
 

@@ -20,13 +20,16 @@ import dataclasses
 import types
 import typing
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import yaml
 
 from hallnav.shared import paths
 
-T = TypeVar("T")
+if TYPE_CHECKING:
+    from _typeshed import DataclassInstance
+
+T = TypeVar("T", bound="DataclassInstance")  # the configs are dataclasses
 
 
 class ConfigError(ValueError):
@@ -39,7 +42,7 @@ class Registry:
     def __init__(self, base: type):
         self.base = base
         self.types: dict[str, type] = {}
-        base.__config_registry__ = self  # type: ignore[attr-defined]
+        base.__config_registry__ = self  # type: ignore[attr-defined]  # build() looks for it on the base
 
     def register(self, name: str):
         def decorate(cls: type[T]) -> type[T]:
@@ -67,7 +70,9 @@ def _convert(hint: Any, value: Any, where: str) -> Any:
                 return _convert(option, value, where)
             except ConfigError as exc:
                 errors.append(str(exc))
-        raise ConfigError(errors[0] if len(errors) == 1 else f"{where}: expected {' or '.join(map(_type_name, options))}, got {value!r}")
+        if len(errors) == 1:
+            raise ConfigError(errors[0])
+        raise ConfigError(f"{where}: expected {' or '.join(map(_type_name, options))}, got {value!r}")
     if origin is typing.Literal:
         if value not in args:
             raise ConfigError(f"{where}: expected one of {', '.join(map(str, args))}, got {value!r}")
@@ -83,7 +88,7 @@ def _convert(hint: Any, value: Any, where: str) -> Any:
             raise ConfigError(f"{where}: expected a mapping, got {value!r}")
         inner = args[1] if len(args) == 2 else Any
         return {str(k): _convert(inner, v, f"{where}.{k}") for k, v in value.items()}
-    if dataclasses.is_dataclass(hint):
+    if isinstance(hint, type) and dataclasses.is_dataclass(hint):
         return build(hint, value, where)
     if hint is bool:
         if not isinstance(value, bool):
@@ -116,7 +121,8 @@ def build(cls: type[T], data: Any, where: str = "config") -> T:
             raise ConfigError(f"{where}.type: missing (expected one of: {', '.join(sorted(registry.types))})")
         chosen = registry.types.get(data["type"])
         if chosen is None:
-            raise ConfigError(f"{where}.type: unknown type {data['type']!r} (expected one of: {', '.join(sorted(registry.types))})")
+            raise ConfigError(f"{where}.type: unknown type {data['type']!r} "
+                              f"(expected one of: {', '.join(sorted(registry.types))})")
         cls = chosen
     if data is None:
         data = {}

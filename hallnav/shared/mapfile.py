@@ -21,7 +21,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
 from typing import Any
@@ -208,13 +208,15 @@ class Map:
         if text.isdigit():
             hid = int(text)
             if hid not in self.directed:
-                raise MapError(f"unknown hallway {hid} in map {self.name!r} (known: {min(self.directed)}..{max(self.directed)})")
+                raise MapError(f"unknown hallway {hid} in map {self.name!r} "
+                               f"(known: {min(self.directed)}..{max(self.directed)})")
             return hid, None
         if text in self.places:
             place = self.places[text]
             return place.hallway, place.at
         known = ", ".join(sorted(self.places)) or "none"
-        raise MapError(f"unknown destination {text!r}: not a hallway ID or place of map {self.name!r} (places: {known})")
+        raise MapError(f"unknown destination {text!r}: not a hallway ID or place of map {self.name!r} "
+                       f"(places: {known})")
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-JSON form (also what the offboard serves on ``hallnav/map``)."""
@@ -259,7 +261,8 @@ def _check_keys(entry: Any, allowed: set[str], required: set[str], what: str, so
         raise _fail(source, line, f"each {what} must be a mapping, got {entry!r}")
     unknown = set(entry) - allowed
     if unknown:
-        raise _fail(source, line, f"unknown key {sorted(unknown)[0]!r} in {what} (expected: {', '.join(sorted(allowed))})")
+        raise _fail(source, line,
+                    f"unknown key {sorted(unknown)[0]!r} in {what} (expected: {', '.join(sorted(allowed))})")
     missing = required - set(entry)
     if missing:
         raise _fail(source, line, f"{what} is missing {sorted(missing)[0]!r}")
@@ -270,7 +273,8 @@ def parse_map(data: Any, source: str = "<map>") -> Map:
     """Validate parsed YAML (``_LineDict`` for line numbers, or plain dicts) into a ``Map``."""
     if not isinstance(data, dict):
         raise _fail(source, None, "a map file must be a mapping with keys map, intersections, hallways, places")
-    _check_keys(data, {"map", "intersections", "hallways", "places"}, {"map", "intersections", "hallways"}, "map", source)
+    _check_keys(data, {"map", "intersections", "hallways", "places"}, {"map", "intersections", "hallways"},
+                "map", source)
     name = data["map"]
     if not isinstance(name, str) or not name:
         raise _fail(source, getattr(data, "line", 1), f"'map' must be a non-empty name, got {name!r}")
@@ -290,7 +294,8 @@ def parse_map(data: Any, source: str = "<map>") -> Map:
     if not isinstance(data["hallways"], list) or not data["hallways"]:
         raise _fail(source, getattr(data, "line", 1), "'hallways' must be a non-empty list")
     for index, entry in enumerate(data["hallways"]):
-        line = _check_keys(entry, {"ids", "from", "to", "width", "via"}, {"ids", "from", "to", "width"}, "hallway", source)
+        line = _check_keys(entry, {"ids", "from", "to", "width", "via"}, {"ids", "from", "to", "width"},
+                           "hallway", source)
         ids = entry["ids"]
         if not isinstance(ids, list) or len(ids) != 2:
             raise _fail(source, line, f"hallway ids must be two directed IDs [from->to, to->from], got {ids!r}")
@@ -362,7 +367,8 @@ def _check_connected(m: Map, data: Any, source: str) -> None:
     for index, h in enumerate(m.hallways):
         if h.start not in seen:
             line = getattr(data["hallways"][index], "line", 0)
-            raise _fail(source, line, f"hallway {h.ids[0]}/{h.ids[1]} is unreachable from hallway {m.hallways[0].ids[0]}")
+            raise _fail(source, line,
+                        f"hallway {h.ids[0]}/{h.ids[1]} is unreachable from hallway {m.hallways[0].ids[0]}")
 
 
 def load_map(path: str | Path) -> Map:
@@ -373,7 +379,7 @@ def load_map(path: str | Path) -> Map:
     except OSError as exc:
         raise MapError(f"{path}: cannot read map file ({exc.strerror})") from None
     try:
-        data = yaml.load(text, Loader=_LineLoader)  # noqa: S506 - SafeLoader subclass
+        data = yaml.load(text, Loader=_LineLoader)  # safe: _LineLoader is a SafeLoader subclass
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         line = mark.line + 1 if mark else None

@@ -18,13 +18,17 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import msgpack
 
 from hallnav.shared import keys
 from hallnav.shared.contract import NUM_COLUMNS
+
+if TYPE_CHECKING:
+    from typing_extensions import Self  # typing.Self is 3.11+; this module still runs on 3.10
 
 SCHEMA_VERSION = 1
 MAX_PAYLOAD = 64 * 1024  # no hallnav message is near this; bigger is hostile or broken
@@ -102,8 +106,10 @@ def Bool() -> Check:
 
 def Bytes(length: int) -> Check:
     def check(value: Any) -> bytes:
-        if isinstance(value, list) and all(isinstance(b, int) and not isinstance(b, bool) and 0 <= b <= 255 for b in value):
-            value = bytes(value)  # the JSON form writes bytes as a list of 0..255
+        # The JSON form writes bytes as a list of 0..255.
+        if isinstance(value, list) and all(isinstance(b, int) and not isinstance(b, bool) and 0 <= b <= 255
+                                           for b in value):
+            value = bytes(value)
         if not isinstance(value, (bytes, bytearray)) or len(value) != length:
             raise ValueError(f"expected {length} bytes, got {_got(value)}")
         return bytes(value)
@@ -140,8 +146,8 @@ def ListOf(inner: Check, max_len: int) -> Check:
     return check
 
 
-def Nested(cls: type["Message"]) -> Check:
-    def check(value: Any) -> "Message":
+def Nested(cls: type[Message]) -> Check:
+    def check(value: Any) -> Message:
         if isinstance(value, cls):
             return value
         if not isinstance(value, dict):
@@ -171,6 +177,9 @@ class Message:
 
     PACK_AS_ARRAY: ClassVar[bool] = False
     HAS_ROBOT: ClassVar[bool] = True
+    if TYPE_CHECKING:
+        # What @dataclass gives every subclass; it lets the type checker take a Message for a dataclass.
+        __dataclass_fields__: ClassVar[dict[str, dataclasses.Field[Any]]]
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
@@ -193,7 +202,7 @@ class Message:
         return out
 
     @classmethod
-    def from_dict(cls, data: Any, nested: bool = False) -> "Message":
+    def from_dict(cls, data: Any, nested: bool = False) -> Self:
         name = cls.__name__
         if not isinstance(data, dict):
             raise DecodeError(name, "", f"expected a mapping, got {_got(data)}")
@@ -221,7 +230,7 @@ class Message:
         return msgpack.packb(self.to_dict(), use_bin_type=True)
 
     @classmethod
-    def unpack(cls, payload: bytes | bytearray | memoryview) -> "Message":
+    def unpack(cls, payload: bytes | bytearray | memoryview) -> Self:
         name = cls.__name__
         payload = bytes(payload)
         if len(payload) > MAX_PAYLOAD:
@@ -248,7 +257,7 @@ class Message:
         return json.dumps(self.to_dict(), default=default, separators=(",", ":"))
 
     @classmethod
-    def from_json(cls, payload: str | bytes) -> "Message":
+    def from_json(cls, payload: str | bytes) -> Self:
         name = cls.__name__
         if len(payload) > MAX_PAYLOAD:
             raise DecodeError(name, "", f"payload of {len(payload)} bytes exceeds {MAX_PAYLOAD}")
@@ -259,14 +268,14 @@ class Message:
         return cls.from_dict(data)
 
     @classmethod
-    def decode(cls, payload: bytes | bytearray | memoryview) -> "Message":
+    def decode(cls, payload: bytes | bytearray | memoryview) -> Self:
         """msgpack, or JSON when the payload is a JSON object (hand-typed requests)."""
         payload = bytes(payload)
         if payload[:1] == b"{":
             return cls.from_json(payload)
         return cls.unpack(payload)
 
-    def replace(self, **changes: Any) -> "Message":
+    def replace(self, **changes: Any) -> Self:
         return dataclasses.replace(self, **changes)
 
 

@@ -68,7 +68,7 @@ class Progress:
             self._draw(time.monotonic())
         self.stream.flush()
 
-    def __enter__(self) -> "Progress":
+    def __enter__(self) -> Progress:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -22,8 +22,8 @@ from __future__ import annotations
 
 import heapq
 import weakref
+from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Iterable
 
 from hallnav.shared.mapfile import Map, MapError
 from hallnav.shared.messages import RouteStep
@@ -70,7 +70,7 @@ def closed_directed(m: Map, closed: Iterable[int]) -> set[int]:
     return out
 
 
-_GRAPHS: "weakref.WeakKeyDictionary[Map, tuple[dict, dict]]" = weakref.WeakKeyDictionary()
+_GRAPHS: weakref.WeakKeyDictionary[Map, tuple[dict, dict]] = weakref.WeakKeyDictionary()
 
 
 def _graph(m: Map) -> tuple[dict[int, float], dict[int, list[tuple[int, str]]]]:
@@ -99,8 +99,7 @@ def plan_route(m: Map, start: int, dest: str | int, closed: Iterable[int] = ()) 
         raise NoRoute(f"destination hallway {goal} is closed")
     length, successors = _graph(m)
     if goal == start:
-        steps = (RouteStep(start, "none", stop_at),)
-        return Plan(start, goal, stop_at, steps, length[start] * _fraction(stop_at))
+        return Plan(start, goal, stop_at, (RouteStep(start, "none", stop_at),), length[start] * _fraction(stop_at))
 
     # dist[h]: metres to the end of h, counting every hallway on the way in full.
     dist = {start: length[start]}

@@ -52,7 +52,7 @@ class SessionConfig:
             raise ValueError(f"config_file: no such Zenoh config file {self.config_file!r}")
 
     @classmethod
-    def loopback(cls, port: int, listen: bool = False, **kwargs) -> "SessionConfig":
+    def loopback(cls, port: int, listen: bool = False, **kwargs) -> SessionConfig:
         """A session on 127.0.0.1:port that listens there, or connects there."""
         endpoint = f"tcp/127.0.0.1:{port}"
         if listen:

@@ -59,7 +59,7 @@ class RouterProcess:
             self.notify.settimeout(left)
             try:
                 self.messages.append(self.notify.recv(4096))
-            except socket.timeout:
+            except TimeoutError:
                 break
         return self.messages
 

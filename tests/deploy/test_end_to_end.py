@@ -36,7 +36,8 @@ from hallnav.shared.session import SessionConfig, open_session
 cfg = SessionConfig(config_file=sys.argv[1], connect=[sys.argv[2]])
 session = open_session(cfg)
 seen = []
-sub = session.declare_subscriber(keys.telemetry("r1", "mission"), lambda s: seen.append(json.loads(s.payload.to_bytes())))
+sub = session.declare_subscriber(keys.telemetry("r1", "mission"),
+                                 lambda s: seen.append(json.loads(s.payload.to_bytes())))
 deadline = time.time() + float(sys.argv[3])
 try:
     while time.time() < deadline:
@@ -81,7 +82,8 @@ def _descendants_alive(pids: list[int]) -> list[int]:
             os.kill(pid, 0)
         except ProcessLookupError:
             continue
-        state = Path(f"/proc/{pid}/stat").read_text().split(")")[-1].split()[0] if Path(f"/proc/{pid}/stat").exists() else "X"
+        stat = Path(f"/proc/{pid}/stat")
+        state = stat.read_text().split(")")[-1].split()[0] if stat.exists() else "X"
         if state not in ("Z", "X"):
             alive.append(pid)
     return alive
@@ -93,13 +95,15 @@ def test_goto_arrives_through_authenticated_router_and_everything_stops(tmp_path
     endpoint = f"tcp/127.0.0.1:{port}"
     offboard_cfg, edge_cfg = _configs(tmp_path, endpoint)
     with ProcessGroup(tmp_path / "logs") as procs:
-        router = procs.start("router", hallnav_argv("router", "--config", str(ZENOH / "router.json5"), "--listen", endpoint))
+        router = procs.start("router", hallnav_argv("router", "--config", str(ZENOH / "router.json5"),
+                                                    "--listen", endpoint))
         time.sleep(1.5)
         procs.check_alive()
         offboard = procs.start("offboard", hallnav_argv("offboard", "--config", str(offboard_cfg)))
         edge = procs.start("edge", hallnav_argv("edge", "--config", str(edge_cfg), "--quiet"))
-        subscriber = subprocess.Popen([sys.executable, "-c", SUBSCRIBER, str(ZENOH / "dashboard.json5"), endpoint, "150"],
-                                      stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        subscriber = subprocess.Popen(
+            [sys.executable, "-c", SUBSCRIBER, str(ZENOH / "dashboard.json5"), endpoint, "150"],
+            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         goto = None
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline:  # until the offboard sees the robot and plans from its hallway
@@ -110,7 +114,8 @@ def test_goto_arrives_through_authenticated_router_and_everything_stops(tmp_path
             if goto.returncode == 0:
                 break
             time.sleep(1.0)
-        assert goto is not None and goto.returncode == 0, (goto.stdout, goto.stderr, offboard.log_tail(), edge.log_tail())
+        assert goto is not None and goto.returncode == 0, (goto.stdout, goto.stderr,
+                                                           offboard.log_tail(), edge.log_tail())
         out, _ = subscriber.communicate(timeout=170)
         assert subscriber.returncode == 0 and "ARRIVED" in out, (out, edge.log_tail(30), offboard.log_tail(30))
         arrived = json.loads(out.split("ARRIVED", 1)[1])
@@ -126,5 +131,6 @@ def test_goto_arrives_through_authenticated_router_and_everything_stops(tmp_path
                 time.sleep(1.0)
                 pytest.fail(f"{child.name} still running 15 s after SIGTERM; its log ends:\n{child.log_tail(80)}")
         codes = {c.name: c.popen.returncode for c in procs.children}
-        assert all(code in (0, -signal.SIGTERM) for code in codes.values()), (codes, edge.log_tail(), offboard.log_tail())
+        assert all(code in (0, -signal.SIGTERM) for code in codes.values()), (codes, edge.log_tail(),
+                                                                              offboard.log_tail())
         assert _descendants_alive(pids) == []

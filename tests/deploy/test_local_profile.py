@@ -13,7 +13,6 @@ import os
 import socket
 import subprocess
 import time
-from pathlib import Path
 
 import pytest
 
@@ -58,7 +57,8 @@ def test_the_local_profile_runs_everything_by_hand(tmp_path):
 
         goto = _until("goto r1 library to be accepted",
                       lambda: (r := run("goto", "r1", "library", "--timeout", "5")).returncode == 0 and r, 180, procs)
-        assert "dispatched" in goto.stdout and goto.stdout.rstrip().endswith("-> 3"), goto.stdout   # the library is on 3
+        # The library is on hallway 3.
+        assert "dispatched" in goto.stdout and goto.stdout.rstrip().endswith("-> 3"), goto.stdout
         status = _until("r1's mission underway in telemetry",
                         lambda: (r := run("status", "r1")).returncode == 0 and "underway" in r.stdout and r, 60, procs)
         assert "r1" in status.stdout

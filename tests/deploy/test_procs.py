@@ -6,7 +6,6 @@ offboard and edge running; every wait here is on a readiness line or a pid.
 
 from __future__ import annotations
 
-import os
 import signal
 import subprocess
 import sys

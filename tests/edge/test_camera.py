@@ -9,8 +9,7 @@ import numpy as np
 import pytest
 
 from hallnav.edge import config as C
-from hallnav.edge.camera import (CameraError, FolderCamera, SyntheticCamera, VideoFileCamera, make_camera,
-                                 uyvy_to_rgb)
+from hallnav.edge.camera import CameraError, FolderCamera, SyntheticCamera, VideoFileCamera, make_camera, uyvy_to_rgb
 from hallnav.shared.camera import rgb_to_uyvy_1080p
 
 

@@ -119,7 +119,7 @@ def test_executor_runs_follow_approach_turn_follow_arrive(m):
     assert s.kinds()[-2:] == ["intersection", "arrived"] and not ex.active
 
 
-def drive_into_hallway_3(ex: RouteExecutor, *steps) -> "Script":
+def drive_into_hallway_3(ex: RouteExecutor, *steps) -> Script:
     """Start the route ``1 -left-> 3 ...``, follow hallway 1 and turn left until hallway 3 is entered."""
     ex.start("m", route((1, "left"), *steps), 0.0)
     s = Script(ex)
@@ -142,7 +142,7 @@ def test_a_missed_end_is_taken_from_odometry_after_a_turn(m):
 
 
 
-def drive_into_left_turn(ex: RouteExecutor) -> "Script":
+def drive_into_left_turn(ex: RouteExecutor) -> Script:
     """Start route 1 -left-> 3, follow hallway 1, then see its end until the turn begins."""
     ex.start("m", route((1, "left"), (3, "none")), 0.0)
     s = Script(ex)
@@ -331,8 +331,8 @@ def test_obstacle_memory_bridges_a_dropped_detection_then_forgets_it():
 
 def test_obstacle_memory_keeps_what_the_bottom_rows_lose():
     """The network misses a chair's near part for seconds; within near_unseen_m its "free" does not count."""
-    from hallnav.shared.camera import CameraModel
     from hallnav.edge.control import ObstacleMemory
+    from hallnav.shared.camera import CameraModel
 
     chair = np.array([[0.55, -0.1]])                        # in the image, 0.25 m ahead of the robot's front
     plain = ObstacleMemory(CameraModel(), persist_s=1.5)

@@ -12,7 +12,6 @@ from hallnav.edge.drive import CmdVelDrive, VelocityLimiter, twist_cdr
 from hallnav.edge.timing import LoopTimer
 from hallnav.shared.config import ConfigError
 from hallnav.shared.messages import CmdVel
-
 from tests.conftest import REPO
 
 

@@ -18,7 +18,6 @@ from hallnav.shared import keys
 from hallnav.shared import messages as M
 from hallnav.shared.mapfile import load_map
 from hallnav.shared.session import SessionConfig, open_session, payload_bytes
-
 from tests.edge.scripted import ScriptedPerception, scripted_config, scripted_factory
 
 ROBOT = "r1"

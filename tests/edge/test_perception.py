@@ -9,8 +9,13 @@ import time
 import numpy as np
 import pytest
 
-from hallnav.edge.perception import (InferenceWorker, IntersectionFilter, LocalisationFilter, PerceptionPipeline,
-                                     Projector)
+from hallnav.edge.perception import (
+    InferenceWorker,
+    IntersectionFilter,
+    LocalisationFilter,
+    PerceptionPipeline,
+    Projector,
+)
 from hallnav.shared.camera import CameraModel
 
 

@@ -13,7 +13,6 @@ import pytest
 from hallnav.shared import keys
 from hallnav.shared import messages as M
 from hallnav.shared.session import payload_bytes
-
 from tests.conftest import REPO
 
 ORACLE_CONFIG = """\

@@ -8,8 +8,22 @@ import numpy as np
 import pytest
 
 from hallnav.edge.config import SafetyConfig
-from hallnav.edge.safety import (ESTOP, OK, SLOW, STOP, EStopLatch, LinkGuard, Safety, TeleopGate, combine,
-                                 free_distance, max_safe_speed, obstacle_rule, stale_rule, stopping_distance)
+from hallnav.edge.safety import (
+    ESTOP,
+    OK,
+    SLOW,
+    STOP,
+    EStopLatch,
+    LinkGuard,
+    Safety,
+    TeleopGate,
+    combine,
+    free_distance,
+    max_safe_speed,
+    obstacle_rule,
+    stale_rule,
+    stopping_distance,
+)
 
 CFG = SafetyConfig(decel_mps2=1.0, latency_s=0.25, stop_margin_m=0.3, robot_width_m=0.6, side_margin_m=0.15,
                    slow_zone_m=1.0, creep_mps=0.1)

@@ -5,12 +5,13 @@ from __future__ import annotations
 import threading
 
 import pytest
-from offboard_peer import ScriptedRobot
 
 from hallnav.offboard.config import OffboardConfig, ReplanConfig
 from hallnav.offboard.service import MissionService
 from hallnav.shared.mapfile import load_map
 from hallnav.shared.session import SessionConfig, open_session
+
+from offboard_peer import ScriptedRobot
 
 
 @pytest.fixture

@@ -14,8 +14,9 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from hallnav.shared import keys
 from hallnav.shared.messages import Ack, Command, EdgeStatus, Event, Prediction
@@ -73,7 +74,7 @@ class ScriptedRobot:
     def _on_cmd(self, query: Any) -> None:
         try:
             command = Command.unpack(payload_bytes(query))
-        except Exception:  # noqa: BLE001 - a test peer just ignores garbage
+        except Exception:  # a test peer just ignores garbage
             return
         with self._lock:
             self.commands.append(command)

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import json
 
-from offboard_peer import free_port, hallnav, wait_alive, wait_until
-
 from hallnav.offboard import operator
+
+from offboard_peer import free_port, hallnav, wait_alive, wait_until
 
 
 def cli(port, *args, timeout="3"):

@@ -5,10 +5,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from offboard_peer import request, wait_alive
 
 from hallnav.offboard.config import load
 from hallnav.shared.config import ConfigError
+
+from offboard_peer import request, wait_alive
 
 REPO = Path(__file__).resolve().parents[2]
 

@@ -5,11 +5,12 @@ from __future__ import annotations
 import random
 
 import msgpack
-from offboard_peer import request, telemetry, wait_alive, wait_until
 
 from hallnav.shared import keys
 from hallnav.shared.messages import DecodeError, EdgeStatus, Event, MissionRequest, Prediction
 from hallnav.shared.session import declare_publisher
+
+from offboard_peer import request, telemetry, wait_alive, wait_until
 
 
 def valid_payloads(robot, map_hash):

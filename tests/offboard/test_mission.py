@@ -6,11 +6,11 @@ import json
 import sqlite3
 import time
 
-from offboard_peer import request, telemetry, wait_alive, wait_until
-
 from hallnav.offboard.telemetry import HealthTelemetry, MissionTelemetry, PoseTelemetry, SafetyTelemetry
 from hallnav.shared import keys
 from hallnav.shared.session import payload_bytes
+
+from offboard_peer import request, telemetry, wait_alive, wait_until
 
 
 def mission_state(session, robot):

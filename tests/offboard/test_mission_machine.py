@@ -10,10 +10,11 @@ square of tests/conftest.py: from hallway 1 the route to 5 is 1, 3, 5.
 from __future__ import annotations
 
 import pytest
-from mission_rig import OFFLINE_FAIL_S, T0, Rig, hallways, make_cfg, off_route, replies, sends, stored
 
 from hallnav.offboard.mission import RETRY_S, Missions, Publish, PublishFleet, Reply
 from hallnav.offboard.store import Store
+
+from mission_rig import OFFLINE_FAIL_S, T0, Rig, hallways, make_cfg, off_route, replies, sends, stored
 
 
 @pytest.fixture

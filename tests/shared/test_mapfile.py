@@ -52,7 +52,8 @@ def test_geometry_and_turns(tmp_path):
 
 
 @pytest.mark.parametrize("old,new,expect", [
-    ("- {ids: [3, 4], from: 2, to: 3, width: 3}", "- {ids: [3, 4], from: 2, to: 9, width: 3}", ":8: hallway 3/4 names unknown intersection 9"),
+    ("- {ids: [3, 4], from: 2, to: 3, width: 3}", "- {ids: [3, 4], from: 2, to: 9, width: 3}",
+     ":8: hallway 3/4 names unknown intersection 9"),
     ("ids: [3, 4]", "ids: [3, 1]", ":8: directed hallway id 1 is used twice"),
     ("ids: [3, 4]", "ids: [3, 64]", ":8: hallway id 64 out of range 1..63"),
     ("- {id: 3, xy: [10, 10]}", "- {id: 2, xy: [10, 10]}", ":5: duplicate intersection id 2"),
@@ -88,11 +89,12 @@ def test_cli_check_and_render(tmp_path, default_map_path):
                         capture_output=True, text=True)
     assert ok.returncode == 0 and "30 directed IDs" in ok.stdout
     bad = write(tmp_path, GOOD.replace("ids: [3, 4]", "ids: [3, 1]"))
-    fail = subprocess.run([sys.executable, "-m", "hallnav.cli", "map", "check", str(bad)], capture_output=True, text=True)
+    fail = subprocess.run([sys.executable, "-m", "hallnav.cli", "map", "check", str(bad)],
+                          capture_output=True, text=True)
     assert fail.returncode == 1 and fail.stderr.count("\n") == 1 and "used twice" in fail.stderr
     out = tmp_path / "map.png"
-    drawn = subprocess.run([sys.executable, "-m", "hallnav.cli", "map", "render", str(default_map_path), "-o", str(out)],
-                           capture_output=True, text=True)
+    drawn = subprocess.run([sys.executable, "-m", "hallnav.cli", "map", "render", str(default_map_path),
+                            "-o", str(out)], capture_output=True, text=True)
     assert drawn.returncode == 0, drawn.stderr
     import cv2
     image = cv2.imread(str(out))

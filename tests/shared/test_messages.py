@@ -130,7 +130,8 @@ def _malformed_corpus(n: int, seed: int = 7) -> list[bytes]:
         else:
             d = dict(rng.choice(dicts))
             d.pop(rng.choice(list(d)))
-            out.append(msgpack.packb(d, use_bin_type=True) if rng.random() < 0.5 else json.dumps(d, default=list).encode())
+            out.append(msgpack.packb(d, use_bin_type=True) if rng.random() < 0.5
+                       else json.dumps(d, default=list).encode())
     return out
 
 
