@@ -493,7 +493,7 @@ class EdgeLoop:
             route_step=ex.index if ex.active else None, hallway=self.pipeline.localisation.filtered,
             frame_hz=min(self.timer.rate_hz(), 1e4), infer_ms=min(self.last.infer_ms if self.last else 0.0, 1e6),
             e2e_ms=min(max(self.e2e_ms, 0.0), 1e6), drops=self.drops, map=self.map_hash, model=self.model_hash,
-            odometry_m=max(0.0, float(self.drive.odometry_m)))
+            odometry_m=max(0.0, float(self.drive.odometry_m)), bad_commands=self.decode_errors)
 
     def _maybe_status(self, force: bool = False) -> None:
         now = time.monotonic()

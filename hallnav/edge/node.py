@@ -31,6 +31,7 @@ from hallnav.edge.loop import EdgeLoop
 from hallnav.shared import keys, systemd
 from hallnav.shared import messages as M
 from hallnav.shared.mapfile import Map
+from hallnav.shared.ratelog import Throttled
 from hallnav.shared.session import declare_publisher, open_session, payload_bytes
 
 log = logging.getLogger(__name__)
@@ -78,6 +79,8 @@ class EdgeNode:
         self.session: zenoh.Session | None = None
         self.loop: EdgeLoop | None = None
         self.decode_errors = 0
+        self._bad_log = Throttled(log)
+        self._cmd_key = keys.cmd(self.robot)   # replies name the concrete key, not a querier's wildcard
         self.stop_event = threading.Event()
         self._declared: list = []
         self._cmd_vel: zenoh.Publisher | None = None
@@ -127,17 +130,17 @@ class EdgeNode:
             self.decode_errors += 1
             if self.loop is not None:
                 self.loop.decode_errors = self.decode_errors
-            log.warning("refused a command that does not decode: %s", exc)
+            self._bad_log.warning("cmd", "refused a command that does not decode: %s", exc)
             try:
-                query.reply(query.key_expr, M.Ack(robot=self.robot, id="", accepted=False,
-                                                  reason=f"bad command: {exc}"[:300]).pack())
+                query.reply(self._cmd_key, M.Ack(robot=self.robot, id="", accepted=False,
+                                                 reason=M.clip(f"bad command: {exc}")).pack())
             finally:
                 query.drop()
             return
 
         def reply(ack: M.Ack, q: zenoh.Query = query) -> None:
             try:
-                q.reply(q.key_expr, ack.pack())
+                q.reply(self._cmd_key, ack.pack())
             finally:
                 q.drop()
 

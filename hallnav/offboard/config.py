@@ -70,6 +70,8 @@ class OffboardConfig:
     offline_fail_s: float = 600.0  # a mission paused because the robot went offline fails after this
     resume_wait_s: float = 1.0  # after a robot comes back, wait this long for a localisation before re-dispatching
     replan: ReplanConfig = field(default_factory=ReplanConfig)
+    max_robots: int = 100  # with robots: any, robots beyond this many are ignored (and counted)
+    forget_after_s: float = 600.0  # a robot not heard from this long, offline and with no active mission, is dropped
 
     def __post_init__(self) -> None:
         if isinstance(self.robots, str):
@@ -87,6 +89,10 @@ class OffboardConfig:
         for name in ("dispatch_timeout_s", "link_timeout_s", "offline_fail_s"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be > 0 s, got {getattr(self, name)}")
+        if not 1 <= self.max_robots <= 4096:
+            raise ValueError(f"max_robots must be 1..4096, got {self.max_robots}")
+        if self.forget_after_s <= 0:
+            raise ValueError(f"forget_after_s must be > 0 s, got {self.forget_after_s}")
         if self.resume_wait_s < 0:
             raise ValueError(f"resume_wait_s must be >= 0 s, got {self.resume_wait_s}")
         if not self.db:

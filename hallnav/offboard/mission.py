@@ -61,14 +61,27 @@ from hallnav.offboard.telemetry import (
     robot_telemetry,
 )
 from hallnav.shared import route as planner
+from hallnav.shared.ratelog import Throttled
 from hallnav.shared.mapfile import Map
-from hallnav.shared.messages import Ack, Command, EdgeStatus, Event, Message, MissionReply, MissionRequest, Prediction
+from hallnav.shared.messages import (
+    Ack,
+    Command,
+    EdgeStatus,
+    Event,
+    Message,
+    MissionReply,
+    MissionRequest,
+    INT64_MAX,
+    Prediction,
+    clip,
+)
 
 log = logging.getLogger(__name__)
 
 MOVING_MODES = ("following", "turning")
 RETRY_S = 2.0  # a re-dispatch the edge did not ack is retried after this
 LOG_FIRST_ERRORS = 20  # per robot and key; then one line per 1000
+MAX_SEQ_GAP = 10_000  # a larger jump in a prediction's seq is a restart, not 10,000 lost frames
 TELEMETRY_KINDS = ("pose", "mission", "safety", "health")
 
 
@@ -167,6 +180,7 @@ class RobotState:
     mission: Mission | None = None
     dirty: set = field(default_factory=set)
     next_publish: float = 0.0
+    heard_mono: float = 0.0  # when the robot last sent anything (for forgetting robots that went away)
 
     @property
     def odometry(self) -> float | None:
@@ -197,7 +211,8 @@ class Missions:
         self.pending: dict[str, Pending] = {}
         self.unattributed_errors = 0  # bad payloads on keys of robots we do not know
         self._next_fleet = 0.0
-        self._error_log: collections.Counter = collections.Counter()
+        self.bad_log = Throttled(log, first=LOG_FIRST_ERRORS, every=1000)
+        self.robots_refused = 0  # inputs ignored because max_robots robots are served already
         self._out: list[Effect] = []
         if cfg.robots != "any":
             for name in cfg.robots:
@@ -211,7 +226,8 @@ class Missions:
             elif mission.reason == "robot offline":
                 mission.resume_on_alive = True
                 mission.offline_since = now.mono
-            self.robot(row.robot).mission = mission
+            restored = self.robot(row.robot)
+            restored.mission, restored.heard_mono = mission, now.mono   # its time to be forgotten starts now
             log.info("restored mission %s of %s (%s, step %d of %d)", mission.id, row.robot, mission.state,
                      mission.step, len(mission.steps))
 
@@ -227,6 +243,30 @@ class Missions:
             r.dirty.update(TELEMETRY_KINDS)
         return r
 
+    def admits(self, name: str) -> bool:
+        """Whether input for ``name`` is taken: a robot known already, or room for one more."""
+        return name in self.robots or len(self.robots) < self.cfg.max_robots
+
+    def _heard(self, name: str, now: Now) -> RobotState | None:
+        """The robot that sent something now, or None (counted) when the service is full."""
+        if not self.admits(name):
+            self.robots_refused += 1
+            self.bad_log.warning(("?", "robot limit"), "ignored robot %s: already serving max_robots = %d",
+                                 name, self.cfg.max_robots)
+            return None
+        r = self.robot(name)
+        r.heard_mono = now.mono
+        return r
+
+    def _forget_silent(self, now: Now) -> None:
+        """Drop robots gone for ``forget_after_s``: offline, no active mission, not in the config's list."""
+        for name, r in list(self.robots.items()):
+            listed = not isinstance(self.cfg.robots, str) and name in self.cfg.robots
+            active = r.mission is not None and r.mission.state in ACTIVE_STATES
+            if not (listed or active or r.alive) and now.mono - r.heard_mono > self.cfg.forget_after_s:
+                log.info("forgetting robot %s: not heard from for %.0f s", name, now.mono - r.heard_mono)
+                del self.robots[name]
+
     def telemetry(self, r: RobotState, kind: str, now: Now) -> Message:
         return robot_telemetry(r, kind, self.map_hash, now.wall, now.mono)
 
@@ -239,18 +279,17 @@ class Missions:
         else:
             self.robots[robot].decode_errors[what] += 1
             tag = (robot, what)
-        self._error_log[tag] += 1
-        n = self._error_log[tag]
-        if n <= LOG_FIRST_ERRORS or n % 1000 == 0:
-            log.warning("bad %s payload from %s (%d so far): %s", what, tag[0], n, problem)
+        self.bad_log.warning(tag, "bad %s payload from %s: %s", what, tag[0], problem)
         return self.take()
 
     def on_prediction(self, robot: str, p: Prediction, now: Now) -> list[Effect]:
-        r = self.robot(robot)
+        r = self._heard(robot, now)
+        if r is None:
+            return self.take()
         r.predictions += 1
-        if r.last_seq is not None and p.seq > r.last_seq + 1:
-            r.seq_gaps += p.seq - r.last_seq - 1
-        r.last_seq = p.seq
+        if r.last_seq is not None and 1 < p.seq - r.last_seq <= MAX_SEQ_GAP:
+            r.seq_gaps = min(r.seq_gaps + p.seq - r.last_seq - 1, INT64_MAX)
+        r.last_seq = p.seq   # a bigger jump, or back: the edge restarted (or lies); not lost predictions
         latency_ms = now.wall * 1e3 - p.t_capture_ns / 1e6
         if 0.0 <= latency_ms < 1e6:
             r.latencies.append(latency_ms)
@@ -263,7 +302,9 @@ class Missions:
         return self.take()
 
     def on_status(self, robot: str, st: EdgeStatus, now: Now) -> list[Effect]:
-        r = self.robot(robot)
+        r = self._heard(robot, now)
+        if r is None:
+            return self.take()
         old = r.status
         r.status, r.status_mono = st, now.mono
         if not r.link_up:
@@ -286,7 +327,9 @@ class Missions:
 
     def on_event(self, event: Event, now: Now) -> list[Effect]:
         """An edge event, already persisted."""
-        r = self.robot(event.robot)
+        r = self._heard(event.robot, now)
+        if r is None:
+            return self.take()
         r.events += 1
         r.last_events.append(EventSummary(t=event.t_ns / 1e9, kind=event.kind, detail=event.detail,
                                           hallway=event.hallway))
@@ -325,9 +368,18 @@ class Missions:
             self.set_state(r, "underway", "")
         return self.take()
 
+    def on_event_refused(self, robot: str, now: Now) -> list[Effect]:
+        """An event the adapter did not persist: its robot is beyond ``max_robots``."""
+        self._heard(robot, now)
+        return self.take()
+
     def on_alive(self, robot: str, alive: bool, now: Now) -> list[Effect]:
         """The robot's liveliness token appeared (``alive``) or went."""
-        r = self.robot(robot)
+        if not alive and robot not in self.robots:
+            return self.take()
+        r = self._heard(robot, now)
+        if r is None:
+            return self.take()
         if r.alive == alive:
             return self.take()
         r.alive = alive
@@ -457,7 +509,7 @@ class Missions:
             log.info("%s: mission %s %s -> %s%s", r.name, m.id, m.state, state, f" ({reason})" if reason else "")
         m.state = state
         if reason is not None:
-            m.reason = reason
+            m.reason = clip(reason)
         if state not in ACTIVE_STATES:
             m.need_dispatch = m.resume_on_alive = False
         r.dirty.add("mission")
@@ -466,7 +518,7 @@ class Missions:
     def reply(self, ctx: Request, robot: str, code: str, reason: str = "", m: Mission | None = None,
               detail: str = "") -> None:
         """A ``Reply`` to an operator's request; the request and its outcome go to the command log."""
-        reply = MissionReply(robot=robot, ok=code == "ok", code=code, reason=reason[:300],
+        reply = MissionReply(robot=robot, ok=code == "ok", code=code, reason=clip(reason),
                              mission=m.id if m else None, state=m.state if m else None,
                              steps=m.steps if m else (), detail=detail[:4000])
         request = ctx.request
@@ -506,9 +558,10 @@ class Missions:
                 kinds, r.dirty = r.dirty, set()
             self._out.extend(Publish(r.name, kind, self.telemetry(r, kind, now)) for kind in kinds)
         if now.mono >= self._next_fleet:
+            self._forget_silent(now)
             self._next_fleet = now.mono + 1.0 / self.cfg.fleet_hz
             self._out.append(PublishFleet(fleet_telemetry(self.robots.values(), self.map_hash,
-                                                          self.unattributed_errors, now.wall)))
+                                                          self.unattributed_errors, now.wall, self.robots_refused)))
         return self.take()
 
     @staticmethod

@@ -70,11 +70,13 @@ def handle(core: Missions, ctx: Request, now: Now) -> list[Effect]:
 
 def bad_request(core: Missions, ctx: Request, robot: str, problem: str) -> list[Effect]:
     """A request that did not decode, on the key of ``robot`` (``FLEET_ROBOT`` if that is not a name)."""
-    if robot in core.robots:
+    known = robot in core.robots
+    if known:
         core.robots[robot].decode_errors["request"] += 1
     else:
         core.unattributed_errors += 1
-    log.warning("bad mission request for %s: %s", robot, problem)
+    core.bad_log.warning((robot if known else "?", "request"), "bad mission request for %s: %s",
+                         robot if known else "an unknown robot", problem)
     core.reply(ctx, robot, "bad_request", problem)
     return core.take()
 

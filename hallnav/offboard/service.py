@@ -131,14 +131,17 @@ class MissionService:
             if message.robot != robot:
                 self.queue.put(("bad", robot, what, f"{cls.__name__}.robot: {message.robot!r} on the key of {robot!r}"))
             elif isinstance(message, Event):
-                self.store.add_event(message)  # persisted, then forwarded to the loop
+                if self.core.admits(robot):        # a robot beyond max_robots writes nothing
+                    self.store.add_event(message)  # persisted, then forwarded to the loop
+                else:
+                    self.queue.put(("event_refused", robot))
             else:
                 self.queue.put((what, robot, message))
         return callback
 
     def _cb_request(self, query: Any) -> None:
         payload = payload_bytes(query)
-        ctx = Request(query, payload[:1] == b"{", None)
+        ctx = Request(query, payload.lstrip(b" \t\r\n")[:1] == b"{", None)
         robot = requests.FLEET_ROBOT  # the robot a bad request is counted against, if its key has none
         try:
             robot = keys.robot_of(str(query.key_expr))
@@ -221,11 +224,15 @@ class MissionService:
         elif isinstance(effect, Reply):
             ctx, reply = effect.to, effect.reply
             query = ctx.handle
+            body = reply.to_json() if ctx.as_json else reply.pack()
+            key = keys.mission_request(reply.robot)   # the concrete key, never the querier's wildcard
             try:
-                query.reply(query.key_expr, reply.to_json() if ctx.as_json else reply.pack(),
-                            encoding=JSON if ctx.as_json else BYTES)
+                if zenoh.KeyExpr(key).intersects(query.key_expr):
+                    query.reply(key, body, encoding=JSON if ctx.as_json else BYTES)
+                else:                                  # asked on a key that names no robot: still answered
+                    query.reply_err(body, encoding=JSON if ctx.as_json else BYTES)
             except zenoh.ZError as exc:
-                log.warning("cannot reply to %s: %s", query.key_expr, exc)
+                self.core.bad_log.warning(("?", "reply"), "cannot reply to %s: %s", query.key_expr, exc)
             finally:
                 query.drop()
         elif isinstance(effect, Publish):

@@ -38,6 +38,7 @@ from hallnav.shared.messages import (
     Robot,
     RouteStep,
     Str,
+    TEXT_MAX,
     checked,
 )
 
@@ -90,7 +91,7 @@ class MissionTelemetry(Message):
     steps: tuple[RouteStep, ...] = checked(ListOf(Nested(RouteStep), 64))
     step: int | None = checked(Optional(Int(0, 1024)))  # index into steps
     replans: int = checked(Int())
-    reason: str = checked(Str(300))  # why it is paused / failed / canceled
+    reason: str = checked(Str(TEXT_MAX))  # why it is paused / failed / canceled
 
 
 @dataclass(frozen=True)
@@ -100,7 +101,7 @@ class EventSummary(Message):
     HAS_ROBOT: ClassVar[bool] = False
     t: float = checked(Float(0.0))  # Unix seconds of the edge's t_ns
     kind: str = checked(Str(32))
-    detail: str = checked(Str(500))
+    detail: str = checked(Str(TEXT_MAX))
     hallway: int | None = checked(Optional(Int(0, 63)))
 
 
@@ -111,7 +112,7 @@ class SafetyTelemetry(Message):
     robot: str = checked(Robot())
     t: float = checked(Float(0.0))
     state: str = checked(Str(16, (*SAFETY_STATES, UNKNOWN)))
-    reason: str = checked(Str(200))
+    reason: str = checked(Str(TEXT_MAX))
     mode: str = checked(Str(16, (*MODES, UNKNOWN)))
     last_events: tuple[EventSummary, ...] = checked(ListOf(Nested(EventSummary), 10))
 
@@ -165,6 +166,7 @@ class FleetTelemetry(Message):
     map: str = checked(Str(16))  # hash of the map the service plans on
     robots: tuple[FleetEntry, ...] = checked(ListOf(Nested(FleetEntry), 4096))
     decode_errors: int = checked(Int(), default=0)  # bad payloads on keys of robots the service does not know
+    robots_refused: int = checked(Int(), default=0)  # inputs from robots beyond max_robots, ignored
     v: int = checked(Int(SCHEMA_VERSION, SCHEMA_VERSION), default=SCHEMA_VERSION)
 
 
@@ -205,16 +207,20 @@ def robot_telemetry(r: RobotState, kind: str, map_hash: str, wall: float, mono: 
     if kind != "health":
         raise ValueError(f"telemetry kind must be one of {', '.join(TELEMETRY_CLASSES)}, got {kind!r}")
     lat = list(r.latencies)
+    by_key = dict(r.decode_errors)
+    if st is not None and st.bad_commands:
+        by_key["cmd"] = st.bad_commands       # counted on the edge, which refused them
     return HealthTelemetry(
         robot=r.name, t=wall, frame_hz=st.frame_hz if st else 0.0, infer_ms=st.infer_ms if st else 0.0,
         e2e_ms=st.e2e_ms if st else 0.0, edge_drops=st.drops if st else 0, predictions=r.predictions,
-        seq_gaps=r.seq_gaps, events=r.events, decode_errors=sum(r.decode_errors.values()),
-        decode_errors_by_key=dict(r.decode_errors), latency_p50_ms=percentile(lat, 0.50),
+        seq_gaps=r.seq_gaps, events=r.events, decode_errors=sum(by_key.values()),
+        decode_errors_by_key=by_key, latency_p50_ms=percentile(lat, 0.50),
         latency_p99_ms=percentile(lat, 0.99), link="up" if r.link_up else "down",
         link_changes=r.link_changes, edge_alive=r.alive, map_match=(st.map == map_hash) if st else None)
 
 
-def fleet_telemetry(robots: Iterable[RobotState], map_hash: str, decode_errors: int, wall: float) -> FleetTelemetry:
+def fleet_telemetry(robots: Iterable[RobotState], map_hash: str, decode_errors: int, wall: float,
+                    robots_refused: int = 0) -> FleetTelemetry:
     """The fleet line at Unix time ``wall``; ``decode_errors``: bad payloads of no known robot."""
     entries = []
     for r in robots:
@@ -224,4 +230,5 @@ def fleet_telemetry(robots: Iterable[RobotState], map_hash: str, decode_errors: 
                                   hallway=r.hallway, mission=m.id if m else None,
                                   state=m.state if m else "idle", dest=m.dest if m else None,
                                   step=m.step if m else None))
-    return FleetTelemetry(t=wall, map=map_hash, robots=tuple(entries), decode_errors=decode_errors)
+    return FleetTelemetry(t=wall, map=map_hash, robots=tuple(entries), decode_errors=decode_errors,
+                          robots_refused=robots_refused)

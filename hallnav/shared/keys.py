@@ -22,13 +22,13 @@ import re
 ROOT = "hallnav"
 TELEMETRY_KINDS = ("pose", "mission", "safety", "health")
 # Robot names become key chunks: no '/', '*', '$', '#', '?', spaces; not a reserved chunk.
-_ROBOT_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,62}$")
+_ROBOT_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,62}")   # fullmatch: "$" would let "r1\n" pass
 _RESERVED = {"fleet", "map", "offboard"}
 
 
 def check_robot(robot: str) -> str:
     """Return ``robot`` if it is a valid robot name, else raise ValueError naming it."""
-    if not isinstance(robot, str) or not _ROBOT_RE.match(robot) or robot in _RESERVED:
+    if not isinstance(robot, str) or not _ROBOT_RE.fullmatch(robot) or robot in _RESERVED:
         raise ValueError(
             f"bad robot name {robot!r}: expected 1-63 letters, digits, '_', '-', '.', "
             f"starting with a letter or digit, and not one of {sorted(_RESERVED)}"

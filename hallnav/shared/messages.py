@@ -18,6 +18,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import reprlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, ClassVar
@@ -33,6 +34,10 @@ if TYPE_CHECKING:
 SCHEMA_VERSION = 1
 MAX_PAYLOAD = 64 * 1024  # no hallnav message is near this; bigger is hostile or broken
 INT64_MAX = 2**63 - 1
+TEXT_MAX = 300   # every free-text field (details, reasons): what a message accepts, every consumer can hold
+MAX_DEPTH = 6    # the deepest hallnav message is a Command: map -> steps list -> step map
+_REPR = reprlib.Repr()   # bounded repr for error texts (keywords need Python 3.12; set them here)
+_REPR.maxlevel, _REPR.maxstring, _REPR.maxother, _REPR.maxlist, _REPR.maxdict = 2, 30, 30, 4, 4
 
 
 class DecodeError(ValueError):
@@ -53,8 +58,28 @@ Check = Callable[[Any], Any]
 
 
 def _got(value: Any) -> str:
-    text = repr(value)
+    text = _REPR.repr(value)   # bounded: a hostile value may be deep or huge
     return text if len(text) <= 40 else text[:37] + "..."
+
+
+def clip(text: str, limit: int = TEXT_MAX) -> str:
+    """``text`` cut to ``limit`` characters (with an ellipsis): for reasons built from other text."""
+    return text if len(text) <= limit else text[: limit - 1] + "…"
+
+
+def _depth(value: Any) -> int:
+    """How deeply lists and maps nest in ``value`` (iterative: a hostile payload cannot overflow it)."""
+    deepest, stack = 0, [(value, 1)]
+    while stack:
+        item, depth = stack.pop()
+        if isinstance(item, (list, tuple, dict)):
+            deepest = max(deepest, depth)
+            if depth > MAX_DEPTH:
+                return depth
+            stack.extend((child, depth + 1) for child in (item.values() if isinstance(item, dict) else item))
+            if isinstance(item, dict):
+                stack.extend((key, depth + 1) for key in item)
+    return deepest
 
 
 def Int(lo: int = 0, hi: int = INT64_MAX) -> Check:
@@ -207,11 +232,15 @@ class Message:
         if not isinstance(data, dict):
             raise DecodeError(name, "", f"expected a mapping, got {_got(data)}")
         data = dict(data)
+        if not nested and _depth(data) > MAX_DEPTH:
+            raise DecodeError(name, "", f"nested deeper than {MAX_DEPTH} levels")
         if cls.HAS_ROBOT and not nested:
             if "v" not in data:
                 raise DecodeError(name, "v", "missing")
-            if data.pop("v") != SCHEMA_VERSION:
-                raise DecodeError(name, "v", f"unsupported schema version (this build speaks v{SCHEMA_VERSION})")
+            version = data.pop("v")
+            if type(version) is not int or version != SCHEMA_VERSION:   # exact: true and 1.0 are not 1
+                raise DecodeError(name, "v", f"unsupported schema version {_got(version)} "
+                                             f"(this build speaks v{SCHEMA_VERSION})")
         kwargs = {}
         for f in dataclasses.fields(cls):
             if f.name in data:
@@ -239,8 +268,10 @@ class Message:
             data = msgpack.unpackb(payload, raw=False, strict_map_key=True,
                                    max_bin_len=MAX_PAYLOAD, max_str_len=MAX_PAYLOAD,
                                    max_array_len=4096, max_map_len=256)
-        except Exception as exc:  # msgpack raises many types for garbage
+        except Exception as exc:  # msgpack raises many types for garbage (and a stack error for deep nesting)
             raise DecodeError(name, "", f"not msgpack ({type(exc).__name__})") from None
+        if _depth(data) > MAX_DEPTH:
+            raise DecodeError(name, "", f"nested deeper than {MAX_DEPTH} levels")
         if cls.PACK_AS_ARRAY:
             fields = dataclasses.fields(cls)
             if not isinstance(data, list) or len(data) != len(fields) + 1:
@@ -263,15 +294,17 @@ class Message:
             raise DecodeError(name, "", f"payload of {len(payload)} bytes exceeds {MAX_PAYLOAD}")
         try:
             data = json.loads(payload)
+        except RecursionError:
+            raise DecodeError(name, "", f"nested deeper than {MAX_DEPTH} levels") from None
         except (ValueError, UnicodeDecodeError) as exc:
             raise DecodeError(name, "", f"not JSON ({exc.__class__.__name__})") from None
         return cls.from_dict(data)
 
     @classmethod
     def decode(cls, payload: bytes | bytearray | memoryview) -> Self:
-        """msgpack, or JSON when the payload is a JSON object (hand-typed requests)."""
+        """msgpack, or JSON when the payload is a JSON object (hand-typed requests; leading blanks allowed)."""
         payload = bytes(payload)
-        if payload[:1] == b"{":
+        if payload.lstrip(b" \t\r\n")[:1] == b"{":
             return cls.from_json(payload)
         return cls.unpack(payload)
 
@@ -330,7 +363,7 @@ class EdgeStatus(Message):
     t_ns: int = checked(Int())
     mode: str = checked(Str(16, MODES))
     safety: str = checked(Str(16, SAFETY_STATES))
-    safety_reason: str = checked(Str(200))
+    safety_reason: str = checked(Str(TEXT_MAX))
     v_cmd: float = checked(Float(-10.0, 10.0))
     w_cmd: float = checked(Float(-20.0, 20.0))
     mission: str | None = checked(Optional(Str(64)))
@@ -343,6 +376,7 @@ class EdgeStatus(Message):
     map: str = checked(HASH)
     model: str = checked(HASH)
     odometry_m: float = checked(Float(0.0, 1e9), default=0.0)
+    bad_commands: int = checked(Int(), default=0)  # edge/cmd payloads that did not decode, since start
 
 
 @dataclass(frozen=True)
@@ -352,7 +386,7 @@ class Event(Message):
     robot: str = checked(Robot())
     t_ns: int = checked(Int())
     kind: str = checked(Str(32, EVENT_KINDS))
-    detail: str = checked(Str(500), default="")
+    detail: str = checked(Str(TEXT_MAX), default="")
     mission: str | None = checked(Optional(Str(64)), default=None)
     hallway: int | None = checked(Optional(Int(0, 63)), default=None)
     seq: int = checked(Int(), default=0)
@@ -392,7 +426,7 @@ class Ack(Message):
     robot: str = checked(Robot())
     id: str = checked(Str(64))
     accepted: bool = checked(Bool())
-    reason: str = checked(Str(300), default="")
+    reason: str = checked(Str(TEXT_MAX), default="")
     mode: str = checked(Str(16, MODES), default="idle")
 
 
@@ -415,7 +449,7 @@ class MissionReply(Message):
     robot: str = checked(Robot())
     ok: bool = checked(Bool())
     code: str = checked(Str(32, REPLY_CODES))
-    reason: str = checked(Str(300), default="")
+    reason: str = checked(Str(TEXT_MAX), default="")
     mission: str | None = checked(Optional(Str(64)), default=None)
     state: str | None = checked(Optional(Str(32)), default=None)
     steps: tuple[RouteStep, ...] = checked(ListOf(Nested(RouteStep), 64), default=())

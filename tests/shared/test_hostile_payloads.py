@@ -1,0 +1,70 @@
+"""Decoders are total: every payload gives a message or one DecodeError (issue findings 2 and 4).
+
+Deep nesting, exact types (``true`` is not 1, ``1.0`` is not the version),
+names matched in full, JSON with leading blanks, and field limits that every
+consumer can store.
+"""
+
+from __future__ import annotations
+
+import json
+
+import msgpack
+import pytest
+
+from hallnav.shared import keys
+from hallnav.shared.messages import (TEXT_MAX, Command, DecodeError, Event, MissionReply, MissionRequest,
+                                     clip)
+
+DEEP = [b"\x91" * 1000 + b"\xc0", b"\x91" * 100_000 + b"\xc0", b'{"a":' + b"[" * 1000,
+        b'{"a":' + b"[" * 100_000 + b"]" * 100_000 + b"}", msgpack.packb({"v": 1, "x": [[[[[[[[[1]]]]]]]]]}),
+        b'{"v": 1, "robot": "r1", "op": "goto", "dest": [[[[[[[[["x"]]]]]]]]]}']
+
+
+@pytest.mark.parametrize("payload", DEEP, ids=range(len(DEEP)))
+@pytest.mark.parametrize("cls", [MissionRequest, Command, Event])
+def test_deep_nesting_is_one_decode_error(cls, payload):
+    with pytest.raises(DecodeError) as err:
+        cls.decode(payload)
+    assert "\n" not in str(err.value) and len(str(err.value)) < 400
+
+
+@pytest.mark.parametrize("v", [True, 1.0, "1", [1], None])
+def test_the_version_must_be_exactly_the_integer(v):
+    payload = msgpack.packb({"v": v, "robot": "r1", "kind": "stop"})
+    with pytest.raises(DecodeError, match=r"Command\.v: unsupported schema version"):
+        Command.decode(payload)
+    assert Command.decode(msgpack.packb({"v": 1, "robot": "r1", "kind": "stop"})).kind == "stop"
+
+
+@pytest.mark.parametrize("name", ["r1\n", "r1\r", " r1", "r1 ", "r1/x", "", "fleet", "r" * 64, "ä1"])
+def test_robot_names_are_matched_in_full(name):
+    with pytest.raises(ValueError, match="bad robot name"):
+        keys.check_robot(name)
+    with pytest.raises(DecodeError, match="robot"):
+        Command.decode(msgpack.packb({"v": 1, "robot": name, "kind": "stop"}))
+
+
+def test_json_with_leading_blanks_is_json():
+    text = b'  \n\t{"v": 1, "robot": "r1", "op": "status"}'
+    assert MissionRequest.decode(text).op == "status"
+
+
+def test_every_free_text_field_has_the_one_limit_and_reasons_are_clipped():
+    long = "x" * (TEXT_MAX + 2)
+    with pytest.raises(DecodeError, match="detail"):
+        Event(robot="r1", t_ns=1, kind="estop", detail=long)
+    with pytest.raises(DecodeError, match="reason"):
+        MissionReply(robot="r1", ok=False, code="refused", reason=long)
+    detail = "x" * TEXT_MAX                     # the longest detail an edge may send ...
+    reason = clip(f"emergency stop on the robot: {detail}")   # ... made into a reason, still fits
+    assert len(reason) == TEXT_MAX
+    assert MissionReply(robot="r1", ok=False, code="refused", reason=reason).reason == reason
+
+
+def test_a_huge_or_garbage_payload_is_refused_without_echoing_it():
+    with pytest.raises(DecodeError) as err:
+        Command.decode(b"\x92" + b"\xa1x" * 70_000)
+    assert len(str(err.value)) < 200
+    with pytest.raises(DecodeError):
+        MissionRequest.decode(json.dumps({"v": 1, "robot": "r1", "op": "goto", "dest": "x" * 10**5}).encode())
