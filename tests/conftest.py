@@ -55,6 +55,13 @@ def small_map_path(tmp_path: Path) -> Path:
 
 
 @pytest.fixture
+def small_map(small_map_path):
+    from hallnav.shared.mapfile import load_map
+
+    return load_map(small_map_path)
+
+
+@pytest.fixture
 def zenoh_hub(port):
     """A listening Zenoh peer on loopback (stands in for the router); yields (session, port)."""
     from hallnav.shared.session import SessionConfig, open_session

@@ -299,6 +299,8 @@ class EdgeLoop:
                 events.append(("canceled", f"mission {ex.mission} replaced by {cmd.mission}"))
             events += ex.start(cmd.mission, cmd.steps, self.drive.odometry_m)
             sf.teleop.clear()
+            if sf.link.holding:
+                sf.link.resume()   # a route sent after the link came back is the offboard's decision to go on
             return True, "", events
         if kind in ("pause", "stop"):
             sf.teleop.clear()

@@ -111,6 +111,7 @@ class EdgeNode:
                              on_iteration=watchdog.kick)
         parts.camera.connect()
         self._declared.append(s.declare_queryable(keys.cmd(self.robot), self._on_command, complete=True))
+        self._declared.append(s.declare_subscriber(keys.cmd(self.robot), self._on_command_put))
         self._declared.append(s.liveliness().declare_subscriber(keys.OFFBOARD_ALIVE, self._on_offboard_alive,
                                                                 history=True))
         self._declared.append(s.liveliness().declare_token(keys.edge_alive(self.robot)))
@@ -145,6 +146,26 @@ class EdgeNode:
                 q.drop()
 
         self._opened_loop().submit_command(cmd, reply)
+
+    def _on_command_put(self, sample: zenoh.Sample) -> None:
+        """A command *put* (no reply possible): only the ones that make the robot safer, stop and estop."""
+        try:
+            cmd = M.Command.decode(payload_bytes(sample))
+            if cmd.robot != self.robot:
+                raise M.DecodeError("Command", "robot", f"{cmd.robot!r} on the key of {self.robot!r}")
+        except M.DecodeError as exc:
+            self._refuse_put(f"does not decode: {exc}")
+            return
+        if cmd.kind not in ("stop", "estop"):
+            self._refuse_put(f"kind {cmd.kind!r}: a put carries only stop and estop; send the rest as a query")
+            return
+        self._opened_loop().submit_command(cmd)
+
+    def _refuse_put(self, why: str) -> None:
+        self.decode_errors += 1
+        if self.loop is not None:
+            self.loop.decode_errors = self.decode_errors
+        self._bad_log.warning("cmd-put", "refused a command put: %s", why)
 
     def _on_offboard_alive(self, sample: zenoh.Sample) -> None:
         self._opened_loop().set_offboard_alive(sample.kind == zenoh.SampleKind.PUT)

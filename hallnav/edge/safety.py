@@ -13,7 +13,7 @@ safety"):
 * stale     -- no new prediction for ``stale_frames`` frame periods: full stop.
 * estop     -- latched until an explicit ``reset``.
 * link      -- offboard liveliness lost while moving: policy ``stop`` holds the
-  robot until a ``resume`` once the link is back; ``finish_hallway`` lets the
+  robot until a ``resume`` (or a new route) once the link is back; ``finish_hallway`` lets the
   route executor finish the hallway and hold at its end.
 * teleop    -- a teleop command lives ``teleop_timeout_s`` after its last fresh
   deadman; then it is a stop.

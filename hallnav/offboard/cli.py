@@ -132,9 +132,19 @@ def _cmd_route(args: argparse.Namespace) -> int:
 
 def _mission(op: str, what: str):
     def handler(args: argparse.Namespace) -> int:
-        from hallnav.offboard.operator import Operator, print_reply
+        from hallnav.offboard.operator import EXIT_OFFBOARD_UNREACHABLE, Operator, print_reply
         with Operator(_link(args)) as operator:
-            reply = operator.request(args.robot, op, dest=getattr(args, "dest", None))
+            try:
+                reply = operator.request(args.robot, op, dest=getattr(args, "dest", None))
+            except CommandError as exc:
+                if op != "reset" or exc.code != EXIT_OFFBOARD_UNREACHABLE:
+                    raise
+                # A latched e-stop must be clearable while the service is down, as estop is: straight to
+                # the edge (the router lets only operators command it); its safety_clear event says so.
+                operator.edge_command(args.robot, "reset")
+                print(f"hallnav reset: note: {exc}; reset sent straight to the edge", file=sys.stderr)
+                print(f"{args.robot}: e-stop reset acknowledged by the edge")
+                return 0
             print_reply(reply, what)
         return 0
     return handler

@@ -446,9 +446,12 @@ class Missions:
         try:
             plan = planner.plan_route(self.map, start, m.dest, self.closed)
         except planner.PlanError as exc:
+            on_the_edge = m.state in ("dispatched", "underway", "paused")
             self.set_state(r, "failed", f"replan failed: {exc}")
             if reply_to is not None:
                 self.reply(reply_to, r.name, exc.code, str(exc), m)
+            if on_the_edge and r.alive:   # the edge still drives the old route: it must stop, and know why
+                self.send(r.name, "cancel", self._edge_cancelled(r.name, m.id), now)
             return
         log.info("%s: replanning mission %s (%s): %s", r.name, m.id, why, " ".join(map(str, plan.hallways)))
         m.steps, m.step, m.off_count, m.last_replan = plan.steps, 0, 0, now.mono
@@ -458,6 +461,14 @@ class Missions:
         r.dirty.add("mission")
         self.store.save_mission(m)
         self.dispatch(r, m, now, reply_to)
+
+    @staticmethod
+    def _edge_cancelled(robot: str, mission: str) -> OnAck:
+        def done(ack: Ack | None, error: str, now: Now) -> None:
+            if ack is None or not ack.accepted:
+                log.warning("%s: the edge did not cancel failed mission %s: %s", robot, mission,
+                            error or (ack.reason if ack else "no Ack"))
+        return done
 
     def dispatch(self, r: RobotState, m: Mission, now: Now, reply_to: Request | None = None) -> None:
         """Send ``m``'s route (same mission id); the state follows the Ack."""

@@ -61,7 +61,11 @@ def handle(core: Missions, ctx: Request, now: Now) -> list[Effect]:
                              "pose": json.loads(core.telemetry(r, "pose", now).to_json())})
         core.reply(ctx, r.name, "ok", "", r.mission, detail if len(detail) <= 4000 else "")
         return core.take()
-    if r is None or not r.alive:
+    if r is None:
+        core.reply(ctx, req.robot, "unknown_robot", f"robot {req.robot!r} has never been seen by this mission "
+                                                    "service (no status, prediction or liveliness from it)")
+        return core.take()
+    if not r.alive:
         _offline(core, ctx, req, r)
         return core.take()
     OPS[req.op](core, ctx, r, req, now)
@@ -216,7 +220,7 @@ def _op_hallway(core: Missions, ctx: Request, req: MissionRequest, now: Now) -> 
     else:
         core.closed.difference_update(both)
     core.store.flush()
-    replanned = []
+    replanned, failed = [], []
     if closing:
         for r in core.robots.values():
             m = r.mission
@@ -224,9 +228,9 @@ def _op_hallway(core: Missions, ctx: Request, req: MissionRequest, now: Now) -> 
                 continue
             if planner.uses_closed(core.map, m.steps[m.step:], core.closed):
                 core.replan(r, m, r.hallway or m.steps[m.step].hallway, f"hallway {h.id}/{h.reverse_id} closed", now)
-                replanned.append(r.name)
+                (replanned if m.state in ACTIVE_STATES else failed).append(r.name)
     what = "closed" if closing else "opened"
-    detail = json.dumps({"closed": sorted(core.closed), "replanned": replanned})
+    detail = json.dumps({"closed": sorted(core.closed), "replanned": replanned, "failed": failed})
     core.reply(ctx, req.robot, "ok", f"hallway {h.id}/{h.reverse_id} {what}", detail=detail)
 
 

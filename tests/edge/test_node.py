@@ -16,7 +16,6 @@ import pytest
 from hallnav.edge.node import EdgeNode
 from hallnav.shared import keys
 from hallnav.shared import messages as M
-from hallnav.shared.mapfile import load_map
 from hallnav.shared.session import SessionConfig, open_session, payload_bytes
 from tests.edge.scripted import ScriptedPerception, scripted_config, scripted_factory
 
@@ -95,11 +94,6 @@ def query(session, payload: bytes) -> M.Ack:
     replies = list(session.get(keys.cmd(ROBOT), payload=payload, timeout=5.0))
     assert replies, "the edge did not answer the command"
     return M.Ack.unpack(payload_bytes(replies[0].ok))
-
-
-@pytest.fixture
-def small_map(small_map_path):
-    return load_map(small_map_path)
 
 
 @pytest.fixture
@@ -331,3 +325,19 @@ def test_teleop_expires_without_deadman(node_factory, observer, zenoh_hub):
     observer.wait(lambda: observer.events("safety_stop", t0), 2.0, "the deadman to expire")
     assert "deadman" in observer.events("safety_stop", t0)[0][1].detail
     observer.wait(lambda: observer.stopped_since(t0), 3.0, "zero velocity")
+
+
+def test_an_estop_put_on_the_command_key_latches_and_other_puts_are_refused(node_factory, observer, zenoh_hub,
+                                                                             small_map):
+    """deploy/zenoh/README.md lets an operator *put* on edge/cmd: an e-stop that needs no reply."""
+    hub, _ = zenoh_hub
+    node, _ = node_factory()
+    start_route(hub, observer, small_map)
+    hub.put(keys.cmd(ROBOT), M.Command(robot=ROBOT, kind="resume", id="p1").pack())       # not by put
+    hub.put(keys.cmd(ROBOT), b"\x91" * 1000 + b"\xc0")                                     # garbage
+    t_e = time.monotonic()
+    hub.put(keys.cmd(ROBOT), M.Command(robot=ROBOT, kind="estop", id="p2", sender="button").pack())
+    observer.wait(lambda: observer.events("estop", t_e), 3.0, "an estop event")
+    observer.wait(lambda: observer.stopped_since(t_e), 1.0, "zero velocity")
+    observer.wait(lambda: observer.last_status().bad_commands == 2, 3.0, "the two refused puts counted")
+    assert observer.last_status().mode == "estop"

@@ -8,15 +8,9 @@ import pytest
 
 from hallnav.offboard.config import OffboardConfig, ReplanConfig
 from hallnav.offboard.service import MissionService
-from hallnav.shared.mapfile import load_map
 from hallnav.shared.session import SessionConfig, open_session
 
 from offboard_peer import ScriptedRobot
-
-
-@pytest.fixture
-def small_map(small_map_path):
-    return load_map(small_map_path)
 
 
 @pytest.fixture

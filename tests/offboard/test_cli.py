@@ -28,9 +28,9 @@ def test_exit_codes(zenoh_hub, service, make_robot):
     assert "unknown destination" in unknown.stderr and "nowhere" in unknown.stderr
     assert len(unknown.stderr.strip().splitlines()) == 1
 
-    offline = cli(port, "goto", "r9", "office")
-    assert offline.returncode == operator.EXIT_ROBOT_OFFLINE, offline.stderr
-    assert "offline" in offline.stderr
+    never_seen = cli(port, "goto", "r9", "office")     # not "offline": it never was online
+    assert never_seen.returncode == operator.EXIT_UNKNOWN_ROBOT, never_seen.stderr
+    assert "never been seen" in never_seen.stderr
 
     assert cli(port, "close-hallway", "4").returncode == 0  # closes 3 and 4: office is on 3
     no_route = cli(port, "goto", "r1", "office")
@@ -75,6 +75,18 @@ def test_estop_reaches_the_edge_with_the_offboard_down(zenoh_hub, make_robot):
 
     gone = cli(port, "estop", "r7", timeout="1")
     assert gone.returncode == operator.EXIT_ROBOT_OFFLINE, gone.stderr
+
+
+def test_reset_reaches_the_edge_with_the_offboard_down(zenoh_hub, make_robot):
+    """A latched e-stop can be cleared while the mission service is down, as estop can be sent."""
+    _, port = zenoh_hub
+    robot = make_robot("r1", hallway=1)
+    result = cli(port, "reset", "r1", timeout="2")
+    assert result.returncode == 0, result.stderr
+    assert robot.wait_command("reset", timeout=1.0).sender == "cli"
+    assert "straight to the edge" in result.stderr
+    robot.refuse["reset"] = "not e-stopped"
+    assert cli(port, "reset", "r1", timeout="2").returncode == operator.EXIT_REFUSED
 
 
 def test_estop_with_the_service_fails_the_mission(zenoh_hub, service, make_robot):

@@ -123,7 +123,7 @@ def test_reply_codes(service, make_robot, operator_session):
     wait_alive(service, "r1")
     assert request(operator_session, "r1", "goto", dest="nowhere").code == "unknown_destination"
     assert request(operator_session, "r1", "goto", dest="40").code == "unknown_destination"
-    assert request(operator_session, "r9", "goto", dest="5").code == "robot_offline"
+    assert request(operator_session, "r9", "goto", dest="5").code == "unknown_robot"   # never seen: not "offline"
     assert request(operator_session, "r9", "status").code == "unknown_robot"
 
     # Closing 3/4 and 5/6: the destination itself is closed.

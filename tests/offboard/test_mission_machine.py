@@ -314,9 +314,13 @@ def test_offline_longer_than_offline_fail_s_fails(online):
 def test_a_replan_with_no_route_fails_the_mission(online):
     rig = online
     rig.underway("5")
-    [reply] = replies(rig.request("close_hallway", robot="all", hallway=6)[1])  # the destination itself
-    assert reply.ok
+    _, effects = rig.request("close_hallway", robot="all", hallway=6)  # the destination itself
+    [reply] = replies(effects)
+    assert reply.ok and '"failed": ["r1"]' in reply.detail and '"replanned": []' in reply.detail
     assert rig.mission.state == "failed" and rig.mission.reason.startswith("replan failed")
+    [cancel] = sends(effects, "cancel")          # the edge, still driving the old route, is told to stop
+    assert cancel.robot == "r1"
+    rig.ack(cancel)
 
 
 # --- replanning --------------------------------------------------------------------------------------
@@ -404,7 +408,7 @@ def test_closing_a_hallway_on_the_remaining_route_replans(online):
     rig = online
     route = rig.underway("5")  # 1, 3, 5
     _, effects = rig.request("close_hallway", robot="all", hallway=7)  # not on the route
-    assert sends(effects) == [] and replies(effects)[0].detail == '{"closed": [7, 8], "replanned": []}'
+    assert sends(effects) == [] and replies(effects)[0].detail == '{"closed": [7, 8], "replanned": [], "failed": []}'
     _, effects = rig.request("close_hallway", robot="all", hallway=2)  # the one it is in: it may leave it
     assert sends(effects) == [] and rig.store.closed_hallways() == {1, 2, 7, 8}
     for hid in (1, 8):
@@ -414,7 +418,7 @@ def test_closing_a_hallway_on_the_remaining_route_replans(online):
     _, effects = rig.request("close_hallway", robot="all", hallway=4)
     [again] = sends(effects)
     [reply] = replies(effects)
-    assert reply.ok and reply.detail == '{"closed": [3, 4], "replanned": ["r1"]}'
+    assert reply.ok and reply.detail == '{"closed": [3, 4], "replanned": ["r1"], "failed": []}'
     assert again.mission == route.mission and hallways(again) == [1, 2, 8, 6, 5] and rig.mission.replans == 1
     assert rig.store.closed_hallways() == {3, 4}
 
