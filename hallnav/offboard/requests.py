@@ -220,7 +220,8 @@ def _op_hallway(core: Missions, ctx: Request, req: MissionRequest, now: Now) -> 
     else:
         core.closed.difference_update(both)
     core.store.flush()
-    replanned, failed = [], []
+    replanned: list[str] = []
+    failed: list[str] = []
     if closing:
         for r in core.robots.values():
             m = r.mission

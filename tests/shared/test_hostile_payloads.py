@@ -13,8 +13,7 @@ import msgpack
 import pytest
 
 from hallnav.shared import keys
-from hallnav.shared.messages import (TEXT_MAX, Command, DecodeError, Event, MissionReply, MissionRequest,
-                                     clip)
+from hallnav.shared.messages import TEXT_MAX, Command, DecodeError, Event, MissionReply, MissionRequest, clip
 
 DEEP = [b"\x91" * 1000 + b"\xc0", b"\x91" * 100_000 + b"\xc0", b'{"a":' + b"[" * 1000,
         b'{"a":' + b"[" * 100_000 + b"]" * 100_000 + b"}", msgpack.packb({"v": 1, "x": [[[[[[[[[1]]]]]]]]]}),
