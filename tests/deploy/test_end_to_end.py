@@ -24,7 +24,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from hallnav.deploy.procs import ProcessGroup, hallnav_argv
+from hallnav.deploy.procs import ProcessGroup, hallnav_argv, wait_listening
 
 REPO = Path(__file__).resolve().parents[2]
 ZENOH = REPO / "deploy" / "zenoh"
@@ -97,8 +97,7 @@ def test_goto_arrives_through_authenticated_router_and_everything_stops(tmp_path
     with ProcessGroup(tmp_path / "logs") as procs:
         router = procs.start("router", hallnav_argv("router", "--config", str(ZENOH / "router.json5"),
                                                     "--listen", endpoint))
-        time.sleep(1.5)
-        procs.check_alive()
+        wait_listening(port, procs)   # readiness, not a fixed wait: the subscriber below needs the router
         offboard = procs.start("offboard", hallnav_argv("offboard", "--config", str(offboard_cfg)))
         edge = procs.start("edge", hallnav_argv("edge", "--config", str(edge_cfg), "--quiet"))
         subscriber = subprocess.Popen(

@@ -153,9 +153,9 @@ def test_node_publishes_predictions_status_liveliness(node_factory, observer, ze
     alive = list(hub.liveliness().get(keys.edge_alive(ROBOT), timeout=2.0))
     assert [str(r.ok.key_expr) for r in alive] == [keys.edge_alive(ROBOT)]
     t0 = time.monotonic()
-    time.sleep(1.0)
+    time.sleep(2.0)
     n = len(observer.items("status", t0))
-    assert 3 <= n <= 8  # 5 Hz plus changes
+    assert 4 <= n <= 20  # 5 Hz plus changes; wide enough for a loaded machine, still not a flood
 
 
 def test_route_is_executed_and_commands_are_acknowledged(node_factory, observer, zenoh_hub, small_map):

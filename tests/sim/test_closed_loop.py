@@ -19,6 +19,10 @@ from hallnav.shared.messages import RouteStep
 
 from tests.conftest import REPO
 
+# Lockstep runs are compute-bound: about 60-110 s each on a quiet 2-core machine, up to 2.5x that with
+# another CPU-heavy job beside them. The limit leaves room for that (the suite's default is 300 s).
+LOADED_MACHINE_S = 900
+
 needs_model = pytest.mark.skipif(not (REPO / "models" / "default.pt").is_file(),
                                  reason="models/default.pt (the shipped network) not there yet")
 
@@ -99,6 +103,7 @@ def test_only_reruns_the_numbered_routes_of_the_sample(default_map):
 
 
 @needs_model
+@pytest.mark.timeout(LOADED_MACHINE_S)
 def test_network_localises_detects_and_turns_closed_loop(default_map, shipped_onnx):
     """The network drives (localisation, intersection, goal point, driveable) a route with a turn.
 
@@ -118,6 +123,7 @@ def test_network_localises_detects_and_turns_closed_loop(default_map, shipped_on
 
 
 @needs_model
+@pytest.mark.timeout(LOADED_MACHINE_S)
 def test_network_gets_round_a_chair_in_the_middle_of_the_hallway_as_in_the_demo(default_map, shipped_onnx):
     """The demo's first leg (hallway 1 to the library, its world: seed 0, 4 pedestrians, 6 furniture
     groups), the goto after 150 idle frames. A chair on the middle side of the table at x = 14 m leaves
