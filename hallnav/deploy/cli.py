@@ -50,6 +50,32 @@ def _add_router(root) -> None:
     p.add_argument("--check", action="store_true",
                    help="validate the config and credentials file, print the plan, exit")
     p.set_defaults(func=_router)
+    sub = p.add_subparsers(dest="router_action", metavar="ACTION")
+    a = sub.add_parser(
+        "add-robot", help="give one robot its own login, which may act only as that robot",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Add a login edge-ROBOT with a new random password to the router's credentials file, and "
+                    "write the robot's Zenoh session config (edge-ROBOT.json5 beside the router config, mode "
+                    "0600). The router binds every edge-<robot> login to hallnav/<robot>/...: it may publish, "
+                    "serve and hold liveliness only as that robot. Restart the router to load it; copy the "
+                    "file to the robot and name it in edge.yaml (zenoh.config_file). Once every robot has "
+                    "its own login, remove the shared 'edge' line from the credentials file.\n\n"
+                    "example:\n  sudo hallnav router add-robot r2 --config /etc/hallnav/zenoh/router.json5")
+    a.add_argument("robot", metavar="ROBOT", help="robot name, e.g. r2")
+    a.add_argument("--config", default=str(router.DEFAULT_CONFIG), metavar="PATH",
+                   help="router JSON5 config (default: %(default)s)")
+    a.add_argument("--out", metavar="FILE", help="where to write the robot's session config "
+                                                 "(default: edge-ROBOT.json5 beside the router config)")
+    a.set_defaults(func=_add_robot)
+
+
+def _add_robot(args: argparse.Namespace) -> int:
+    from hallnav.deploy import router
+
+    credentials, session = router.add_robot(args.config, args.robot, args.out)
+    print(f"login edge-{args.robot} added to {credentials}; its session config: {session}")
+    print("restart the router to load it (sudo systemctl restart hallnav-router)")
+    return 0
 
 
 # ---- hallnav demo ------------------------------------------------------------

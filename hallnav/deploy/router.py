@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import re
 import threading
 from dataclasses import dataclass
@@ -54,6 +55,8 @@ PATH_KEYS = (
 )
 
 DEMO_PASSWORD_PREFIX = "CHANGE-ME"
+ROUTER_HOST = "hallnav-router"   # the router's address in generated client configs, as in deploy/zenoh/*.json5
+ROBOT_LOGIN_PREFIX = "edge-"   # a login "edge-r7" may act only as robot r7 (see bind_robot_logins)
 
 
 @dataclass(frozen=True)
@@ -66,12 +69,14 @@ class RouterPlan:
     demo_users: tuple[str, ...]
     acl_rules: int
     acl_default: str | None
+    robot_logins: tuple[str, ...] = ()
 
     def summary(self) -> str:
         acl = (f"access control {self.acl_default}-by-default, {self.acl_rules} rules"
                if self.acl_default else "NO access control")
         auth = f"{len(self.users)} logins" if self.users else "NO logins (anyone may connect)"
-        return f"listening on {', '.join(self.listen)}; {auth}; {acl}"
+        bound = f"; {len(self.robot_logins)} robot logins bound to their robot" if self.robot_logins else ""
+        return f"listening on {', '.join(self.listen)}; {auth}; {acl}{bound}"
 
 
 def zenoh_error_line(exc: BaseException) -> str:
@@ -153,6 +158,10 @@ def load_router_config(config_path: str | Path, listen: list[str] | None = None)
             raise CommandError(f"{dictionary}: no 'user:password' lines")
 
     acl = _get(config, "access_control") or {}
+    robots = tuple(sorted(u[len(ROBOT_LOGIN_PREFIX):] for u in users if u.startswith(ROBOT_LOGIN_PREFIX)))
+    if robots and acl.get("enabled"):
+        acl = bind_robot_logins(acl, robots, path)
+        config.insert_json5("access_control", json.dumps(acl))
     plan = RouterPlan(
         config_path=path,
         listen=tuple(endpoints),
@@ -160,8 +169,78 @@ def load_router_config(config_path: str | Path, listen: list[str] | None = None)
         demo_users=tuple(sorted(u for u, p in users.items() if p.startswith(DEMO_PASSWORD_PREFIX))),
         acl_rules=len(acl.get("rules") or []),
         acl_default=acl.get("default_permission") if acl.get("enabled") else None,
+        robot_logins=robots,
     )
     return config, plan
+
+
+def bind_robot_logins(acl: dict, robots: tuple[str, ...], path: Path) -> dict:
+    """The access control with a policy per robot login: ``edge-<r>`` gets the ``edge`` role's rules,
+    each key expression ``hallnav/*/...`` narrowed to ``hallnav/<r>/...``, so one robot's credentials
+    cannot publish, serve or hold liveliness as another robot (or create new ones)."""
+    from hallnav.shared import keys
+
+    rules = {r["id"]: r for r in acl.get("rules") or []}
+    edge = next((p for p in acl.get("policies") or [] if p.get("id") == "edge"), None)
+    if edge is None:
+        raise CommandError(f"{path}: robot logins ({ROBOT_LOGIN_PREFIX}<robot>) need an access-control "
+                           "policy with id 'edge' to take their rules from")
+    out = dict(acl, rules=list(rules.values()), subjects=list(acl.get("subjects") or []),
+               policies=list(acl.get("policies") or []))
+    for robot in robots:
+        try:
+            keys.check_robot(robot)
+        except ValueError as exc:
+            raise CommandError(f"login {ROBOT_LOGIN_PREFIX}{robot}: {exc}") from None
+        ids = []
+        for rule_id in edge.get("rules", []):
+            rule = rules[rule_id]
+            narrowed = [k.replace("hallnav/*/", f"hallnav/{robot}/", 1) for k in rule["key_exprs"]]
+            ids.append(f"{rule_id}@{robot}")
+            out["rules"].append(dict(rule, id=ids[-1], key_exprs=narrowed))
+        login = f"{ROBOT_LOGIN_PREFIX}{robot}"
+        out["subjects"].append({"id": login, "usernames": [login]})
+        out["policies"].append({"id": login, "subjects": [login], "rules": ids})
+    return out
+
+
+def add_robot(config_path: str | Path, robot: str, out: str | Path | None = None) -> tuple[Path, Path]:
+    """Give ``robot`` its own login: a ``edge-<robot>`` line with a new random password in the router's
+    credentials file, and the robot's Zenoh session config beside it; returns (credentials, config)."""
+    import secrets
+
+    from hallnav.shared import atomic, keys
+
+    try:
+        keys.check_robot(robot)
+    except ValueError as exc:
+        raise CommandError(str(exc), 2) from None
+    load_router_config(config_path)                 # refuse to add to a config that would not load
+    import zenoh
+
+    dictionary = _get(zenoh.Config.from_file(str(config_path)), "transport/auth/usrpwd/dictionary_file")
+    if not dictionary:
+        raise CommandError(f"{config_path}: no credentials file (transport.auth.usrpwd.dictionary_file)", 2)
+    credentials = Path(dictionary) if Path(dictionary).is_absolute() else Path(config_path).resolve().parent / dictionary
+    login = f"{ROBOT_LOGIN_PREFIX}{robot}"
+    users = read_credentials(credentials)
+    if login in users:
+        raise CommandError(f"{credentials}: {login} has a login already; remove its line to make a new one", 2)
+    password = secrets.token_urlsafe(18)
+    text = credentials.read_text(encoding="utf-8")
+    mode = credentials.stat().st_mode & 0o777      # the router's user must still read it: keep its mode
+    atomic.write_text(credentials, text + ("" if text.endswith("\n") or not text else "\n") + f"{login}:{password}\n")
+    os.chmod(credentials, mode)
+    target = Path(out) if out else Path(config_path).resolve().parent / f"{login}.json5"
+    session = {"mode": "client", "connect": {"endpoints": [f"tcp/{ROUTER_HOST}:7447"]},
+               "listen": {"endpoints": []}, "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
+               "transport": {"auth": {"usrpwd": {"user": login, "password": password}}}}
+    header = (f"// Zenoh session for robot {robot}'s `hallnav edge`: its own login, which the router lets act\n"
+              f"// only as {robot} (made by `hallnav router add-robot {robot}`).\n"
+              "// Set the router's address below (or pass --connect).\n")
+    atomic.write_text(target, header + json.dumps(session, indent=2) + "\n")
+    os.chmod(target, 0o600)                         # it holds the robot's password
+    return credentials, target
 
 
 def open_router(config_path: str | Path, listen: list[str] | None = None):
