@@ -221,7 +221,9 @@ def add_robot(config_path: str | Path, robot: str, out: str | Path | None = None
     dictionary = _get(zenoh.Config.from_file(str(config_path)), "transport/auth/usrpwd/dictionary_file")
     if not dictionary:
         raise CommandError(f"{config_path}: no credentials file (transport.auth.usrpwd.dictionary_file)", 2)
-    credentials = Path(dictionary) if Path(dictionary).is_absolute() else Path(config_path).resolve().parent / dictionary
+    credentials = Path(dictionary)
+    if not credentials.is_absolute():
+        credentials = Path(config_path).resolve().parent / dictionary
     login = f"{ROBOT_LOGIN_PREFIX}{robot}"
     users = read_credentials(credentials)
     if login in users:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import queue
 import signal
 import socket
 import subprocess
@@ -16,6 +17,8 @@ import time
 import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from hallnav.shared.session import payload_bytes
 
 REPO = Path(__file__).resolve().parents[2]
 ZENOH_DIR = REPO / "deploy" / "zenoh"
@@ -117,3 +120,36 @@ def role_config(role: str, endpoint: str, **overrides):
     path = ZENOH_DIR / f"{role}.json5"
     mode = json.loads(zenoh.Config.from_file(str(path)).get_json("mode"))
     return SessionConfig(mode=mode, connect=[endpoint], config_file=str(path), **overrides)
+
+
+SETTLE_S = 0.4  # after a positive control arrived: time for a denied one to have arrived too
+
+
+def collect(session, key: str):
+    """Subscribe ``key``; returns (subscriber, queue of payloads)."""
+    received: queue.Queue[bytes] = queue.Queue()
+    subscriber = session.declare_subscriber(key, lambda sample: received.put(payload_bytes(sample)))
+    return subscriber, received
+
+
+def drain(received: queue.Queue) -> list[bytes]:
+    items = []
+    while True:
+        try:
+            items.append(received.get_nowait())
+        except queue.Empty:
+            return items
+
+
+def put_until_received(session, key: str, payload: bytes, received: queue.Queue,
+                       timeout: float = 5.0) -> list[bytes]:
+    """Put ``payload`` until it shows up in ``received``; returns all that arrived."""
+    seen: list[bytes] = []
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        session.put(key, payload)
+        time.sleep(0.1)
+        seen += drain(received)
+        if payload in seen:
+            return seen
+    raise AssertionError(f"{payload!r} on {key} never arrived (got {seen!r})")

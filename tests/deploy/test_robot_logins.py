@@ -17,8 +17,16 @@ from hallnav.deploy.procs import hallnav_argv
 from hallnav.shared import keys
 from hallnav.shared.session import SessionConfig, open_session
 
-from deploy_helpers import ZENOH_DIR, role_config, start_router, stop_router
-from test_router_acl import SETTLE_S, collect, drain, put_until_received
+from deploy_helpers import (
+    SETTLE_S,
+    ZENOH_DIR,
+    collect,
+    drain,
+    put_until_received,
+    role_config,
+    start_router,
+    stop_router,
+)
 
 
 @pytest.fixture

@@ -9,7 +9,6 @@ that may use it, so that "nothing arrived" means "denied", not "too early".
 from __future__ import annotations
 
 import json
-import queue
 import subprocess
 import sys
 import time
@@ -19,9 +18,16 @@ import pytest
 from hallnav.shared import keys
 from hallnav.shared.session import SessionConfig, open_session, payload_bytes
 
-from deploy_helpers import ZENOH_DIR, role_config, start_router, stop_router
-
-SETTLE_S = 0.4  # after a positive control arrived: time for a denied one to have arrived too
+from deploy_helpers import (
+    SETTLE_S,
+    ZENOH_DIR,
+    collect,
+    drain,
+    put_until_received,
+    role_config,
+    start_router,
+    stop_router,
+)
 
 
 def wait_until(predicate, timeout: float = 5.0, every: float = 0.05):
@@ -45,34 +51,7 @@ def ask_until(session, key: str, payload: bytes = b"", timeout: float = 5.0) -> 
     return wait_until(lambda: ask(session, key, payload, timeout=0.5), timeout, every=0.0)
 
 
-def collect(session, key: str):
-    """Subscribe ``key``; returns (subscriber, queue of payloads)."""
-    received: queue.Queue[bytes] = queue.Queue()
-    subscriber = session.declare_subscriber(key, lambda sample: received.put(payload_bytes(sample)))
-    return subscriber, received
 
-
-def drain(received: queue.Queue) -> list[bytes]:
-    items = []
-    while True:
-        try:
-            items.append(received.get_nowait())
-        except queue.Empty:
-            return items
-
-
-def put_until_received(session, key: str, payload: bytes, received: queue.Queue,
-                       timeout: float = 5.0) -> list[bytes]:
-    """Put ``payload`` until it shows up in ``received``; returns all that arrived."""
-    seen: list[bytes] = []
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        session.put(key, payload)
-        time.sleep(0.1)
-        seen += drain(received)
-        if payload in seen:
-            return seen
-    raise AssertionError(f"{payload!r} on {key} never arrived (got {seen!r})")
 
 
 def queryable(session, key: str, answer: bytes, log: list | None = None):
