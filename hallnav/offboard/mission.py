@@ -61,9 +61,9 @@ from hallnav.offboard.telemetry import (
     robot_telemetry,
 )
 from hallnav.shared import route as planner
-from hallnav.shared.ratelog import Throttled
 from hallnav.shared.mapfile import Map
 from hallnav.shared.messages import (
+    INT64_MAX,
     Ack,
     Command,
     EdgeStatus,
@@ -71,10 +71,10 @@ from hallnav.shared.messages import (
     Message,
     MissionReply,
     MissionRequest,
-    INT64_MAX,
     Prediction,
     clip,
 )
+from hallnav.shared.ratelog import Throttled
 
 log = logging.getLogger(__name__)
 

@@ -27,6 +27,7 @@ from hallnav.shared.messages import (
     MODES,
     SAFETY_STATES,
     SCHEMA_VERSION,
+    TEXT_MAX,
     Bool,
     Float,
     Int,
@@ -38,7 +39,6 @@ from hallnav.shared.messages import (
     Robot,
     RouteStep,
     Str,
-    TEXT_MAX,
     checked,
 )
 
