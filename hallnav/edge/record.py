@@ -17,7 +17,7 @@ import numpy as np
 
 class Recorder:
     def __init__(self, root: str | Path, map_, camera_model, robot: str, every: int = 1) -> None:
-        from hallnav.shared.dataset import DatasetWriter
+        from hallnav.shared.dataset_writer import DatasetWriter
 
         self.writer = DatasetWriter(root, camera=camera_model, map=map_, source="recorded",
                                     extra={"robot": robot})

@@ -37,7 +37,8 @@ def run(args) -> int:
     import numpy as np
 
     from hallnav.shared.mapfile import MapError, default_map_path, load_map
-    from hallnav.sim.render import Lighting, rgb_to_uyvy_1080p
+    from hallnav.sim.lighting import Lighting
+    from hallnav.sim.render import rgb_to_uyvy_1080p
     from hallnav.sim.simulation import Simulation
 
     try:

@@ -40,7 +40,8 @@ from typing import Any, Iterator
 
 import numpy as np
 
-from hallnav.shared.dataset import DatasetWriter, encode_jpeg
+from hallnav.shared.dataset import encode_jpeg
+from hallnav.shared.dataset_writer import DatasetWriter
 from hallnav.shared.progress import Progress
 
 ROBOT_RADIUS_M = 0.30
@@ -226,7 +227,7 @@ class FrameMaker:
 
     def make(self, spec: SampleSpec) -> tuple[np.ndarray, dict, dict, dict]:
         """(rgb, labels, meta, pose) of one planned frame."""
-        from hallnav.sim.render import Lighting
+        from hallnav.sim.lighting import Lighting
 
         rng = np.random.default_rng(spec.seed)
         pose, lateral = self.pose_of(spec)

@@ -125,7 +125,8 @@ def cmd_generate(args: argparse.Namespace) -> int:
 
 
 def cmd_check(args: argparse.Namespace) -> int:
-    from hallnav.shared.dataset import DatasetError, check_dataset, format_summary
+    from hallnav.shared.dataset import DatasetError
+    from hallnav.shared.dataset_check import check_dataset, format_summary
 
     map_ = None
     if args.map is not None:
@@ -143,7 +144,8 @@ def cmd_check(args: argparse.Namespace) -> int:
 
 def cmd_show(args: argparse.Namespace) -> int:
     from hallnav.shared.atomic import write_image
-    from hallnav.shared.dataset import DatasetError, read_dataset
+    from hallnav.shared.dataset import DatasetError
+    from hallnav.shared.dataset_reader import read_dataset
     from hallnav.sim.figures import draw_record
 
     if args.output.suffix.lower() not in (".png", ".jpg", ".jpeg"):

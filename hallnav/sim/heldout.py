@@ -22,7 +22,7 @@ def generate_heldout(map_path: str | Path, out: str | Path, n: int, seed: int, w
                      workers: int = 1, overwrite: bool = False) -> tuple[Path, float]:
     """Render ``n`` frames of world ``world_seed`` at poses drawn from ``seed``; returns (folder, fps)."""
     from hallnav.shared.camera import CameraModel
-    from hallnav.shared.dataset import DatasetWriter
+    from hallnav.shared.dataset_writer import DatasetWriter
     from hallnav.shared.mapfile import load_map
     from hallnav.sim.collect import APPROACH_SHARE, make_frames, plan_samples
     from hallnav.shared.progress import Progress

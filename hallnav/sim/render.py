@@ -10,21 +10,9 @@ world rasters with ``cv2.remap``, paint actors with a depth test, then light.
 A semantic buffer of the same pass gives the labels, so pedestrians, tables
 and grass cut the driveable boundary exactly where they are drawn.
 
-Labels (paper A §3, ``Labels``):
-
-* ``hallway``: directed hallway ID from ``World.locate`` (None in an
-  intersection square, off the walkways, or facing > 80 degrees off the hallway).
-* ``driveable``: 64 floats, one per 10-px column slice: the number of rows,
-  counted up from the bottom, that are driveable floor before the first pixel
-  that is not, divided by the image height. A slice takes the *lowest* of its
-  10 columns, so an obstacle covering any column of a slice cuts it.
-* ``intersection``: 1 from the marker line onward (robot front), 0 at 40 cm
-  before it and earlier, None in between (``World.locate``).
-* ``goal``: the image point (u/width, v/height) of the far end of the hallway
-  at floor level: the centreline point where the hallway reaches its end
-  intersection, or, on a curved hallway whose end is hidden, the farthest
-  centreline point still in line of sight. Obstacles do not move it (paper A
-  §3.4). None when there is no hallway or the point is behind/outside the image.
+This module is the render pass; the per-camera tables and the ray caster are
+render_rays.py's, the labels (paper A §3) render_labels.py's, the scene
+lighting lighting.py's.
 """
 
 from __future__ import annotations
@@ -35,82 +23,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hallnav.shared.camera import CameraModel
-from hallnav.shared.contract import NUM_COLUMNS
 from hallnav.sim import textures as tx
-from hallnav.sim.world import (CEIL_RES_M, CEILING_H_M, RES_M, SHADOW_RES_M, SEM_FLOOR, SEM_OBJECT, SEM_PERSON,
-                               SEM_WALL, PoseInfo, World)
-
-N_BINS = 1280
-MAX_RANGE_M = 80.0
-
-
-@dataclass
-class Lighting:
-    """Scene lighting and sensor: what paper A's brightness/noise augmentation imitates."""
-
-    time_of_day: float = 12.0  # hours, 5..21; sets the sun position unless given explicitly
-    brightness: float = 1.0  # overall gain
-    colour_temperature_k: float = 6500.0  # of the light; the camera's white balance is fixed at 6500 K
-    noise_sigma: float = 2.0  # sensor noise, grey levels
-    shadow: float = 0.6  # 0 = overcast (no shadows) .. 1 = hard sun
-    vignette: float = 0.25  # wide-lens corner darkening
-    sun_azimuth_deg: float | None = None  # compass, 0 = north (+y), 90 = east (+x)
-    sun_elevation_deg: float | None = None
-
-    def __post_init__(self) -> None:
-        checks = (("time_of_day", 0.0, 24.0), ("brightness", 0.05, 4.0), ("colour_temperature_k", 1500.0, 15000.0),
-                  ("noise_sigma", 0.0, 50.0), ("shadow", 0.0, 1.0), ("vignette", 0.0, 0.9))
-        for name, lo, hi in checks:
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not lo <= v <= hi:
-                raise ValueError(f"lighting {name} must be a number in {lo}..{hi}, got {v!r}")
-
-    def sun(self) -> tuple[float, float]:
-        """(azimuth, elevation) in degrees."""
-        phase = (self.time_of_day - 6.0) / 12.0
-        az = self.sun_azimuth_deg if self.sun_azimuth_deg is not None else 90.0 + 180.0 * phase
-        el = self.sun_elevation_deg
-        if el is None:
-            el = max(5.0, 65.0 * math.sin(math.pi * min(max(phase, 0.0), 1.0)))
-        return float(az) % 360.0, float(el)
-
-    @classmethod
-    def random(cls, rng: np.random.Generator) -> "Lighting":
-        """Daylight from early morning to dusk, overcast or sunny, clean or noisy."""
-        t = float(rng.uniform(6.5, 19.5))
-        low_sun = 1.0 - math.sin(math.pi * (t - 6.0) / 12.0)
-        return cls(time_of_day=t,
-                   brightness=float(np.clip(rng.normal(1.0 - 0.35 * low_sun, 0.15), 0.35, 1.6)),
-                   colour_temperature_k=float(np.clip(rng.normal(6500 - 2500 * low_sun, 600), 2500, 9500)),
-                   noise_sigma=float(rng.uniform(0.5, 7.0)),
-                   shadow=float(rng.choice([0.0, rng.uniform(0.2, 1.0)], p=[0.25, 0.75])),
-                   vignette=float(rng.uniform(0.1, 0.4)))
-
-    def to_dict(self) -> dict:
-        return dict(self.__dict__)
-
-
-def _kelvin_rgb(k: float) -> np.ndarray:
-    """Approximate RGB of a black body (Tanner Helland's fit), 0..1."""
-    t = k / 100.0
-    r = 1.0 if t <= 66 else min(1.0, 1.292936186 * (t - 60) ** -0.1332047592)
-    g = (0.390081579 * math.log(t) - 0.631841444) if t <= 66 else 1.129890861 * (t - 60) ** -0.0755148492
-    b = 1.0 if t >= 66 else (0.0 if t <= 19 else 0.543206789 * math.log(t - 10) - 1.196254089)
-    return np.clip(np.array([r, g, b]), 0.05, 1.0)
-
-
-def colour_gains(kelvin: float) -> np.ndarray:
-    """Per-channel gain of light at ``kelvin`` seen by a camera balanced for 6500 K."""
-    g = _kelvin_rgb(kelvin) / _kelvin_rgb(6500.0)
-    return (g / g.mean() * 1.0).astype(np.float32)
-
-
-@dataclass
-class Labels:
-    hallway: int | None
-    driveable: np.ndarray | None  # (64,) float32 fractions of image height
-    intersection: int | None
-    goal: tuple[float, float] | None  # (u, v) normalised to [0, 1]
+from hallnav.sim.lighting import Lighting, colour_gains
+from hallnav.sim.render_labels import Labeller, Labels
+from hallnav.sim.render_rays import MAX_RANGE_M, N_BINS, RayTables
+from hallnav.sim.world import CEIL_RES_M, RES_M, SEM_OBJECT, SEM_PERSON, SEM_WALL, SHADOW_RES_M, PoseInfo, World
 
 
 @dataclass
@@ -123,7 +40,7 @@ class Frame:
     depth: np.ndarray | None = field(default=None, repr=False)  # (H, W) float32 horizontal metres; inf = sky
 
 
-class Renderer:
+class Renderer(RayTables, Labeller):
     """Renders frames of one world through one camera; see the module docstring."""
 
     def __init__(self, world: World, camera: CameraModel = CameraModel(), front_m: float = 0.3):
@@ -136,105 +53,6 @@ class Renderer:
         self.front_m = float(front_m)
         self._precompute()
         self._sky_cache: dict = {}
-
-    # -- per-camera tables -------------------------------------------------------
-
-    def _precompute(self) -> None:
-        import cv2
-
-        cam = self.camera
-        H, W = cam.height, cam.width
-        v, u = np.mgrid[0:H, 0:W].astype(np.float64)
-        d = cam.pixel_rays(u, v)
-        dxy = np.hypot(d[..., 0], d[..., 1])
-        self.slope = (d[..., 2] / dxy).astype(np.float32)  # dz per metre of horizontal travel
-        ux, uy = d[..., 0] / dxy, d[..., 1] / dxy
-        self.ux, self.uy = ux.astype(np.float32), uy.astype(np.float32)
-        tan_b = uy / ux
-        self.tan_lo, self.tan_hi = float(tan_b.min()), float(tan_b.max())
-        idx = np.rint((tan_b - self.tan_lo) / (self.tan_hi - self.tan_lo) * (N_BINS - 1)).astype(np.int32)
-        self.bin_of = idx
-        self._bin_maps = cv2.convertMaps(idx.astype(np.float32), np.zeros(idx.shape, np.float32), cv2.CV_16SC2)
-        tb = np.linspace(self.tan_lo, self.tan_hi, N_BINS)
-        self.bin_dir = np.stack([1.0 / np.sqrt(1 + tb**2), tb / np.sqrt(1 + tb**2)], -1)  # robot frame, unit
-        h = cam.mount_height_m
-        self.h = h
-        floor = d[..., 2] < -1e-9
-        self.floor_row0 = int(np.argmax(floor.any(axis=1)))  # rows >= this may see floor
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = np.where(floor, h / -d[..., 2], np.nan)
-            df = np.where(floor, t * dxy, np.inf)
-        self.floor_dist = df.astype(np.float32)
-        # Floor points beyond MAX_RANGE_M are always hidden by walls: pin them near the camera so
-        # the remap reads cached memory instead of clamping far-off coordinates.
-        far = ~np.isfinite(df) | (df > MAX_RANGE_M)
-        t = np.where(far, 0.0, t)
-        self.floor_gx = (cam.forward_offset_m + t * d[..., 0]).astype(np.float32)
-        self.floor_gy = (t * d[..., 1]).astype(np.float32)
-        up = d[..., 2] > 1e-9
-        with np.errstate(divide="ignore", invalid="ignore"):
-            tc = np.where(up, (CEILING_H_M - h) / d[..., 2], np.nan)
-            dc = np.where(up, tc * dxy, np.inf)
-        self.ceil_dist = dc.astype(np.float32)
-        tc = np.where(~np.isfinite(dc) | (dc > MAX_RANGE_M), 0.0, tc)
-        self.ceil_gx = (cam.forward_offset_m + tc * d[..., 0]).astype(np.float32)
-        self.ceil_gy = (tc * d[..., 1]).astype(np.float32)
-        self.ceil_rows = int(H - np.argmax(up[::-1].any(axis=1)))  # rows < this may see the soffit
-        yy, xx = (v - (H - 1) / 2) / (H / 2), (u - (W - 1) / 2) / (W / 2)
-        self.radial2 = ((xx**2 + yy**2) / 2).astype(np.float32)
-        self.row_slope_min = self.slope.min(axis=1)
-        self.row_slope_max = self.slope.max(axis=1)
-        self.elev = np.degrees(np.arctan(self.slope)).astype(np.float32)
-        bank_rng = np.random.default_rng(12345)
-        self._noise_bank = np.clip(bank_rng.normal(0, 32, (H + 64, W + 64, 3)), -127, 127).astype(np.int8)
-        w = self.world
-        self._seg_len = w.walls.length.astype(np.float32)
-        self._rail_len = w.rails.length.astype(np.float32)
-        self._rgb_buf = np.empty((H, W, 3), np.uint8)
-        self._shade_buf = np.empty((H, W), np.float32)
-        self._noise_bank = (self._noise_bank.astype(np.float32))
-
-    # -- ray casting -------------------------------------------------------------
-
-    def _cast(self, origin: np.ndarray, dirs: np.ndarray, p0: np.ndarray, p1: np.ndarray, cs):
-        """Nearest hit of each bin ray (origin + t dir) on segments p0-p1: (t, segment index, fraction along).
-
-        Segments wholly behind the camera, outside the field of view or out of
-        range are culled first (bearing is monotonic along a segment in front).
-        """
-        n = len(dirs)
-        none = (np.full(n, np.inf, np.float32), np.zeros(n, np.int32), np.zeros(n, np.float32))
-        if len(p0) == 0:
-            return none
-        c, s = cs
-        wa = p0 - origin
-        wb = p1 - origin
-        ax, ay = c * wa[:, 0] + s * wa[:, 1], -s * wa[:, 0] + c * wa[:, 1]  # camera-centred robot frame
-        bx, by = c * wb[:, 0] + s * wb[:, 1], -s * wb[:, 0] + c * wb[:, 1]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            ta, tb = ay / ax, by / bx
-        front = (ax > 0.01) & (bx > 0.01)
-        outside = front & (((ta > self.tan_hi) & (tb > self.tan_hi)) | ((ta < self.tan_lo) & (tb < self.tan_lo)))
-        e = wb - wa
-        tt = np.clip(-np.sum(wa * e, 1) / np.maximum(np.sum(e * e, 1), 1e-12), 0, 1)
-        near = np.hypot(wa[:, 0] + tt * e[:, 0], wa[:, 1] + tt * e[:, 1])
-        keep = np.flatnonzero(((ax > 0.01) | (bx > 0.01)) & ~outside & (near < MAX_RANGE_M))
-        if len(keep) == 0:
-            return none
-        e = e[keep].astype(np.float32)
-        wv = wa[keep].astype(np.float32)
-        dx, dy = dirs[:, 0:1].astype(np.float32), dirs[:, 1:2].astype(np.float32)
-        den = dx * e[:, 1] - dy * e[:, 0]
-        cross_we = wv[:, 0] * e[:, 1] - wv[:, 1] * e[:, 0]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            inv = 1.0 / den
-            t = cross_we * inv
-            a = (wv[:, 0] * dy - wv[:, 1] * dx) * inv
-        bad = (t <= 1e-4) | (a < 0.0) | (a > 1.0) | ~np.isfinite(t)
-        t[bad] = np.inf
-        j = np.argmin(t, axis=1)
-        rows = np.arange(n)
-        return t[rows, j], keep[j].astype(np.int32), a[rows, j]
 
     # -- main entry --------------------------------------------------------------
 
@@ -420,7 +238,7 @@ class Renderer:
             self._sky_cache[key] = img
         return img
 
-    def _paint_actors(self, rgb, sem, scene: "_Depth", shade, pose, obstacles, tw, hgt_bin) -> None:
+    def _paint_actors(self, rgb, sem, scene: _Depth, shade, pose, obstacles, tw, hgt_bin) -> None:
         x, y, th = pose
         cam = self.camera
         H, W = cam.height, cam.width
@@ -526,70 +344,13 @@ class Renderer:
             region_sem[mask] = sem_class
             scene.override(mask, t, sl)
 
-    def _labels(self, pose, sem: np.ndarray) -> tuple[Labels, PoseInfo]:
-        H, W = sem.shape
-        info = self.world.locate(pose, front_m=self.front_m)
-        drive = (sem == SEM_FLOOR)[::-1]
-        n = np.where(drive.all(axis=0), H, np.argmin(drive, axis=0))
-        slices = W // NUM_COLUMNS
-        driveable = (n[: slices * NUM_COLUMNS].reshape(NUM_COLUMNS, slices).min(axis=1) / H).astype(np.float32)
-        goal = self.goal_point(pose, info) if info.hallway is not None else None
-        return Labels(info.hallway, driveable, info.intersection, goal), info
-
-    def goal_point(self, pose, info: PoseInfo | None = None):
-        """Normalised image point of the hallway's far end (module docstring), or None."""
-        info = info or self.world.locate(pose, front_m=self.front_m)
-        if info.hallway is None:
-            return None
-        x, y, th = pose
-        cam = self.camera
-        c, s = math.cos(th), math.sin(th)
-        cam_xy = np.array([x + c * cam.forward_offset_m, y + s * cam.forward_offset_m])
-        samples, ss_all = self._centreline(info.hallway)
-        pts = samples[np.searchsorted(ss_all, max(info.s, 0.0)):]
-        if len(pts) == 0:
-            pts = samples[-1:]
-        visible = self._line_of_sight(cam_xy, pts)
-        blocked = np.flatnonzero(~visible)
-        goal = pts[-1] if len(blocked) == 0 else pts[max(blocked[0] - 1, 0)]
-        dx, dy = goal[0] - x, goal[1] - y
-        px, py = c * dx + s * dy, -s * dx + c * dy
-        u, v = cam.point_to_pixel(px, py, 0.0)
-        if not (np.isfinite(u) and np.isfinite(v)):
-            return None
-        gu, gv = float(u) / cam.width, float(v) / cam.height
-        if not (0.0 <= gu <= 1.0 and 0.0 <= gv <= 1.0):
-            return None
-        return (gu, gv)
-
-    def _centreline(self, hallway_id: int):
-        """Centreline points every 0.5 m (and the end point) of a directed hallway, cached."""
-        cache = self.__dict__.setdefault("_centrelines", {})
-        if hallway_id not in cache:
-            d = self.world.map.directed[hallway_id]
-            ss = np.append(np.arange(0.0, d.length, 0.5), d.length)
-            cache[hallway_id] = (np.array([d.point_at(v) for v in ss]), ss)
-        return cache[hallway_id]
-
-    def _line_of_sight(self, origin: np.ndarray, pts: np.ndarray) -> np.ndarray:
-        """For each point, True when no wall segment crosses the line from ``origin``."""
-        p0, p1 = self.world.walls.p0, self.world.walls.p1
-        e = p1 - p0
-        d = pts - origin  # (k, 2)
-        wv = p0 - origin  # (n, 2)
-        den = d[:, 0:1] * e[:, 1] - d[:, 1:2] * e[:, 0]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = (wv[:, 0] * e[:, 1] - wv[:, 1] * e[:, 0]) / den
-            a = (wv[:, 0] * d[:, 1:2] - wv[:, 1] * d[:, 0:1]) / den
-        cross = (t > 1e-6) & (t < 1.0 - 1e-6) & (a >= 0) & (a <= 1)
-        return ~cross.any(axis=1)
-
 
 class _Depth:
     """Horizontal depth of the static scene, computed lazily per region, with actor/rail overrides."""
 
     def __init__(self, wall_d, floor_d, ceil_d, sky, ceil_top, r1):
-        self.wall_d, self.floor_d, self.ceil_d, self.sky, self.ceil_top, self.r1 = wall_d, floor_d, ceil_d, sky, ceil_top, r1
+        self.wall_d, self.floor_d, self.ceil_d = wall_d, floor_d, ceil_d
+        self.sky, self.ceil_top, self.r1 = sky, ceil_top, r1
         self.over = None
 
     def region(self, sl) -> np.ndarray:

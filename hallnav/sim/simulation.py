@@ -19,7 +19,8 @@ from hallnav.shared.camera import CameraModel
 from hallnav.shared.mapfile import Map, load_map
 from hallnav.sim.actors import Crowd
 from hallnav.sim.body import BodyConfig, RobotBody, StepResult
-from hallnav.sim.render import Frame, Lighting, Renderer
+from hallnav.sim.lighting import Lighting
+from hallnav.sim.render import Frame, Renderer
 from hallnav.sim.world import PoseInfo, World, WorldError
 
 

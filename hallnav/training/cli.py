@@ -34,7 +34,7 @@ def _user_errors():
     except errors as exc:
         raise CommandError(str(exc), 2) from None
     except ValueError as exc:
-        from hallnav.training.train import TrainError
+        from hallnav.training.config import TrainError
 
         if isinstance(exc, TrainError):
             raise CommandError(str(exc), 2) from None
@@ -43,7 +43,8 @@ def _user_errors():
 
 def _train(args) -> int:
     with _user_errors():
-        from hallnav.training.train import load_config, train
+        from hallnav.training.config import load_config
+        from hallnav.training.train import train
 
         cfg = load_config(args.config)
         if args.seed is not None:

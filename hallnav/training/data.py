@@ -20,7 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from hallnav.shared.dataset import DatasetError, iter_label_arrays, load_image_file, read_dataset
+from hallnav.shared.dataset import DatasetError, load_image_file
+from hallnav.shared.dataset_reader import iter_label_arrays, read_dataset
 
 
 __all__ = ["DatasetError", "Dataset", "Labels", "open_dataset", "load_image", "AugmentConfig",

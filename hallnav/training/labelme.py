@@ -52,7 +52,8 @@ from typing import Any, Iterable
 
 import numpy as np
 
-from hallnav.shared.dataset import HEIGHT, WIDTH, DatasetWriter, decode_image, driveable_from_mask
+from hallnav.shared.dataset import HEIGHT, WIDTH, decode_image, driveable_from_mask
+from hallnav.shared.dataset_writer import DatasetWriter
 
 DRIVEABLE_LABELS = {"driveable", "drivable", "free"}
 EXCLUDE_LABELS = {"not_driveable", "exclude", "obstacle"}

@@ -41,185 +41,35 @@ Two optional phase-2 settings spend a CPU budget where it counts: ``task_weights
 gives some tasks more turns of the round-robin (``task_cycle``), and ``ema_decay``
 ships an exponential moving average of the weights instead of the last step's
 (both validations are logged).
+
+The configuration is config.py's, the trunk/tail split tails.py's, the feature
+cache and the batches features.py's; this module is the schedule and the run.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import os
-import queue
 import sys
 import time
-import warnings
-from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
 import torch
 import torch.nn.functional as F
-import yaml
 
-from hallnav.shared.modelfile import FORMAT as MODEL_FORMAT
-from hallnav.training.checkpoint import weights_hash
-from hallnav.training.data import AugmentConfig, Dataset, geometric, mirror, open_dataset, photometric
-from hallnav.training.metrics import counts, format_errors, task_errors
 from hallnav.shared.contract import INPUT_SIZE, TASKS
-from hallnav.training.model import HallNet, build_model, count_parameters
+from hallnav.shared.modelfile import FORMAT as MODEL_FORMAT
 from hallnav.shared.progress import Progress
-
-NUM_BLOCKS = 16
-# Tasks whose labels survive a left-right mirror (copies_flip): driveable's 64 columns run the other
-# way, the goal's x becomes 1 - x, an intersection stays one. Not localisation: a mirrored hallway
-# (doors and signs on the other side) is not the hallway it was taken in.
-MIRRORED = ("driveable", "intersection", "goal")
-CACHE_BATCH = 8                     # frames per trunk call while caching
-
-
-def mirror_goal(goal: np.ndarray, flips: np.ndarray) -> np.ndarray:
-    """Goal labels (N, 2; x, y as shares of width and height) with the ``flips`` rows mirrored."""
-    out = goal.copy()
-    out[flips, 0] = 1 - out[flips, 0]
-    return out
-
-
-class TrainError(ValueError):
-    """A training configuration or run folder that cannot be used; one line."""
-
-
-@dataclass
-class TrainConfig:
-    """Everything that decides a training run; stored in the checkpoint."""
-
-    arch: str = "hallnet-lite0"
-    seed: int = 0
-    device: str = "auto"                 # auto | cpu | cuda
-    threads: int = 2
-    val_fraction: float = 0.1
-    batch_size: int = 32
-    lr: float = 3e-3                     # paper A
-    weight_decay: float = 0.01
-    backbone_lr_scale: float = 1.0       # 1.0 = one lr for all, as in the paper
-    freeze_bn: bool = True               # unfrozen BatchNorms keep running stats (see _set_modes)
-    head_epochs: int = 30                # phase 1, on frozen features
-    head_restart_epochs: int = 10        # cosine restart period of phase 1
-    finetune_steps: int = 1200           # phase 2, round-robin steps (one task each)
-    restart_steps: int = 400             # phase 2 first cosine period; doubles (T_mult=2)
-    train_from_block: int = 0            # 0 = whole backbone unfrozen (paper); 15 = CPU config
-    driveable_from_block: int | None = None  # backbone B's own depth; None = train_from_block
-    copies_photo: int = 1                # cached brightness/noise copies per image
-    copies_geo: int = 1                  # cached copies with geometric distortion too
-    copies_flip: int = 0                 # cached mirrored copies (driveable, intersection, goal; see MIRRORED)
-    workers: int = 0                     # DataLoader workers in full (uncached) mode
-    checkpoint_every: int = 100
-    eval_every: int = 200
-    time_budget_min: float | None = None  # stop phase 2 early past this wall time
-    task_optimizers: str = "shared"      # phase 2: one AdamW for all tasks, or per_task (see _make_opt)
-    autocast: str = "off"                # phase 2's backbone passes in fp32 (off) or bf16 (see _autocast)
-    train_depthwise: bool = True         # False: depthwise kernels keep their ImageNet values (see _freeze_depthwise)
-    task_weights: dict | None = None     # phase 2: turns per round-robin cycle per task (see task_cycle); None = 1 each
-    ema_decay: float | None = None       # phase 2: keep an exponential moving average of the weights and ship it
-    augment: AugmentConfig = field(default_factory=AugmentConfig)
-
-    def __post_init__(self):
-        if isinstance(self.augment, dict):
-            self.augment = AugmentConfig(**self.augment)
-        for name in ("train_from_block", "driveable_from_block"):
-            value = getattr(self, name)
-            if value is not None and not 0 <= value <= NUM_BLOCKS:
-                raise TrainError(f"{name} is {value}, expected 0..{NUM_BLOCKS}")
-        if (self.train_from_block == 0) != (self.start_b == 0):
-            raise TrainError("train_from_block and driveable_from_block must both be 0 (full fine-tuning) "
-                             "or both be > 0 (cached tails)")
-        if self.task_optimizers not in ("shared", "per_task"):
-            raise TrainError(f"task_optimizers is {self.task_optimizers!r}, expected shared or per_task")
-        if self.autocast not in ("off", "bf16"):
-            raise TrainError(f"autocast is {self.autocast!r}, expected off or bf16")
-        if self.device not in ("auto", "cpu", "cuda"):
-            raise TrainError(f"device is {self.device!r}, expected auto, cpu or cuda")
-        for name in ("batch_size", "finetune_steps", "restart_steps", "threads", "head_restart_epochs"):
-            if getattr(self, name) < 1 and not (name == "finetune_steps" and getattr(self, name) == 0):
-                raise TrainError(f"{name} is {getattr(self, name)}, expected a positive number")
-        if not 0 <= self.val_fraction < 1:
-            raise TrainError(f"val_fraction is {self.val_fraction}, expected 0 <= f < 1")
-        for name in ("copies_photo", "copies_geo", "copies_flip"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-                raise TrainError(f"{name} is {value!r}, expected a whole number >= 0")
-        if self.copies_photo + self.copies_geo + self.copies_flip < 1:
-            raise TrainError("copies_photo + copies_geo + copies_flip must be at least 1")
-        if self.task_weights is not None:
-            unknown = set(self.task_weights) - set(TASKS)
-            if unknown:
-                raise TrainError(f"task_weights names {sorted(unknown)}, expected some of {list(TASKS)}")
-            bad = {t: w for t, w in self.task_weights.items() if isinstance(w, bool) or not (isinstance(w, int) and w >= 1)}
-            if bad:
-                raise TrainError(f"task_weights {bad}: each weight must be a whole number >= 1")
-        if self.ema_decay is not None and not 0 < self.ema_decay < 1:
-            raise TrainError(f"ema_decay is {self.ema_decay}, expected 0 < decay < 1 (e.g. 0.999)")
-
-    @property
-    def start_b(self) -> int:
-        """First unfrozen block of backbone B (driveable)."""
-        return self.train_from_block if self.driveable_from_block is None else self.driveable_from_block
-
-    @property
-    def cached(self) -> bool:
-        return self.train_from_block > 0
-
-    def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
-
-
-def _read_settings(path: Path, seen: tuple[Path, ...] = ()) -> dict:
-    """A config file's settings; ``base: FILE`` (relative to it) first loads that file's,
-    which this one's then override (``augment`` key by key)."""
-    try:
-        data = yaml.safe_load(path.read_text()) or {}
-    except OSError as exc:
-        raise TrainError(f"{path}: cannot read config ({exc.strerror})") from None
-    except yaml.YAMLError as exc:
-        raise TrainError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
-    if not isinstance(data, dict):
-        raise TrainError(f"{path}: expected a mapping of training settings")
-    base = data.pop("base", None)
-    if base is None:
-        return data
-    base_path = (path.parent / str(base)).resolve()
-    if base_path in seen + (path.resolve(),):
-        raise TrainError(f"{path}: base {base!r} includes itself")
-    merged = _read_settings(base_path, seen + (path.resolve(),))
-    augment = {**(merged.get("augment") or {}), **(data.get("augment") or {})}
-    merged.update(data)
-    if augment:
-        merged["augment"] = augment
-    return merged
-
-
-def load_config(path: str | Path | None) -> TrainConfig:
-    """YAML → TrainConfig; an unknown key is an error naming it."""
-    if path is None:
-        return TrainConfig()
-    path = Path(path)
-    data = _read_settings(path)
-    known = {f.name for f in dataclasses.fields(TrainConfig)}
-    for key in data:
-        if key not in known:
-            raise TrainError(f"{path}: unknown setting {key!r} (known: {', '.join(sorted(known))})")
-    aug = data.get("augment")
-    if aug is not None:
-        aknown = {f.name for f in dataclasses.fields(AugmentConfig)}
-        for key in aug:
-            if key not in aknown:
-                raise TrainError(f"{path}: unknown setting augment.{key} (known: {', '.join(sorted(aknown))})")
-    try:
-        return TrainConfig(**data)
-    except TypeError as exc:
-        raise TrainError(f"{path}: {exc}") from None
-
+from hallnav.training.checkpoint import weights_hash
+from hallnav.training.config import TrainConfig, TrainError
+from hallnav.training.data import Dataset, open_dataset
+from hallnav.training.features import FeatureSource
+from hallnav.training.metrics import counts, format_errors, task_errors
+from hallnav.training.model import HallNet, build_model, count_parameters
+from hallnav.training.tails import _freeze_depthwise, _set_modes, _trainable_params
 
 # ---------------------------------------------------------------- files
 
@@ -233,7 +83,8 @@ def save_model(net: HallNet, meta: dict, path: str | Path, half: bool = False) -
     """Write a hallnav model file (weights + metadata) atomically; returns the metadata."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    state = {k: (v.half() if half and v.is_floating_point() else v).detach().cpu().clone(memory_format=torch.contiguous_format)
+    state = {k: (v.half() if half and v.is_floating_point() else v).detach().cpu()
+             .clone(memory_format=torch.contiguous_format)
              for k, v in net.state_dict().items()}   # (standard layout: training runs channels_last)
     meta = dict(meta, model_hash=weights_hash(state), precision="fp16" if half else "fp32")
     atomic_torch_save({"format": MODEL_FORMAT, "version": 1, "arch": meta["arch"],
@@ -241,68 +92,7 @@ def save_model(net: HallNet, meta: dict, path: str | Path, half: bool = False) -
     return meta
 
 
-def _atomic_write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.partial")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
-# ---------------------------------------------------------------- network pieces
-
-def _tail(backbone, x: torch.Tensor, start: int) -> torch.Tensor:
-    """Blocks ``start``.. plus head conv → pooled features (the trainable part)."""
-    return backbone.head_features(backbone.run_blocks(x, start))
-
-
-def _trunk(backbone, images: torch.Tensor, stop: int) -> torch.Tensor:
-    return backbone.run_blocks(backbone.stem(images), 0, stop)
-
-
-class _TrunkWrapper(torch.nn.Module):
-    """The frozen early stages, uint8 NHWC in (what the feature cache stores).
-
-    While both backbones are still the ImageNet network (phase 1), their pooled
-    features are identical too, so one pass yields phase 1's inputs for both, and
-    the inputs of both tails (blocks ``stop_a`` and ``stop_b``)."""
-
-    def __init__(self, backbone, stop_a: int, stop_b: int):
-        super().__init__()
-        self.backbone, self.stop_a, self.stop_b = backbone, stop_a, stop_b
-
-    def forward(self, rgb: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """→ (block stop_a input, block stop_b input, pooled features of the whole backbone)."""
-        lo, hi = sorted((self.stop_a, self.stop_b))
-        x_lo = _trunk(self.backbone, rgb.permute(0, 3, 1, 2).float() / 255.0, lo)
-        x_hi = self.backbone.run_blocks(x_lo, lo, hi)
-        pooled = _tail(self.backbone, x_hi, hi)
-        return (x_hi, x_lo, pooled) if self.stop_a >= self.stop_b else (x_lo, x_hi, pooled)
-
-
-def _unfrozen_modules(backbone, start: int) -> list[torch.nn.Module]:
-    """The layers phase 2 trains: blocks ``start``.., the head convolution, and the stem when 0."""
-    mods = list(backbone._blocks[start:]) + [backbone._conv_head, backbone._bn1]
-    if start == 0:
-        mods += [backbone._conv_stem, backbone._bn0]
-    return mods
-
-
-def _trainable_params(backbone, start: int) -> list[torch.nn.Parameter]:
-    return [p for m in _unfrozen_modules(backbone, start) for p in m.parameters() if p.requires_grad]
-
-
-def _freeze_depthwise(net: HallNet) -> None:
-    """Keep every depthwise kernel at its ImageNet value (``train_depthwise: false``).
-
-    On the CPU the weight gradient of a depthwise convolution is the slowest
-    operation of a phase-2 step: measured on this 2-core machine, 142 ms for one
-    5x5 layer of backbone B's tail at batch 32, three times its forward pass,
-    for kernels that hold 4 % of the tail's weights. Frozen, autograd skips it;
-    the pointwise convolutions, BatchNorm scales and heads still learn.
-    """
-    for m in net.modules():
-        if isinstance(m, torch.nn.Conv2d) and m.groups > 1 and m.groups == m.in_channels:
-            m.weight.requires_grad_(False)
-
+# ---------------------------------------------------------------- the schedule and the losses
 
 def task_cycle(order: list[str], weights: dict | None) -> list[str]:
     """One cycle of phase 2's round-robin: every task in ``order`` once, then those with
@@ -311,25 +101,6 @@ def task_cycle(order: list[str], weights: dict | None) -> list[str]:
     weights = weights or {}
     turns = max([weights.get(t, 1) for t in order], default=1)
     return [t for r in range(turns) for t in order if weights.get(t, 1) > r]
-
-
-def _set_modes(net: HallNet, starts: tuple[int, int], train: bool, freeze_bn: bool = True) -> None:
-    """Frozen layers always run in eval mode. With ``freeze_bn`` the unfrozen layers'
-    BatchNorms also keep their running statistics (their scale and shift still
-    learn): switching them to batch statistics at the start of phase 2 would
-    shift every feature the phase-1 heads were fitted to."""
-    net.eval()
-    if not train:
-        return
-    for bb, start in zip((net.backbone_a, net.backbone_b), starts):
-        for m in _unfrozen_modules(bb, start):
-            m.train()
-            if freeze_bn:
-                for sub in m.modules():
-                    if isinstance(sub, torch.nn.BatchNorm2d):
-                        sub.eval()
-    for head in net.heads().values():
-        head.train()
 
 
 def task_loss(task: str, net: HallNet, fa: torch.Tensor | None, fb: torch.Tensor | None,
@@ -371,7 +142,9 @@ def _keep_freed_memory() -> None:
         pass
 
 
-class Trainer:
+class Trainer(FeatureSource):
+    """One training run: paper A's two phases on one dataset, checkpointed in ``run``."""
+
     def __init__(self, data: Dataset, cfg: TrainConfig, run: Path, map_info: dict):
         self.data, self.cfg, self.run, self.map_info = data, cfg, run, map_info
         self.device = torch.device("cuda" if cfg.device in ("auto", "cuda") and torch.cuda.is_available() else "cpu")
@@ -400,137 +173,6 @@ class Trainer:
         self.starts = (cfg.train_from_block, cfg.start_b)     # first unfrozen block of A, B
         self.ema: list[torch.Tensor] | None = None           # phase 2's weight average (cfg.ema_decay)
 
-    # -- features for the cached (CPU) mode and for phase 1 --------------------------
-
-    def _cache_key(self) -> dict:
-        c = self.cfg
-        return {"dataset": str(self.data.root.resolve()), "count": len(self.data),
-                "seed": self.data.manifest.get("seed"), "map_hash": self.data.map_hash,
-                "train_from_block": c.train_from_block, "start_b": c.start_b, "copies_photo": c.copies_photo,
-                "copies_geo": c.copies_geo, "copies_flip": c.copies_flip, "augment": dataclasses.asdict(c.augment),
-                "split_seed": c.seed, "val_fraction": c.val_fraction}
-
-    def build_cache(self) -> None:
-        """Frozen-trunk outputs of every training copy and every val frame (once, on disk)."""
-        cache = self.run / "cache"
-        meta_path = cache / "cache.json"
-        names = ["train", "val", "train_pooled", "val_pooled"] + (["train_b", "val_b"] if self._split_depth else [])
-        if meta_path.is_file() and json.loads(meta_path.read_text()).get("key") == self._cache_key():
-            self.cache = {k: torch.from_numpy(np.load(cache / f"{k}.npy")) for k in names}
-            self._alias_b()
-            self.copy_image = np.load(cache / "copy_image.npy")
-            self.copy_geo = np.load(cache / "copy_geo.npy")
-            self.copy_flip = np.load(cache / "copy_flip.npy")
-            self.copy_goal = np.load(cache / "copy_goal.npy")
-            return
-        cache.mkdir(parents=True, exist_ok=True)
-        c = self.cfg
-        kinds = ["photo"] * c.copies_photo + ["geo"] * c.copies_geo + ["flip"] * c.copies_flip
-        jobs = [(int(i), kind) for i in self.train_idx for kind in kinds]
-        self.copy_image = np.array([i for i, _ in jobs], np.int64)
-        self.copy_geo = np.array([k == "geo" for _, k in jobs], bool)
-        self.copy_flip = np.array([k == "flip" for _, k in jobs], bool)
-        self.copy_goal = mirror_goal(self.data.labels.goal[self.copy_image], self.copy_flip)
-        out: dict[str, list] = {k: [] for k in names}
-        batches = [(name, s, items[s:s + CACHE_BATCH])
-                   for name, items in (("train", jobs), ("val", [(int(i), None) for i in self.val_idx]))
-                   for s in range(0, len(items), CACHE_BATCH)]
-        runners = self._trunk_runners()
-
-        def run(b: int) -> tuple:
-            """Batch ``b``: load, augment (its own generator, so the result does not depend on
-            which worker ran it or when), then the trunk on a free runner."""
-            name, start, items = batches[b]
-            rng = np.random.default_rng([c.seed, b])
-            imgs, goals = [], {}
-            for k, (i, kind) in enumerate(items):
-                img = self.data.load_image(i)
-                if kind == "flip":
-                    img = mirror(img)
-                elif kind == "geo":
-                    has_goal = self.data.labels.mask["goal"][i]
-                    img, g = geometric(img, self.data.labels.goal[i] if has_goal else None, c.augment, rng)
-                    if g is not None:
-                        goals[start + k] = g
-                if kind is not None:
-                    img = photometric(img, c.augment, rng)
-                imgs.append(img)
-            trunk = runners.get()
-            try:
-                return name, goals, trunk(np.stack(imgs))
-            finally:
-                runners.put(trunk)
-
-        total = len(jobs) + len(self.val_idx)
-        with Progress(total, "caching frozen features") as bar, torch.inference_mode(), \
-                ThreadPoolExecutor(runners.qsize()) as pool:
-            for name, goals, (t_a, t_b, pooled) in pool.map(run, range(len(batches))):
-                for row, g in goals.items():
-                    self.copy_goal[row] = g
-                out[name].append(t_a.half())
-                if self._split_depth:
-                    out[f"{name}_b"].append(t_b.half())
-                out[f"{name}_pooled"].append(pooled.float())
-                bar.update(len(t_a))
-        self.cache = {k: torch.cat(v) if v else torch.zeros(0) for k, v in out.items()}
-        for k, v in self.cache.items():
-            _atomic_npy(cache / f"{k}.npy", v.numpy())
-        _atomic_npy(cache / "copy_image.npy", self.copy_image)
-        _atomic_npy(cache / "copy_geo.npy", self.copy_geo)
-        _atomic_npy(cache / "copy_flip.npy", self.copy_flip)
-        _atomic_npy(cache / "copy_goal.npy", self.copy_goal)
-        _atomic_write_text(meta_path, json.dumps({"key": self._cache_key()}))
-        self._alias_b()
-
-    @property
-    def _split_depth(self) -> bool:
-        """Do the two backbones start training at different blocks (two cached depths)?"""
-        return self.starts[0] != self.starts[1]
-
-    def _alias_b(self) -> None:
-        if not self._split_depth:
-            self.cache["train_b"], self.cache["val_b"] = self.cache["train"], self.cache["val"]
-
-    def _trunk_runners(self) -> queue.Queue:
-        """uint8 NHWC batch → (tail input of A, tail input of B, pooled features), as a pool of
-        runners, one per worker. On CPU the frozen trunk runs in ONNX Runtime (about 10x faster
-        than eager torch here), one single-threaded session per core: two such sessions side by
-        side cached 11 % more frames per second than one with two threads (47 against 53 ms a
-        frame on this 2-core machine), and each overlaps its own image loading and augmentation.
-        On CUDA (or without ONNX Runtime) one runner in torch."""
-        runners: queue.Queue = queue.Queue()
-        bb = self.net.backbone_a.eval()
-        wrapper = _TrunkWrapper(bb, *self.starts)
-        ort = None
-        if self.device.type == "cpu":
-            try:
-                import onnxruntime as ort
-            except ImportError:
-                pass
-        if ort is not None:
-            path = self.run / "cache" / "trunk.onnx"
-            w, h = INPUT_SIZE
-            with torch.no_grad(), warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                torch.onnx.export(wrapper, (torch.zeros(1, h, w, 3, dtype=torch.uint8),),
-                                  str(path), input_names=["rgb"], output_names=["trunk_a", "trunk_b", "pooled"],
-                                  dynamic_axes={k: {0: "n"} for k in ("rgb", "trunk_a", "trunk_b", "pooled")},
-                                  opset_version=17,
-                                  dynamo=False)
-            opts = ort.SessionOptions()
-            opts.intra_op_num_threads = 1
-            for _ in range(max(1, self.cfg.threads)):
-                session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
-                runners.put(lambda batch, s=session: tuple(torch.from_numpy(o) for o in s.run(None, {"rgb": batch})))
-            return runners
-
-        def run(batch: np.ndarray) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-            with torch.inference_mode():
-                return tuple(o.float().cpu() for o in wrapper(torch.from_numpy(batch).to(self.device)))
-
-        runners.put(run)
-        return runners
-
     def _autocast(self):
         """Phase 2's backbone passes in bfloat16 (``autocast: bf16``): weights, heads, losses and
         optimizer stay fp32. On a CPU with AMX or AVX-512 BF16 (this machine) a step of
@@ -539,86 +181,6 @@ class Trainer:
         nothing from it, so time a few steps before turning it on there. Validation and the
         edge run fp32."""
         return torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.cfg.autocast == "bf16")
-
-    def _image_batch(self, idx: np.ndarray, task: str | None) -> tuple[torch.Tensor, np.ndarray, np.ndarray]:
-        """Full (uncached) mode: load and augment frames; returns images, their goal labels and
-        which were mirrored (with ``copies_flip``, half of a mirrorable task's frames)."""
-        flips = np.zeros(len(idx), bool)
-        if task in MIRRORED and self.cfg.copies_flip:
-            flips = self.rng.random(len(idx)) < 0.5
-        imgs, goals = [], mirror_goal(self.data.labels.goal[idx], flips)
-        for k, i in enumerate(idx):
-            img = self.data.load_image(int(i))
-            if flips[k]:
-                img = mirror(img)
-            if task is not None:
-                if task in ("hallway", "goal"):
-                    img, g = geometric(img, goals[k] if self.data.labels.mask["goal"][i] else None,
-                                       self.cfg.augment, self.rng)
-                    if g is not None:
-                        goals[k] = g
-                img = photometric(img, self.cfg.augment, self.rng)
-            imgs.append(img)
-        x = torch.from_numpy(np.stack(imgs)).to(self.device).permute(0, 3, 1, 2).float() / 255
-        return x, goals, flips
-
-    def _features(self, rows: np.ndarray, split: str, which: str, grad: bool) -> torch.Tensor:
-        """Pooled features of backbone ``which`` ('a'/'b') for cache rows (cached mode)."""
-        bb = self.net.backbone_a if which == "a" else self.net.backbone_b
-        key = split if which == "a" else f"{split}_b"
-        x = self.cache[key][torch.from_numpy(rows)].to(self.device, torch.float32, memory_format=torch.channels_last)
-        with torch.set_grad_enabled(grad):
-            return _tail(bb, x, self.starts[0 if which == "a" else 1])
-
-    def pooled_all(self, split: str) -> tuple[torch.Tensor, torch.Tensor]:
-        """Frozen pooled features of a whole split, batched, no grad (phase 1 and validation)."""
-        _set_modes(self.net, self.starts, train=False)
-        fa, fb = [], []
-        n = len(self.cache[split]) if self.cfg.cached else len(self.train_idx if split == "train" else self.val_idx)
-        with torch.inference_mode():
-            for s in range(0, n, 32):
-                rows = np.arange(s, min(s + 32, n))
-                if self.cfg.cached:
-                    fa.append(self._features(rows, split, "a", False))
-                    fb.append(self._features(rows, split, "b", False))
-                else:
-                    idx = (self.train_idx if split == "train" else self.val_idx)[rows]
-                    x, _, _ = self._image_batch(idx, None)
-                    a, b = self.net.forward_features(x)
-                    fa.append(a)
-                    fb.append(b)
-        if not fa:
-            return torch.zeros(0, 1280), torch.zeros(0, 1280)
-        return torch.cat(fa), torch.cat(fb)
-
-    def _labels_for(self, rows: np.ndarray, split: str, goals: np.ndarray | None = None,
-                    flips: np.ndarray | None = None) -> dict:
-        lab = self.data.labels
-        if split == "train" and self.cfg.cached:
-            img, goal, flips = self.copy_image[rows], self.copy_goal[rows], self.copy_flip[rows]
-        else:
-            img = rows
-            goal = lab.goal[rows] if goals is None else goals
-        drive = lab.driveable[img]
-        if flips is not None and flips.any():
-            drive = np.where(flips[:, None], drive[:, ::-1], drive)   # a mirrored frame's columns run the other way
-        return {"hallway": torch.from_numpy(lab.hallway[img]).to(self.device),
-                "driveable": torch.from_numpy(np.ascontiguousarray(drive)).to(self.device),
-                "intersection": torch.from_numpy(lab.intersection[img]).to(self.device),
-                "goal": torch.from_numpy(goal).to(self.device)}
-
-    def _task_rows(self, task: str) -> np.ndarray:
-        """Rows a task may draw: labelled for it; distorted copies only for hallway/goal, mirrored
-        ones only for MIRRORED."""
-        lab = self.data.labels
-        if self.cfg.cached:
-            ok = lab.mask[task][self.copy_image]
-            if task in ("driveable", "intersection") and (~self.copy_geo).any():
-                ok &= ~self.copy_geo
-            if task not in MIRRORED:
-                ok &= ~self.copy_flip
-            return np.flatnonzero(ok)
-        return self.train_idx[lab.mask[task][self.train_idx]]
 
     # -- validation ---------------------------------------------------------------
 
@@ -849,12 +411,6 @@ class Trainer:
                 "metrics": {"val": metrics, "val_counts": counts(self.data.labels.subset(self.val_idx))},
                 "train_seconds": round(self.state["elapsed_s"], 1), "device": self.device.type,
                 "torch": str(torch.__version__)}
-
-
-def _atomic_npy(path: Path, arr: np.ndarray) -> None:
-    tmp = path.with_name(f".{path.name}.partial.npy")
-    np.save(tmp, arr)
-    os.replace(tmp, path)
 
 
 def map_info_for(data: Dataset, map_path: str | Path | None) -> dict:

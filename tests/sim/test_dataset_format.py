@@ -12,9 +12,10 @@ import numpy as np
 import pytest
 
 from hallnav.shared.camera import CameraModel
-from hallnav.shared.dataset import (
-    DatasetError, DatasetWriter, check_dataset, driveable_from_mask, encode_jpeg, format_summary, read_dataset,
-)
+from hallnav.shared.dataset import DatasetError, driveable_from_mask, encode_jpeg
+from hallnav.shared.dataset_check import check_dataset, format_summary
+from hallnav.shared.dataset_reader import read_dataset
+from hallnav.shared.dataset_writer import DatasetWriter
 
 
 def _frame(i: int) -> np.ndarray:
@@ -85,7 +86,7 @@ def test_bad_label_names_the_field(tmp_path):
 
 CRASH = textwrap.dedent("""
     import os, sys, numpy as np
-    from hallnav.shared.dataset import DatasetWriter
+    from hallnav.shared.dataset_writer import DatasetWriter
     with DatasetWriter(sys.argv[1], seed=1) as w:
         for i in range(3):
             w.add(np.zeros((360, 640, 3), np.uint8), {"hallway": 1})
@@ -197,7 +198,7 @@ def test_driveable_from_mask():
 
 
 def test_label_arrays_mark_unlabelled_frames(tmp_path):
-    from hallnav.shared.dataset import iter_label_arrays
+    from hallnav.shared.dataset_reader import iter_label_arrays
 
     root = _write(tmp_path / "ds", 3)
     a = iter_label_arrays(read_dataset(root))

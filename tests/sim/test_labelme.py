@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from hallnav.cli import main
-from hallnav.shared.dataset import read_dataset
+from hallnav.shared.dataset_reader import read_dataset
 from hallnav.shared.mapfile import load_map
 from hallnav.training.labelme import LabelmeError, convert, convert_file, polygon_mask
 

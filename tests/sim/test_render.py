@@ -10,9 +10,11 @@ import numpy as np
 import pytest
 
 from hallnav.shared.camera import CameraModel
+from hallnav.shared.contract import NUM_COLUMNS as N_SLICES
 from hallnav.shared.mapfile import default_map_path, load_map, parse_map
 from hallnav.sim.actors import Crowd, Pedestrian
-from hallnav.sim.render import N_SLICES, Lighting, Renderer, rgb_to_uyvy_1080p
+from hallnav.sim.lighting import Lighting
+from hallnav.sim.render import Renderer, rgb_to_uyvy_1080p
 from hallnav.sim.world import SEM_FLOOR, SEM_PERSON, World
 
 CORRIDOR = {"map": "corridor", "intersections": [{"id": 1, "xy": [0.0, 0.0]}, {"id": 2, "xy": [12.0, 0.0]}],

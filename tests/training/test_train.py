@@ -11,8 +11,10 @@ import pytest
 import torch
 
 from hallnav.edge.inference import PerceptionModel
+from hallnav.training.config import TrainConfig, TrainError, load_config
 from hallnav.training.data import AugmentConfig, DatasetError, geometric, mirror, open_dataset, photometric
-from hallnav.training.train import CACHE_BATCH, TrainConfig, TrainError, load_config, train
+from hallnav.training.features import CACHE_BATCH
+from hallnav.training.train import train
 
 TINY = TrainConfig(seed=0, threads=2, val_fraction=0.25, batch_size=8, head_epochs=2, head_restart_epochs=2,
                    finetune_steps=8, restart_steps=4, train_from_block=15, copies_photo=1, copies_geo=1,
@@ -165,7 +167,8 @@ def test_round_robin_updates_one_head_per_step(toy_data, tmp_path):
 def _goal_step_size(toy_data, tmp_path, optimizers):
     """Median |update| / lr of backbone A's weights in the first goal step of phase 2 (step 3)."""
     from hallnav.training.data import open_dataset
-    from hallnav.training.train import Trainer, _trainable_params
+    from hallnav.training.tails import _trainable_params
+    from hallnav.training.train import Trainer
 
     cfg = dataclasses.replace(TINY, finetune_steps=3, head_epochs=1, restart_steps=100, task_optimizers=optimizers)
     t = Trainer(open_dataset(toy_data), cfg, tmp_path, {"map": "toy", "map_hash": "0badc0de", "hallway_ids": [1]})
@@ -189,7 +192,7 @@ def test_per_task_optimizers_give_each_task_a_full_adam_step(toy_data, tmp_path)
     """With per_task optimizers the goal task's first phase-2 step moves every backbone-A weight by
     the learning rate, however small its gradients are next to localisation's; with one shared
     optimizer the moments of the earlier hallway and intersection steps shrink it."""
-    from hallnav.training.train import _trainable_params
+    from hallnav.training.tails import _trainable_params
 
     per_task, t = _goal_step_size(toy_data, tmp_path / "per_task", "per_task")
     shared, _ = _goal_step_size(toy_data, tmp_path / "shared", "shared")
@@ -380,7 +383,8 @@ def test_training_runs_channels_last_and_the_layout_changes_neither_outputs_nor_
     the CPU); a tail step gives the same features and weight gradients as in NCHW, and a saved
     model holds standard-layout tensors."""
     from hallnav.training.model import build_model
-    from hallnav.training.train import _tail, save_model
+    from hallnav.training.tails import _tail
+    from hallnav.training.train import save_model
 
     def tail_step(net, x):
         net.zero_grad(set_to_none=True)
