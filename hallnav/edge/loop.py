@@ -18,6 +18,7 @@ real time it is ``time.monotonic``.
 
 from __future__ import annotations
 
+import collections
 import logging
 import math
 import queue
@@ -46,6 +47,7 @@ from hallnav.shared import messages as M
 from hallnav.shared.mapfile import Map
 
 log = logging.getLogger(__name__)
+RECENT_EVENTS = 1000   # events the edge can send again to a mission service that missed them
 
 
 class Outbox(Protocol):
@@ -136,6 +138,8 @@ class EdgeLoop:
         self.last_prediction_at: float | None = None
         self.seq = 0
         self.event_seq = 0
+        self.boot = time.time_ns()                           # names this run in every event
+        self.recent_events: collections.deque[M.Event] = collections.deque(maxlen=RECENT_EVENTS)
         self.mode = "idle"
         self.v = 0.0
         self.w = 0.0
@@ -477,8 +481,10 @@ class EdgeLoop:
     def _event(self, kind: str, detail: str) -> None:
         self.event_seq += 1
         step = self.executor.current
-        msg = M.Event(robot=self.robot, t_ns=time.time_ns(), kind=kind, detail=detail[:500],
-                      mission=self.executor.mission, hallway=step.hallway if step else None, seq=self.event_seq)
+        msg = M.Event(robot=self.robot, t_ns=time.time_ns(), kind=kind, detail=M.clip(detail),
+                      mission=self.executor.mission, hallway=step.hallway if step else None, seq=self.event_seq,
+                      boot=self.boot)
+        self.recent_events.append(msg)
         if kind in ("safety_stop", "estop", "fault", "collision", "link_lost"):
             log.warning("%s: %s", kind, detail)
         else:

@@ -112,6 +112,7 @@ class EdgeNode:
         parts.camera.connect()
         self._declared.append(s.declare_queryable(keys.cmd(self.robot), self._on_command, complete=True))
         self._declared.append(s.declare_subscriber(keys.cmd(self.robot), self._on_command_put))
+        self._declared.append(s.declare_queryable(keys.events(self.robot), self._on_events_query, complete=True))
         self._declared.append(s.liveliness().declare_subscriber(keys.OFFBOARD_ALIVE, self._on_offboard_alive,
                                                                 history=True))
         self._declared.append(s.liveliness().declare_token(keys.edge_alive(self.robot)))
@@ -147,6 +148,22 @@ class EdgeNode:
 
         self._opened_loop().submit_command(cmd, reply)
 
+    def _on_events_query(self, query: zenoh.Query) -> None:
+        """The recent events a mission service missed (it was down): a snapshot of the loop's ring, sent again."""
+        try:
+            ask = M.EventsRequest.decode(payload_bytes(query))
+            if ask.robot != self.robot:
+                raise M.DecodeError("EventsRequest", "robot", f"{ask.robot!r} on the key of {self.robot!r}")
+            loop = self._opened_loop()
+            for event in list(loop.recent_events):
+                if event.boot != ask.boot or event.seq > ask.after:
+                    query.reply(keys.events(self.robot), event.pack())
+        except M.DecodeError as exc:
+            self._count_refused(f"events query: {exc}")
+            query.reply_err(M.clip(f"bad events request: {exc}").encode())
+        finally:
+            query.drop()
+
     def _on_command_put(self, sample: zenoh.Sample) -> None:
         """A command *put* (no reply possible): only the ones that make the robot safer, stop and estop."""
         try:
@@ -154,14 +171,14 @@ class EdgeNode:
             if cmd.robot != self.robot:
                 raise M.DecodeError("Command", "robot", f"{cmd.robot!r} on the key of {self.robot!r}")
         except M.DecodeError as exc:
-            self._refuse_put(f"does not decode: {exc}")
+            self._count_refused(f"does not decode: {exc}")
             return
         if cmd.kind not in ("stop", "estop"):
-            self._refuse_put(f"kind {cmd.kind!r}: a put carries only stop and estop; send the rest as a query")
+            self._count_refused(f"kind {cmd.kind!r}: a put carries only stop and estop; send the rest as a query")
             return
         self._opened_loop().submit_command(cmd)
 
-    def _refuse_put(self, why: str) -> None:
+    def _count_refused(self, why: str) -> None:
         self.decode_errors += 1
         if self.loop is not None:
             self.loop.decode_errors = self.decode_errors

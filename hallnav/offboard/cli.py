@@ -71,7 +71,7 @@ def _cmd_offboard(args: argparse.Namespace) -> int:
     import logging
 
     from hallnav.offboard.config import load
-    from hallnav.offboard.service import run_service
+    from hallnav.offboard.process import run_service
     from hallnav.shared.config import ConfigError
     from hallnav.shared.mapfile import MapError
 

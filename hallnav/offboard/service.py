@@ -2,9 +2,10 @@
 
 Run it with ``hallnav offboard --config deploy/config/offboard.yaml``.
 
-The rules are pure and live in ``mission`` (the state machine) and ``requests``
-(operator requests): they take the clock and return what to do. This module
-owns the session and every declare/put/get/reply, the loop, the watchdog.
+The rules are pure, in ``mission`` and ``requests``: they take the clock and
+return what to do. This module owns the session and every Zenoh call, the
+loop, the watchdog. Events an edge sent while the service was away are asked
+for again (``hallnav/<r>/edge/events``) and stored once each.
 
 Threads. Zenoh callbacks only decode (a ``DecodeError`` is counted per robot
 and per key, logged, never raised) and hand off to one queue; edge events go
@@ -20,7 +21,6 @@ from __future__ import annotations
 
 import json
 import logging
-import os
 import queue
 import threading
 import time
@@ -31,17 +31,21 @@ import zenoh
 
 from hallnav.offboard import requests
 from hallnav.offboard.config import OffboardConfig
-from hallnav.offboard.mission import TELEMETRY_KINDS, Effect, Missions, Now, Publish, PublishFleet, Reply, Request, Send
+from hallnav.offboard.intake import Intake
+from hallnav.offboard.mission import TELEMETRY_KINDS, Effect, Missions, Now, Publish, PublishFleet, Reply, Send
 from hallnav.offboard.store import Store
 from hallnav.shared import keys, systemd
 from hallnav.shared.mapfile import Map, load_map
-from hallnav.shared.messages import Ack, Command, DecodeError, EdgeStatus, Event, MissionRequest, Prediction
-from hallnav.shared.session import BYTES, JSON, declare_publisher, open_session, payload_bytes
+from hallnav.shared.messages import (
+    Command,
+    EdgeStatus,
+    Event,
+    EventsRequest,
+    Prediction,
+)
+from hallnav.shared.session import BYTES, JSON, declare_publisher, open_session
 
 log = logging.getLogger(__name__)
-
-OPEN_RETRY_S = 2.0  # Zenoh session could not open: try again after this
-CLOSE_TIMEOUT_S = 8.0  # on stop: the most a Zenoh close may take before we exit anyway
 
 
 def _now() -> Now:
@@ -61,6 +65,7 @@ class MissionService:
         self.store = Store(cfg.db, forward=lambda event: self.queue.put(("event", event)))
         self.core = Missions(cfg, self.map, self.store, _now())
         self.internal_errors = 0
+        self.intake = Intake(cfg, self.core, self.store, self.queue)
         self.session: zenoh.Session | None = None
         self._declared: list[Any] = []
         self._publishers: dict[tuple[str, str], Any] = {}
@@ -75,13 +80,13 @@ class MissionService:
     def start(self) -> None:
         s = self.session = open_session(self.cfg.zenoh)
         self._declared += [
-            s.declare_subscriber(keys.ANY_PREDICTION, self._cb_message(Prediction, "prediction")),
-            s.declare_subscriber(keys.ANY_STATUS, self._cb_message(EdgeStatus, "status")),
-            s.declare_subscriber(keys.ANY_EVENT, self._cb_message(Event, "event")),
-            s.declare_queryable(keys.ANY_MISSION_REQUEST, self._cb_request),
+            s.declare_subscriber(keys.ANY_PREDICTION, self.intake.message(Prediction, "prediction")),
+            s.declare_subscriber(keys.ANY_STATUS, self.intake.message(EdgeStatus, "status")),
+            s.declare_subscriber(keys.ANY_EVENT, self.intake.message(Event, "event")),
+            s.declare_queryable(keys.ANY_MISSION_REQUEST, self.intake.request),
             s.declare_queryable(keys.ANY_TELEMETRY, lambda q: self.queue.put(("telemetry_query", q))),
             s.declare_queryable(keys.MAP, lambda q: self.queue.put(("map_query", q))),
-            s.liveliness().declare_subscriber(keys.ANY_EDGE_ALIVE, self._cb_alive, history=True),
+            s.liveliness().declare_subscriber(keys.ANY_EDGE_ALIVE, self.intake.alive, history=True),
         ]
         self._fleet_pub = fleet_pub = declare_publisher(s, keys.FLEET_TELEMETRY, "json")
         self._declared.append(fleet_pub)
@@ -96,7 +101,7 @@ class MissionService:
             self.store.close()
         finally:
             if self.session is not None:
-                for entity in reversed(self._declared):
+                for entity in [*self._publishers.values(), *reversed(self._declared)]:
                     try:
                         entity.undeclare()
                     except Exception:  # closing anyway
@@ -104,71 +109,18 @@ class MissionService:
                 self.session.close()
             self.session = None
 
-    # callbacks: decode and hand off, nothing else ------------------------------
-    def _robot_of(self, key: str, what: str) -> str | None:
-        try:
-            robot = keys.robot_of(key)
-        except ValueError:
-            self.queue.put(("bad", None, what, f"bad robot name in key {key!r}"))
-            return None
-        return robot if self.cfg.allows(robot) else None
-
     def _live_session(self) -> zenoh.Session:
         if self.session is None:
             raise RuntimeError("the mission service is not started: call start() first")
         return self.session
 
-    def _cb_message(self, cls: type[Prediction | EdgeStatus | Event], what: str) -> Callable[[Any], None]:
-        def callback(sample: Any) -> None:
-            robot = self._robot_of(str(sample.key_expr), what)
-            if robot is None:
-                return
-            try:
-                message = cls.unpack(payload_bytes(sample))
-            except DecodeError as exc:
-                self.queue.put(("bad", robot, what, str(exc)))
-                return
-            if message.robot != robot:
-                self.queue.put(("bad", robot, what, f"{cls.__name__}.robot: {message.robot!r} on the key of {robot!r}"))
-            elif isinstance(message, Event):
-                if self.core.admits(robot):        # a robot beyond max_robots writes nothing
-                    self.store.add_event(message)  # persisted, then forwarded to the loop
-                else:
-                    self.queue.put(("event_refused", robot))
-            else:
-                self.queue.put((what, robot, message))
-        return callback
-
-    def _cb_request(self, query: Any) -> None:
-        payload = payload_bytes(query)
-        ctx = Request(query, payload.lstrip(b" \t\r\n")[:1] == b"{", None)
-        robot = requests.FLEET_ROBOT  # the robot a bad request is counted against, if its key has none
-        try:
-            robot = keys.robot_of(str(query.key_expr))
-            ctx.request = MissionRequest.decode(payload)
-            if ctx.request.robot != robot:
-                raise DecodeError("MissionRequest", "robot", f"{ctx.request.robot!r} on the key of {robot!r}")
-        except (DecodeError, ValueError) as exc:
-            ctx.request = None
-            self.queue.put(("bad_request", ctx, robot, str(exc)))
-            return
-        self.queue.put(("request", ctx))
-
-    def _cb_alive(self, sample: Any) -> None:
-        robot = self._robot_of(str(sample.key_expr), "alive")
-        if robot is not None:
-            self.queue.put(("alive", robot, sample.kind == zenoh.SampleKind.PUT))
-
-    def _cb_ack(self, token: str, reply: Any) -> None:
-        if reply.ok is None:
-            self.queue.put(("ack", token, None, f"edge error: {payload_bytes(reply.err)[:200]!r}"))
-            return
-        try:
-            ack = Ack.unpack(payload_bytes(reply.ok))
-        except DecodeError as exc:
-            self.queue.put(("ack", token, None, f"bad ack from the edge: {exc}"))
-            return
-        self.queue.put(("ack", token, ack, ""))
+    def _replay(self, robot: str) -> None:
+        """Ask ``robot``'s edge for the events after the newest stored; each arrives like a live one."""
+        boot, after = self.store.last_event(robot)
+        on_event = self.intake.message(Event, "event")
+        self._live_session().get(keys.events(robot), lambda reply: reply.ok is not None and on_event(reply.ok),
+                                 payload=EventsRequest(robot=robot, boot=boot, after=after).pack(), timeout=5.0,
+                                 consolidation=zenoh.ConsolidationMode.NONE)   # every reply: one per event
 
     # --- the loop --------------------------------------------------------------
     def run(self, stop: threading.Event) -> None:
@@ -192,6 +144,8 @@ class MissionService:
         core = self.core
         if kind in ("telemetry_query", "map_query"):
             self._guard(kind, getattr(self, f"_answer_{kind}"), *args)
+        elif kind == "replay":
+            self._guard(kind, self._replay, *args)
         elif kind == "request":
             (ctx,) = args
             self._step(kind, lambda now: requests.handle(core, ctx, now))
@@ -241,19 +195,20 @@ class MissionService:
                 key = keys.telemetry(effect.robot, effect.kind)
                 pub = declare_publisher(self._live_session(), key, "json")
                 self._publishers[effect.robot, effect.kind] = pub
-                self._declared.append(pub)
             pub.put(effect.value.to_json())
         elif isinstance(effect, PublishFleet):
             if self._fleet_pub is None:
                 raise RuntimeError("the mission service is not started: call start() first")
             self._fleet_pub.put(effect.value.to_json())
+            for gone in [k for k in self._publishers if k[0] not in self.core.robots]:   # robots it forgot
+                self._publishers.pop(gone).undeclare()
         else:
             raise TypeError(f"unknown effect {effect!r}")
 
     def _send(self, command: Command) -> None:
         token = command.id
         handler: zenoh.handlers.Callback[zenoh.Reply] = zenoh.handlers.Callback(
-            lambda reply: self._cb_ack(token, reply), lambda: self.queue.put(("ack_done", token)))
+            lambda reply: self.intake.ack(token, reply), lambda: self.queue.put(("ack_done", token)))
         try:
             self._live_session().get(keys.cmd(command.robot), handler, payload=command.pack(), encoding=BYTES,
                              timeout=self.cfg.dispatch_timeout_s)
@@ -279,37 +234,3 @@ class MissionService:
             query.reply(keys.MAP, json.dumps(self.map.to_dict(), separators=(",", ":")), encoding=JSON)
         finally:
             query.drop()
-
-
-def run_service(cfg: OffboardConfig) -> int:
-    """Open, serve until SIGTERM/SIGINT, close (the ``hallnav offboard`` command)."""
-    stop = systemd.install_stop_handlers()
-    service = MissionService(cfg)
-    try:
-        # The router may be down at boot (or a client config may refuse to open without it):
-        # keep trying rather than exit, so that systemd does not have to restart-loop us.
-        while True:
-            try:
-                service.start()
-                break
-            except RuntimeError as exc:
-                log.warning("%s; retrying in %g s", exc, OPEN_RETRY_S)
-                if stop.wait(OPEN_RETRY_S):
-                    return 0
-        service.run(stop)
-    finally:
-        _close_within(service, CLOSE_TIMEOUT_S)
-    return 0
-
-
-def _close_within(service: MissionService, timeout: float) -> None:
-    """Close the service, but do not let a Zenoh session that will not close hold up a stop
-    (systemd would escalate to SIGKILL): after ``timeout`` seconds, log it and exit."""
-    closer = threading.Thread(target=service.close, name="close", daemon=True)
-    closer.start()
-    closer.join(timeout)
-    if closer.is_alive():
-        log.warning("Zenoh session did not close within %g s; exiting without it (the mission log is "
-                    "committed)", timeout)
-        logging.shutdown()
-        os._exit(0)

@@ -56,7 +56,8 @@ CREATE TABLE IF NOT EXISTS events (
     hallway INTEGER,
     seq INTEGER NOT NULL,
     detail TEXT NOT NULL,
-    received REAL NOT NULL
+    received REAL NOT NULL,
+    boot INTEGER NOT NULL DEFAULT 0
 );
 CREATE TABLE IF NOT EXISTS commands (
     n INTEGER PRIMARY KEY AUTOINCREMENT,
@@ -118,6 +119,11 @@ class Store:
             raise RuntimeError(f"cannot open mission database {self.path}: {exc}") from None
         try:
             conn.executescript(SCHEMA)
+            columns = {row[1] for row in conn.execute("PRAGMA table_info(events)")}
+            if "boot" not in columns:   # a log written before events were named (boot, seq)
+                conn.execute("ALTER TABLE events ADD COLUMN boot INTEGER NOT NULL DEFAULT 0")
+            # An event sent live and again after an outage is stored once.
+            conn.execute("CREATE UNIQUE INDEX IF NOT EXISTS events_once ON events (robot, boot, seq) WHERE boot > 0")
         finally:
             conn.close()
         self._forward = forward or (lambda event: None)
@@ -145,6 +151,16 @@ class Store:
                 out.append(MissionRow(r[0], r[1], r[2], r[3], r[4], r[5], _steps_from(r[6]),
                                       r[7], r[8], r[9], r[10], r[11]))
         return out
+
+    def last_event(self, robot: str) -> tuple[int, int]:
+        """(boot, seq) of the newest stored event of ``robot`` that names itself; (0, 0) if none."""
+        conn = _connect(self.path)
+        try:
+            row = conn.execute("SELECT boot, MAX(seq) FROM events WHERE robot = ? AND boot = "
+                               "(SELECT MAX(boot) FROM events WHERE robot = ?)", (robot, robot)).fetchone()
+        finally:
+            conn.close()
+        return (int(row[0]), int(row[1])) if row and row[0] else (0, 0)
 
     def closed_hallways(self) -> set[int]:
         conn = _connect(self.path)
@@ -227,11 +243,13 @@ class Store:
                 if kind == "stop":
                     stop = True
                 elif kind == "event":
-                    conn.execute(
-                        "INSERT INTO events (robot, t_ns, kind, mission, hallway, seq, detail, received) "
-                        "VALUES (?,?,?,?,?,?,?,?)",
-                        (item.robot, item.t_ns, item.kind, item.mission, item.hallway, item.seq, item.detail, now))
-                    events.append(item)
+                    cursor = conn.execute(
+                        "INSERT OR IGNORE INTO events (robot, t_ns, kind, mission, hallway, seq, detail, received, "
+                        "boot) VALUES (?,?,?,?,?,?,?,?,?)",
+                        (item.robot, item.t_ns, item.kind, item.mission, item.hallway, item.seq, item.detail, now,
+                         item.boot))
+                    if cursor.rowcount == 1:   # not one stored already (sent live, then again after an outage)
+                        events.append(item)
                 elif item is not None:
                     conn.execute(*item)
                 if done is not None:

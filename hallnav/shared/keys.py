@@ -52,6 +52,11 @@ def event(robot: str) -> str:
     return _robot_key(robot, "edge", "event")
 
 
+def events(robot: str) -> str:
+    """Queryable on the edge: its recent events again (for a service that missed them while down)."""
+    return _robot_key(robot, "edge", "events")
+
+
 def cmd(robot: str) -> str:
     return _robot_key(robot, "edge", "cmd")
 

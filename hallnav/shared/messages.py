@@ -389,7 +389,17 @@ class Event(Message):
     detail: str = checked(Str(TEXT_MAX), default="")
     mission: str | None = checked(Optional(Str(64)), default=None)
     hallway: int | None = checked(Optional(Int(0, 63)), default=None)
-    seq: int = checked(Int(), default=0)
+    seq: int = checked(Int(), default=0)   # 1, 2, ... within one run of the edge (0: not numbered)
+    boot: int = checked(Int(), default=0)  # which run: the edge's start time in ns (with seq, the event's name)
+
+
+@dataclass(frozen=True)
+class EventsRequest(Message):
+    """Ask an edge for its recent events after ``seq`` of run ``boot`` (all it has, if it runs another)."""
+
+    robot: str = checked(Robot())
+    boot: int = checked(Int(), default=0)
+    after: int = checked(Int(), default=0)
 
 
 @dataclass(frozen=True)

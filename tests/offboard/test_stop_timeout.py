@@ -11,7 +11,7 @@ import time
 HANGING_CLOSE = textwrap.dedent(
     """\
     import logging, threading, time
-    from hallnav.offboard.service import _close_within
+    from hallnav.offboard.process import close_within
 
     logging.basicConfig(level=logging.INFO)
 
@@ -19,20 +19,20 @@ HANGING_CLOSE = textwrap.dedent(
         def close(self):
             threading.Event().wait()   # a Zenoh session that never closes
 
-    _close_within(Hangs(), 0.5)
+    close_within(Hangs(), 0.5)
     print("returned")                  # must not be reached: the process exits inside
     """
 )
 
 QUICK_CLOSE = textwrap.dedent(
     """\
-    from hallnav.offboard.service import _close_within
+    from hallnav.offboard.process import close_within
 
     class Closes:
         def close(self):
             print("closed")
 
-    _close_within(Closes(), 5.0)
+    close_within(Closes(), 5.0)
     print("returned")
     """
 )
