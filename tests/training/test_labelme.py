@@ -136,13 +136,13 @@ def test_import_command_writes_a_dataset(tmp_path, small_map_path, capsys):
     (src / "f9.json").write_text("{not json")
     capsys.readouterr()
     assert main(["dataset", "import-labelme", "--map", str(small_map_path), "--out", str(tmp_path / "r2"),
-                 str(src)]) == 1
+                 str(src)]) == 2   # bad input: exit 2, as every command's
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "f9.json: not valid JSON" in err
     assert not (tmp_path / "r2").exists() and not (tmp_path / "r2.partial").exists()
 
 
 def test_import_missing_input(tmp_path, capsys):
-    assert main(["dataset", "import-labelme", "--out", str(tmp_path / "o"), str(tmp_path / "nope")]) == 1
+    assert main(["dataset", "import-labelme", "--out", str(tmp_path / "o"), str(tmp_path / "nope")]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "nope: no such file or folder" in err

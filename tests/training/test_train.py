@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from hallnav.edge.inference import PerceptionModel
+from hallnav.training.checkpoint import load_model
 from hallnav.training.config import TrainConfig, TrainError, load_config
 from hallnav.training.data import AugmentConfig, DatasetError, geometric, mirror, open_dataset, photometric
 from hallnav.training.features import CACHE_BATCH
@@ -93,7 +93,7 @@ def test_cpu_config_file_loads():
 
 
 def test_the_shipped_model_was_trained_with_the_documented_config():
-    from hallnav.edge.inference import read_checkpoint
+    from hallnav.training.checkpoint import read_checkpoint
     from tests.conftest import REPO
 
     fast = load_config(REPO / "deploy" / "config" / "train-cpu-fast.yaml")
@@ -141,7 +141,7 @@ def test_train_round_robin_checkpoint_and_resume(toy_data, tmp_path):
     for key in ("map_hash", "hallway_ids", "input_size", "train_config", "metrics", "model_hash", "created"):
         assert key in meta
     assert meta["map_hash"] == "0badc0de" and meta["input_size"] == [640, 360]
-    m = PerceptionModel.load(tmp_path / "shipped.pt", backend="torch", expect_map_hash="0badc0de")
+    m = load_model(tmp_path / "shipped.pt", backend="torch", expect_map_hash="0badc0de")
     assert m.meta["precision"] == "fp16"
     with pytest.raises(TrainError, match="another configuration"):
         train(toy_data, dataclasses.replace(TINY, lr=1e-4), run, resume=True)
@@ -432,7 +432,7 @@ def test_eval_reports_the_four_errors(toy_data, tmp_path, capsys):
     res = json.loads(out.read_text())
     assert set(res["errors"]) == {"hallway", "driveable", "intersection", "goal"}
     assert 0 <= res["errors"]["hallway"] <= 1
-    from hallnav.edge.inference import read_checkpoint
+    from hallnav.training.checkpoint import read_checkpoint
 
     assert read_checkpoint(model)["meta"]["metrics"]["test"]["errors"] == res["errors"]   # weights hash still valid
     other = make_model_file(tmp_path / "other.pt", map_hash="12345678")
