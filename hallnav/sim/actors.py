@@ -68,8 +68,10 @@ def random_pedestrian(rng: np.random.Generator, xy, heading: float, walking: boo
     child = rng.random() < 0.1
     height = float(rng.uniform(1.05, 1.35) if child else rng.uniform(1.55, 1.95))
     radius = float(rng.uniform(0.16, 0.2) if child else rng.uniform(0.2, 0.3))
-    pick = lambda items: tuple(int(c) for c in np.clip(np.array(items[int(rng.integers(len(items)))]) +
-                                                       rng.integers(-20, 21, 3), 0, 255))
+    def pick(items):
+        base = np.array(items[int(rng.integers(len(items)))])
+        return tuple(int(c) for c in np.clip(base + rng.integers(-20, 21, 3), 0, 255))
+
     return Pedestrian(np.asarray(xy, float).copy(), float(heading), float(rng.uniform(0.7, 1.5)), radius, height,
                       pick(_SHIRTS), pick(_TROUSERS), pick(_SKIN), pick(_HAIR), walking)
 
@@ -161,7 +163,8 @@ class Crowd:
             raise ValueError(f"unknown static obstacle kind {kind!r} (expected: {', '.join(defaults)})")
         r0, h0 = defaults[kind]
         colour = colour or tuple(int(c) for c in self.rng.integers(40, 220, 3))
-        ob = StaticObstacle(np.asarray(xy, float).copy(), float(radius or r0), float(height or h0), kind, colour, heading)
+        ob = StaticObstacle(np.asarray(xy, float).copy(), float(radius or r0), float(height or h0), kind, colour,
+                            heading)
         self.static.append(ob)
         return ob
 

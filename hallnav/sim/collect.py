@@ -32,11 +32,11 @@ from __future__ import annotations
 
 import math
 import multiprocessing
-import sys
 import time
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
 

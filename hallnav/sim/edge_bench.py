@@ -80,8 +80,8 @@ class UyvyReplayCamera(CameraSource):
 
 
 def _sim_frames(cfg: C.EdgeConfig, map_, n: int = 6):
-    from hallnav.sim.simulation import make_sim
     from hallnav.shared.camera import rgb_to_uyvy_1080p
+    from hallnav.sim.simulation import make_sim
 
     sim = make_sim(cfg, map_, start=(min(map_.directed), 0.2), pedestrians=3)
     buffers, labels, poses = [], [], []
@@ -207,8 +207,8 @@ def run_bench(cfg: C.EdgeConfig, map_, frames: int = 100, convert: str = "decima
         "stages": summary,
         "non_inference_p50_ms": non_inference,
         "uyvy_p50_ms": uyvy,
-        "latency": {"n": int(lat.size), "p50_ms": float(np.percentile(lat, 50)), "p95_ms": float(np.percentile(lat, 95)),
-                    "max_ms": float(lat.max())},
+        "latency": {"n": int(lat.size), "p50_ms": float(np.percentile(lat, 50)),
+                    "p95_ms": float(np.percentile(lat, 95)), "max_ms": float(lat.max())},
     }
     data["targets"] = {"non_inference": non_inference <= TARGET_NON_INFERENCE_MS, "uyvy": uyvy <= TARGET_UYVY_MS,
                        "latency": data["latency"]["p50_ms"] <= infer_p50 + TARGET_LATENCY_OVER_INFER_MS}

@@ -35,10 +35,10 @@ import numpy as np
 
 from hallnav.edge import config as C
 from hallnav.edge.build import make_parts
-from hallnav.sim.simulation import make_sim
 from hallnav.edge.loop import EdgeLoop, ListOutbox
 from hallnav.shared.mapfile import Map
 from hallnav.shared.messages import RouteStep
+from hallnav.sim.simulation import make_sim
 
 INTRUSION_AHEAD_M = 3.0
 
@@ -184,8 +184,8 @@ def run_route(cfg: C.EdgeConfig, map_: Map, spec: RouteSpec, source=None, pedest
 
 def _replan(loop: EdgeLoop, map_: Map, spec: RouteSpec, robot: str, n: int) -> bool:
     """What the mission service does on ``off_route``: plan again from where the robot says it is."""
-    from hallnav.shared.route import PlanError
     from hallnav.shared.messages import Command
+    from hallnav.shared.route import PlanError
 
     here = loop.pipeline.localisation.filtered
     if here is None:
@@ -279,7 +279,8 @@ class EvalSummary:
     results: list[RouteResult]
 
     def line(self) -> str:
-        return (f"{self.arrived_right_hallway}/{self.routes} arrived in the right hallway, {self.collisions} collisions, "
+        return (f"{self.arrived_right_hallway}/{self.routes} arrived in the right hallway, "
+                f"{self.collisions} collisions, "
                 f"{self.intrusions_handled}/{self.intrusions} path intrusions handled (stop or way around); "
                 f"{self.sim_seconds:.0f} s simulated in {self.wall_seconds:.0f} s ({self.perception})")
 
@@ -288,10 +289,10 @@ _WORKER: dict = {}
 
 
 def _worker_init(cfg: C.EdgeConfig, map_path: str) -> None:
+    import logging
+
     from hallnav.edge.build import make_source
     from hallnav.shared.mapfile import load_map
-
-    import logging
     logging.disable(logging.WARNING)
     m = load_map(map_path)
     _WORKER.update(cfg=cfg, map=m, source=make_source(cfg, m))

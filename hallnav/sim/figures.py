@@ -19,7 +19,8 @@ network's outputs instead of labels). Images are RGB uint8.
 from __future__ import annotations
 
 import math
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 

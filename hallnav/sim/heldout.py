@@ -24,8 +24,8 @@ def generate_heldout(map_path: str | Path, out: str | Path, n: int, seed: int, w
     from hallnav.shared.camera import CameraModel
     from hallnav.shared.dataset_writer import DatasetWriter
     from hallnav.shared.mapfile import load_map
-    from hallnav.sim.collect import APPROACH_SHARE, make_frames, plan_samples
     from hallnav.shared.progress import Progress
+    from hallnav.sim.collect import APPROACH_SHARE, make_frames, plan_samples
 
     map_ = load_map(map_path)
     camera = CameraModel()

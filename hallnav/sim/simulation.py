@@ -27,9 +27,10 @@ from hallnav.sim.world import PoseInfo, World, WorldError
 class Simulation:
     """World + crowd + robot body + renderer, stepped together."""
 
-    def __init__(self, map: Map | str | Path, seed: int = 0, pedestrians: int = 8, lighting: Lighting | str | None = None,
-                 start: tuple[int, float] | None = None, camera: CameraModel = CameraModel(),
-                 body: BodyConfig = BodyConfig(), furniture: int = 6, world: World | None = None):
+    def __init__(self, map: Map | str | Path, seed: int = 0, pedestrians: int = 8,
+                 lighting: Lighting | str | None = None, start: tuple[int, float] | None = None,
+                 camera: CameraModel = CameraModel(), body: BodyConfig = BodyConfig(), furniture: int = 6,
+                 world: World | None = None):
         m = map if isinstance(map, Map) else load_map(map)
         if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
             raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
@@ -44,14 +45,16 @@ class Simulation:
         self.lighting = lighting or Lighting()
         hid, frac = start if start is not None else (min(m.directed), 0.2)
         if hid not in m.directed:
-            raise WorldError(f"start hallway {hid} is not in map {m.name!r} (hallways {min(m.directed)}..{max(m.directed)})")
+            raise WorldError(f"start hallway {hid} is not in map {m.name!r} "
+                             f"(hallways {min(m.directed)}..{max(m.directed)})")
         pose = self.world.pose_at(hid, frac)
         self.body = RobotBody(self.world, pose, body)
         self.crowd = Crowd(self.world, self.rng, n=0, furniture=furniture)
         self._keep_clear(pose)
         for _ in range(int(pedestrians)):
             ped = self.crowd.spawn_random(walking=bool(self.rng.random() > 0.3))
-            if ped is not None and np.hypot(ped.xy[0] - pose[0], ped.xy[1] - pose[1]) < body.radius_m + ped.radius + 1.0:
+            if ped is not None and \
+                    np.hypot(ped.xy[0] - pose[0], ped.xy[1] - pose[1]) < body.radius_m + ped.radius + 1.0:
                 self.crowd.pedestrians.remove(ped)
         self.renderer = Renderer(self.world, camera, front_m=body.radius_m)
         self.time = 0.0
@@ -60,7 +63,8 @@ class Simulation:
     def _keep_clear(self, pose) -> None:
         """No furniture on top of, or right in front of, the start pose."""
         r = self.body.config.radius_m + 1.0
-        self.crowd.static = [o for o in self.crowd.static if np.hypot(o.xy[0] - pose[0], o.xy[1] - pose[1]) > r + o.radius]
+        self.crowd.static = [o for o in self.crowd.static
+                             if np.hypot(o.xy[0] - pose[0], o.xy[1] - pose[1]) > r + o.radius]
 
     def step(self, v_cmd: float, w_cmd: float, dt: float) -> StepResult:
         """Advance crowd and body by ``dt`` seconds under the command (v m/s, w rad/s)."""

@@ -59,7 +59,6 @@ def _panel(img, x0, y0, w, h, title, series, log, ylabel, hline=None):
 
 
 def plot_history(history: Path, out: Path) -> Path:
-    import cv2
 
     loss = {t: [] for t in COLOURS}
     val = {t: [] for t in COLOURS}

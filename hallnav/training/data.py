@@ -23,7 +23,6 @@ import numpy as np
 from hallnav.shared.dataset import DatasetError, load_image_file
 from hallnav.shared.dataset_reader import iter_label_arrays, read_dataset
 
-
 __all__ = ["DatasetError", "Dataset", "Labels", "open_dataset", "load_image", "AugmentConfig",
            "photometric", "geometric", "mirror"]
 
@@ -37,7 +36,7 @@ class Labels:
     goal: np.ndarray           # (N,2) float32, normalised x,y; 0 where unlabelled
     mask: dict[str, np.ndarray]
 
-    def subset(self, idx: np.ndarray) -> "Labels":
+    def subset(self, idx: np.ndarray) -> Labels:
         return Labels(self.hallway[idx], self.driveable[idx], self.intersection[idx], self.goal[idx],
                       {k: v[idx] for k, v in self.mask.items()})
 

@@ -14,18 +14,16 @@ model says how it was tested and CI can check it has not regressed.
 
 from __future__ import annotations
 
-import json
-import os
 from pathlib import Path
 
 import numpy as np
 
 from hallnav.edge.inference import PerceptionModel
 from hallnav.shared import atomic
+from hallnav.shared.progress import Progress
 from hallnav.training.checkpoint import load_model, read_checkpoint
 from hallnav.training.data import Dataset, open_dataset
 from hallnav.training.metrics import counts, format_errors, hallway_confusion, task_errors
-from hallnav.shared.progress import Progress
 
 
 def predict_dataset(model: PerceptionModel, data: Dataset, batch: int = 8,

@@ -15,7 +15,6 @@ TensorRT picks its own precision (``--fp16``) at engine build time.
 from __future__ import annotations
 
 import json
-import os
 import tempfile
 import warnings
 from pathlib import Path
@@ -63,8 +62,7 @@ def quantize_int8(fp32_path: str | Path, out: str | Path, calibration: list[np.n
     ``calibration`` (uint8 RGB frames from the training set).
     """
     import onnx
-    from onnxruntime.quantization import (CalibrationDataReader, QuantFormat, QuantType,
-                                          quantize_static)
+    from onnxruntime.quantization import CalibrationDataReader, QuantFormat, QuantType, quantize_static
     from onnxruntime.quantization.shape_inference import quant_pre_process
 
     class _Frames(CalibrationDataReader):

@@ -30,7 +30,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from hallnav.shared.contract import INPUT_SIZE, NUM_COLUMNS, NUM_HALLWAY_CLASSES, TASKS
+from hallnav.shared.contract import NUM_COLUMNS, NUM_HALLWAY_CLASSES
 
 FEATURES = 1280
 

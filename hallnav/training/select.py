@@ -17,20 +17,16 @@ every frame).
 
 from __future__ import annotations
 
-import json
-import os
 from pathlib import Path
 
 import numpy as np
 
 from hallnav.shared import atomic
 from hallnav.shared.contract import TASKS
-
 from hallnav.shared.modelfile import ModelError
 from hallnav.training.checkpoint import load_model
 from hallnav.training.data import open_dataset
 from hallnav.training.evaluate import predict_dataset
-
 
 
 def disagreement(outputs: list[tuple[np.ndarray, ...]]) -> dict[str, np.ndarray]:

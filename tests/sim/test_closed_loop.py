@@ -13,10 +13,9 @@ import os
 import pytest
 
 from hallnav.edge import config as C
-from hallnav.sim.evaluate import RouteSpec, eval_routes, route_steps, run_route
 from hallnav.shared.mapfile import load_map
 from hallnav.shared.messages import RouteStep
-
+from hallnav.sim.evaluate import RouteSpec, eval_routes, route_steps, run_route
 from tests.conftest import REPO
 
 # Lockstep runs are compute-bound: about 60-110 s each on a quiet 2-core machine, up to 2.5x that with
@@ -147,8 +146,8 @@ def test_a_creep_of_a_few_centimetres_neither_restarts_the_wait_nor_the_sweep(de
     restarted the 6 s wait and the sweep from scratch, so it never reached the real gap 60-70 deg round.
     Only blocked_progress_m of driving ends the wait. Real loop, real sim body; the calls are the loop's."""
     from hallnav.edge.build import make_parts
-    from hallnav.sim.simulation import make_sim
     from hallnav.edge.loop import EdgeLoop, ListOutbox
+    from hallnav.sim.simulation import make_sim
 
     cfg = C.load_edge_config(None, {"perception": {"type": "sim_oracle"}})
     sim = make_sim(cfg, default_map, start=(1, 0.3), seed=0, pedestrians=0, furniture=0)
@@ -186,9 +185,9 @@ def test_after_a_sweep_finds_a_way_the_robot_steers_for_the_hallway_not_the_goal
     import math
 
     from hallnav.edge.build import make_parts
-    from hallnav.sim.simulation import make_sim
     from hallnav.edge.loop import EdgeLoop, ListOutbox
     from hallnav.shared.messages import Command
+    from hallnav.sim.simulation import make_sim
 
     cfg = C.load_edge_config(None, {"perception": {"type": "sim_oracle"}})
     sim = make_sim(cfg, default_map, start=(1, 0.3), seed=0, pedestrians=0, furniture=0)

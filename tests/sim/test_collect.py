@@ -14,7 +14,13 @@ from hallnav.shared.dataset_check import check_dataset
 from hallnav.shared.dataset_reader import read_dataset
 from hallnav.shared.mapfile import load_map
 from hallnav.sim.collect import (
-    APPROACH_AFTER_M, APPROACH_BEFORE_M, ROBOT_RADIUS_M, FrameMaker, generate, marker_s, plan_samples,
+    APPROACH_AFTER_M,
+    APPROACH_BEFORE_M,
+    ROBOT_RADIUS_M,
+    FrameMaker,
+    generate,
+    marker_s,
+    plan_samples,
 )
 from hallnav.sim.world import World
 

@@ -34,7 +34,8 @@ def _labels(i: int) -> dict:
 def _write(root: Path, n: int = 5) -> Path:
     with DatasetWriter(root, camera=CameraModel(), map_name="small", map_hash="abcd1234", seed=3) as w:
         for i in range(n):
-            w.add(_frame(i), _labels(i), meta={"pedestrians": i % 2, "source": "sim"}, pose={"x": i, "y": 0, "theta": 0})
+            w.add(_frame(i), _labels(i), meta={"pedestrians": i % 2, "source": "sim"},
+                  pose={"x": i, "y": 0, "theta": 0})
     return root
 
 

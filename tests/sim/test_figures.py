@@ -10,7 +10,13 @@ from hallnav.cli import main
 from hallnav.shared.camera import CameraModel
 from hallnav.shared.dataset_writer import DatasetWriter
 from hallnav.sim.figures import (
-    MAGENTA, YELLOW, boundary_pixels, draw_birdseye, draw_overlay, ground_boundary, prediction_fields,
+    MAGENTA,
+    YELLOW,
+    boundary_pixels,
+    draw_birdseye,
+    draw_overlay,
+    ground_boundary,
+    prediction_fields,
 )
 
 

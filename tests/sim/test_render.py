@@ -102,7 +102,8 @@ def test_pedestrian_cuts_exactly_the_columns_it_covers(corridor):
     X = (ped.xy[0] - pose[0]) + ped.radius * np.cos(a)[:, None] + 0 * zs
     Y = (ped.xy[1] - pose[1]) + ped.radius * np.sin(a)[:, None] + 0 * zs
     u, _ = cam.point_to_pixel(X, Y, np.broadcast_to(zs, X.shape))
-    foot_u, _ = cam.ground_to_pixel((ped.xy[0] - pose[0]) + ped.radius * np.cos(a), (ped.xy[1] - pose[1]) + ped.radius * np.sin(a))
+    foot_u, _ = cam.ground_to_pixel((ped.xy[0] - pose[0]) + ped.radius * np.cos(a),
+                                    (ped.xy[1] - pose[1]) + ped.radius * np.sin(a))
     lo, hi = np.nanmin(u), np.nanmax(u)
     flo, fhi = np.nanmin(foot_u), np.nanmax(foot_u)
     inside = outside = 0

@@ -56,12 +56,13 @@ def forward(sd: dict[str, np.ndarray], rgb01: np.ndarray) -> np.ndarray:
     x = (rgb01.astype(np.float64) * 255.0 - 127.0) / 128.0
     x = _relu6(_bn(_conv_kxk(x, sd["_conv_stem.weight"], 2, False), sd, "_bn0"))
     b = 0
-    for repeats, k, s, e, cin, cout in STAGES:
+    for repeats, _kernel, s, e, cin, cout in STAGES:
         for j in range(repeats):
             p = f"_blocks.{b}"
             inp = x
             if e != 1:
-                x = _relu6(_bn(np.einsum("chw,oc->ohw", x, sd[f"{p}._expand_conv.weight"][:, :, 0, 0]), sd, f"{p}._bn0"))
+                expand = sd[f"{p}._expand_conv.weight"][:, :, 0, 0]
+                x = _relu6(_bn(np.einsum("chw,oc->ohw", x, expand), sd, f"{p}._bn0"))
             x = _relu6(_bn(_conv_kxk(x, sd[f"{p}._depthwise_conv.weight"], s if j == 0 else 1, True), sd, f"{p}._bn1"))
             x = _bn(np.einsum("chw,oc->ohw", x, sd[f"{p}._project_conv.weight"][:, :, 0, 0]), sd, f"{p}._bn2")
             if (s if j == 0 else 1) == 1 and (cin if j == 0 else cout) == cout:

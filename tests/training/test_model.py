@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 import torch
 
-import lite0_numpy
 from hallnav.training.model import EfficientNetLite0, build_model, count_parameters, load_imagenet_weights
+
+import lite0_numpy
 
 PAPER_PARAMS = 7.42e6
 CAT_CLASSES = {281, 282, 283, 284, 285}      # tabby, tiger cat, Persian, Siamese, Egyptian cat
@@ -43,7 +44,9 @@ def test_parameter_count_matches_paper():
 
 def test_heads_have_the_papers_shapes():
     net = build_model(pretrained=False).eval()
-    linear = lambda head: [(m.in_features, m.out_features) for m in head.modules() if isinstance(m, torch.nn.Linear)]
+    def linear(head):
+        return [(m.in_features, m.out_features) for m in head.modules() if isinstance(m, torch.nn.Linear)]
+
     assert linear(net.hallway_head) == [(1280, 256), (256, 256), (256, 64)]
     assert linear(net.driveable_head) == [(1280, 64)]
     assert linear(net.intersection_head) == [(1280, 128), (128, 128), (128, 1)]
@@ -104,7 +107,7 @@ def test_training_speed_ups_change_no_numbers():
         grads = {}
         for name, pool in (("ours", spatial_mean), ("plain", lambda t: t.mean(dim=(2, 3)))):
             x = leaf * 1                                         # a layer's output: see its gradient as is
-            x.register_hook(lambda g, name=name: grads.__setitem__(name, g))
+            x.register_hook(lambda g, name=name, grads=grads: grads.__setitem__(name, g))
             (pool(x) * w).sum().backward()
         assert torch.equal(spatial_mean(leaf), leaf.mean(dim=(2, 3))) and torch.allclose(grads["ours"], grads["plain"])
         assert grads["ours"].is_contiguous(memory_format=layout)

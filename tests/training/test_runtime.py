@@ -8,7 +8,6 @@ import sys
 import numpy as np
 import pytest
 
-from conftest import make_model_file
 from hallnav.edge.inference import ModelError, PerceptionModel
 from hallnav.training.checkpoint import load_model
 

@@ -6,10 +6,11 @@ import json
 
 import numpy as np
 import pytest
-
 from conftest import make_model_file
+
 from hallnav.shared.modelfile import ModelError
 from hallnav.training.select import disagreement, score
+
 from toydata import write_toy_dataset
 
 

@@ -83,7 +83,8 @@ def test_shipped_model_has_not_regressed(result, recorded, task):
     err, n = result["errors"][task], result["counts"][task]
     assert n > 0.25 * N_FRAMES
     limit = bound(task, recorded[task], n)
-    assert err <= limit, f"{task}: {100 * err:.2f}% now, {100 * recorded[task]:.2f}% recorded (limit {100 * limit:.2f}%)"
+    assert err <= limit, (f"{task}: {100 * err:.2f}% now, {100 * recorded[task]:.2f}% recorded "
+                          f"(limit {100 * limit:.2f}%)")
 
 
 @pytest.mark.parametrize("task", [pytest.param(t, marks=pytest.mark.xfail(strict=True, reason=BELOW_PAPER[t]))

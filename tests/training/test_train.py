@@ -88,7 +88,8 @@ def test_cpu_config_file_loads():
     cfg = load_config(Path(__file__).resolve().parents[2] / "deploy" / "config" / "train-cpu.yaml")
     assert cfg.lr == 3e-3 and cfg.train_from_block == 15
     fast = load_config(Path(__file__).resolve().parents[2] / "deploy" / "config" / "train-cpu-fast.yaml")
-    assert fast.autocast == "bf16" and not fast.train_depthwise and (fast.batch_size, fast.finetune_steps) == (16, 13950)
+    assert fast.autocast == "bf16" and not fast.train_depthwise
+    assert (fast.batch_size, fast.finetune_steps) == (16, 13950)
     assert fast.arch == cfg.arch and fast.driveable_from_block == 11 and fast.augment == cfg.augment
 
 
@@ -136,7 +137,8 @@ def test_train_round_robin_checkpoint_and_resume(toy_data, tmp_path):
     steps = [e["step"] for e in _history(run) if e.get("phase") == 2 and "val" in e]
     assert steps[-1] == TINY.finetune_steps
     assert not torch.equal(head_before, ck["model"]["hallway_head.0.weight"])
-    assert torch.equal(frozen_before, ck["model"]["backbone_a._blocks.3._expand_conv.weight"])   # frozen stages stay ImageNet
+    # frozen stages stay ImageNet
+    assert torch.equal(frozen_before, ck["model"]["backbone_a._blocks.3._expand_conv.weight"])
     assert (run / "curve.png").is_file() and cv2.imread(str(run / "curve.png")) is not None
     for key in ("map_hash", "hallway_ids", "input_size", "train_config", "metrics", "model_hash", "created"):
         assert key in meta
@@ -219,8 +221,8 @@ print(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
 
 
 def test_weighted_round_robin_gives_tasks_extra_turns_and_equal_weights_are_the_paper(toy_data, tmp_path):
-    from hallnav.training.data import open_dataset
     from hallnav.shared.contract import TASKS
+    from hallnav.training.data import open_dataset
     from hallnav.training.train import Trainer, task_cycle
 
     assert task_cycle(list(TASKS), None) == list(TASKS) == task_cycle(list(TASKS), {t: 1 for t in TASKS})
@@ -421,6 +423,7 @@ def test_full_finetuning_mode_runs(toy_data, tmp_path):
 
 def test_eval_reports_the_four_errors(toy_data, tmp_path, capsys):
     from conftest import make_model_file
+
     from hallnav.cli import main
 
     model = make_model_file(tmp_path / "m.pt")
