@@ -1,9 +1,10 @@
-"""Deployment commands: ``hallnav router`` and ``hallnav demo``.
+"""Deployment commands: ``hallnav router``, ``hallnav demo`` and ``hallnav bench fuzz``.
 
 Usage:
     hallnav router --profile local          # this machine only: tcp/127.0.0.1:7447, shipped logins
     hallnav router --config /etc/hallnav/zenoh/router.json5
     hallnav router --listen tcp/127.0.0.1:7447 --check
+    hallnav bench fuzz --payloads 1000000 --json fuzz.json
 
 Handlers import zenoh lazily so that ``hallnav --help`` stays instant.
 """
@@ -22,6 +23,8 @@ def register(groups: dict) -> None:
     """Add the deployment commands to the ``hallnav`` parser."""
     _add_router(groups["root"])
     _add_demo(groups["root"])
+    _add_fuzz(groups["bench"])
+    _add_chaos(groups["bench"])
 
 
 def _setup_logging() -> None:
@@ -93,6 +96,76 @@ def _add_demo(root) -> None:
     p.set_defaults(func=demo.run)
 
 
+# ---- hallnav bench fuzz ------------------------------------------------------
+
+_FUZZ_MANUAL = """\
+Start hallnav router (shipped router.json5: logins, access control), hallnav offboard and
+one hallnav edge (robot r1 on the simulator, ground-truth perception), each its own
+process on a free loopback port; then, logged in with the shipped edge and operator
+configs, send N hostile payloads to every key the services subscribe to (r1's and
+hostile robots' edge/prediction, status, event; edge/cmd puts) and every queryable
+they serve (r1's mission/request, edge/cmd, telemetry/**, hallnav/map): random bytes,
+mutated valid messages (truncated, bit-flipped, fields removed/added/retyped, wrong v,
+NaN), deep nesting, sizes up to 1 MB, hostile robot names in payloads and keys. Only
+valid messages of fake robots and valid status requests are ever sent valid.
+
+Checks, each printed PASS/FAIL: no service exits; every get is answered; no invalid
+request or command is answered ok; every invalid payload is counted where the services
+report it (offboard health decode_errors_by_key, fleet decode_errors and
+robots_refused, the edge's bad_commands); RSS growth after a warm-up (the first 10 %)
+at most --max-growth-mb; telemetry still flows; a final 'goto r1 library' arrives.
+The full run is --payloads 1000000 --max-seconds 1800 (about 10 minutes on 2 cores).
+
+examples:
+  hallnav bench fuzz                                        # 100,000 payloads (the CI size)
+  hallnav bench fuzz --payloads 1000000 --max-seconds 1800 --json fuzz.json   # the full run
+  hallnav bench fuzz --payloads 5000 --seed 3 --logs /tmp/fuzz
+
+exit status: 0 every check passed, 1 a check failed, 2 the deployment did not start"""
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
+def _add_fuzz(bench) -> None:
+    p = bench.add_parser(
+        "fuzz", help="hostile payloads against router, offboard and edge processes; every rejection counted",
+        description=_FUZZ_MANUAL, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--payloads", type=_positive_int, default=100_000, metavar="N",
+                   help="payloads to send, puts and gets together (default: %(default)s)")
+    p.add_argument("--seed", type=int, default=0, help="payload generator seed (default: %(default)s)")
+    p.add_argument("--max-seconds", type=float, default=600.0, metavar="S",
+                   help="stop sending after S seconds (a check fails if not all were sent; default: %(default)s)")
+    p.add_argument("--in-flight", type=_positive_int, default=32, metavar="N",
+                   help="gets outstanding at once (default: %(default)s)")
+    p.add_argument("--get-timeout", type=float, default=10.0, metavar="S",
+                   help="seconds a get may wait for its first reply (default: %(default)s)")
+    p.add_argument("--max-growth-mb", type=float, default=10.0, metavar="MB",
+                   help="allowed RSS growth per process after the warm-up (default: %(default)s)")
+    p.add_argument("--malloc-arena-max", type=int, default=1, metavar="N",
+                   help="MALLOC_ARENA_MAX for the services, so that the memory check sees growth rather than "
+                        "glibc's per-thread arenas filling once; 0: glibc's default (default: %(default)s)")
+    p.add_argument("--start-timeout", type=float, default=120.0, metavar="S",
+                   help="seconds for the deployment to come up and the offboard to see r1 (default: %(default)s)")
+    p.add_argument("--json", metavar="FILE", help="also write the figures and checks as JSON")
+    p.add_argument("--logs", metavar="DIR", help="keep the services' logs and database here (default: a temporary "
+                                                  "folder, removed when every check passes)")
+    p.set_defaults(func=_fuzz)
+
+
+def _fuzz(args: argparse.Namespace) -> int:
+    from hallnav.deploy import fuzz
+
+    return fuzz.run(args)
+
+
 def _router(args: argparse.Namespace) -> int:
     from hallnav.deploy import router
     from hallnav.shared import systemd
@@ -115,3 +188,15 @@ def _router(args: argparse.Namespace) -> int:
     zenoh.init_log_from_env_or("warn")
     stop = systemd.install_stop_handlers()
     return router.run_router(args.config, args.listen, stop)
+
+
+# ---- hallnav bench chaos -----------------------------------------------------
+
+def _add_chaos(bench) -> None:
+    from hallnav.deploy import chaos
+
+    p = bench.add_parser(
+        "chaos", help="kill the offboard and the router mid-mission, stall the camera; check recovery",
+        description=chaos.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    chaos.add_arguments(p)
+    p.set_defaults(func=chaos.run)
