@@ -24,6 +24,7 @@ def register(groups: dict) -> None:
     _add_router(groups["root"])
     _add_demo(groups["root"])
     _add_fuzz(groups["bench"])
+    _add_chaos(groups["bench"])
 
 
 def _setup_logging() -> None:
@@ -188,3 +189,14 @@ def _router(args: argparse.Namespace) -> int:
     stop = systemd.install_stop_handlers()
     return router.run_router(args.config, args.listen, stop)
 
+
+# ---- hallnav bench chaos -----------------------------------------------------
+
+def _add_chaos(bench) -> None:
+    from hallnav.deploy import chaos
+
+    p = bench.add_parser(
+        "chaos", help="kill the offboard and the router mid-mission, stall the camera; check recovery",
+        description=chaos.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    chaos.add_arguments(p)
+    p.set_defaults(func=chaos.run)
