@@ -44,8 +44,10 @@ GET_KINDS = ("request", "cmd", "telemetry", "map")
 PUT_WEIGHTS = {"prediction": 30, "status": 24, "event": 24, "cmd_put": 18, "acl": 4}
 GET_WEIGHTS = {"request": 45, "cmd": 43, "telemetry": 8, "map": 4}
 PUT_SHARE = 0.6
-SWEEP = {"put": 6000, "get": 2000}   # indices of the warm-up sweep (every other one), see Fuzzer._sweep_case
-BURST = 160                          # its first cases: big payloads
+# The warm-up (see Fuzzer._sweep_case): each stream opens with BURST big payloads back to back, then every
+# other case up to SWEEP goes to a fake robot.
+BURST = 200
+SWEEP = {"put": 6000, "get": 2000}
 MAX_SIZE = 1 << 20
 MESSAGE_OF = {"prediction": M.Prediction, "status": M.EdgeStatus, "event": M.Event, "cmd_put": M.Command,
               "cmd": M.Command, "request": M.MissionRequest}
@@ -141,19 +143,20 @@ class Fuzzer:
     def case_at(self, index: int) -> Case:
         """The ``index``-th case of this stream (each index has its own RNG: any one can be regenerated)."""
         rng = random.Random(f"hallnav-fuzz:{self.seed}:{self.stream}:{index}")
-        if index < SWEEP[self.stream] and index % 2 == 0:
+        if index < BURST or (index < SWEEP[self.stream] and index % 2 == 0):
             return self._sweep_case(rng, index, index // 2)
         kind = rng.choices(list(self._weights), weights=list(self._weights.values()))[0]
         return self._case(rng, index, kind)
 
     def _sweep_case(self, rng: random.Random, index: int, j: int) -> Case:
-        """Every other case of the warm-up touches, once, what costs a service memory once: every fake
-        robot's keys (a quarter of the robots with valid messages, which fills the offboard's robot table)
-        and the biggest payloads, to every receiver. The memory check then measures growth, not these."""
+        """The warm-up touches, once, what costs a service memory once: a burst of the biggest payloads to
+        every receiver (an allocator keeps what it once held: up to --in-flight of them at a time), then
+        every fake robot's keys (a quarter of the robots with valid messages, which fills the offboard's
+        robot table). The memory check then measures growth, not these."""
         puts = self.stream == "put"
-        if j < BURST:   # a burst of big payloads first (memory that an allocator keeps once used), then fakes
+        if index < BURST:
             kinds = ("prediction", "status", "event", "cmd_put") if puts else ("request", "cmd")
-            return self._case(rng, index, kinds[j % len(kinds)], self.robot, "biggest")
+            return self._case(rng, index, kinds[index % len(kinds)], self.robot, "biggest")
         if puts:
             robot = FAKE_ROBOTS[(j // 3) % len(FAKE_ROBOTS)]
             return self._case(rng, index, ("prediction", "status", "event")[j % 3], robot,

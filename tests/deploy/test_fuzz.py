@@ -18,12 +18,12 @@ from hallnav.deploy.procs import hallnav_argv
 from hallnav.shared import keys
 from hallnav.shared import messages as M
 
-N_CASES = 1500   # per stream: past the warm-up sweep's burst, into the fake robots and the mixed cases
+N_CASES = 1500   # per stream, from its start (the warm-up sweep) and from past the sweep (the mix)
 
 
 @pytest.fixture(scope="module")
 def cases():
-    return [c for stream in ("put", "get") for c in Fuzzer(11, stream).cases(N_CASES)]
+    return [c for stream in ("put", "get") for start in (0, 7000) for c in Fuzzer(11, stream).cases(N_CASES, start)]
 
 
 def test_same_seed_same_payloads_other_seed_others():
@@ -49,7 +49,7 @@ def _rejected(kind: str, key: str, payload: bytes) -> bool:
 
 def test_invalid_payloads_are_rejected_by_the_real_decoders(cases):
     invalid = [c for c in cases if c.verdict == "invalid"]
-    assert len(invalid) > 0.9 * len([c for c in cases if c.verdict != "ignored"])
+    assert len(invalid) > 0.85 * len([c for c in cases if c.verdict != "ignored"])
     for c in invalid:
         assert _rejected(c.kind, c.key, c.payload), c.describe()
         assert classify(c.kind, c.key, c.payload) == (c.verdict, c.why)
