@@ -314,11 +314,14 @@ class EdgeLoop:
         if kind == "resume":
             if sf.estop.active:
                 return False, "e-stopped: send reset first", []
+            held = sf.link.holding
             ok, why = sf.link.resume()
             if not ok:
                 return False, why, []
             if ex.resume():
                 return True, "", [("resumed", f"step {ex.index}")]
+            if held:   # only the link-loss hold stood in the way: the route goes on where it was
+                return True, "", [("resumed", f"offboard link back; step {ex.index}")]
             return False, "no route to resume", []
         if kind == "cancel":
             sf.teleop.clear()

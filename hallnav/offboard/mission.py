@@ -152,6 +152,7 @@ class Mission(MissionRow):
     resume_on_alive: bool = False
     offline_since: float | None = None
     retry_at: float = 0.0
+    edge_declined: bool = False  # the edge would not go on with it (resume refused): re-plan instead
 
 
 @dataclass
@@ -575,6 +576,28 @@ class Missions:
                                                           self.unattributed_errors, now.wall, self.robots_refused)))
         return self.take()
 
+    def _carry_on(self, r: RobotState, m: Mission, st: EdgeStatus, now: Now) -> None:
+        """The edge still has ``m``: let it drive on (``resume`` if it holds); re-plan only if it will not."""
+        m.need_dispatch, m.step = False, st.route_step or 0
+        if st.mode in MOVING_MODES:   # it never stopped (link policy finish_hallway, or a short outage)
+            self.set_state(r, "underway", "")
+            return
+        m.inflight = True
+
+        def done(ack: Ack | None, error: str, now: Now) -> None:
+            m.inflight = False
+            if r.mission is not m or m.state not in ACTIVE_STATES:
+                return
+            if ack is not None and ack.accepted:
+                self.set_state(r, "underway", "")
+                return
+            log.info("%s: the edge did not go on with %s (%s); planning it again", r.name, m.id,
+                     error or (ack.reason if ack else "no Ack"))
+            m.need_dispatch, m.retry_at, m.edge_declined = True, now.mono + RETRY_S, True   # next: re-plan
+
+        log.info("%s: the edge still runs %s at step %d; telling it to go on", r.name, m.id, m.step)
+        self.send(r.name, "resume", done, now)
+
     @staticmethod
     def _fresh_hallway(r: RobotState) -> int | None:
         """The robot's hallway if a prediction or status told it since the robot (re)appeared."""
@@ -582,7 +605,16 @@ class Missions:
         return r.hallway if fresh else None
 
     def _resume_dispatch(self, r: RobotState, m: Mission, now: Now) -> None:
-        """Send a restored or offline-paused mission again, from where the robot is."""
+        """Send a restored or offline-paused mission again, from where the robot is.
+
+        An edge that still runs this very mission knows best where it is -- in the middle of a turn the
+        hallway it sees ahead is not the one the route leads to -- so it is told to go on, not re-planned."""
+        st = r.status
+        if st is not None and r.status_mono is not None and r.status_mono > r.alive_since and \
+                st.mission == m.id and st.route_step is not None and st.route_step < len(m.steps) and \
+                not m.edge_declined:
+            self._carry_on(r, m, st, now)
+            return
         hallway = self._fresh_hallway(r)
         if hallway is not None:
             self.replan(r, m, hallway, "resume after restart or reconnect", now, count=False)

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 import queue
 import warnings
 from concurrent.futures import ThreadPoolExecutor
@@ -24,6 +23,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from hallnav.shared import atomic
 from hallnav.shared.contract import INPUT_SIZE
 from hallnav.shared.progress import Progress
 from hallnav.training.data import geometric, mirror, photometric
@@ -43,16 +43,9 @@ def mirror_goal(goal: np.ndarray, flips: np.ndarray) -> np.ndarray:
     return out
 
 
-def _atomic_write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.partial")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 def _atomic_npy(path: Path, arr: np.ndarray) -> None:
-    tmp = path.with_name(f".{path.name}.partial.npy")
-    np.save(tmp, arr)
-    os.replace(tmp, path)
+    with atomic.target(path, ".npy") as tmp:   # np.save keeps a name that ends in .npy as it is
+        np.save(tmp, arr)
 
 
 class FeatureSource:
@@ -135,7 +128,7 @@ class FeatureSource:
         _atomic_npy(cache / "copy_geo.npy", self.copy_geo)
         _atomic_npy(cache / "copy_flip.npy", self.copy_flip)
         _atomic_npy(cache / "copy_goal.npy", self.copy_goal)
-        _atomic_write_text(meta_path, json.dumps({"key": self._cache_key()}))
+        atomic.write_text(meta_path, json.dumps({"key": self._cache_key()}))
         self._alias_b()
 
     @property

@@ -50,7 +50,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import sys
 import time
 from datetime import datetime, timezone
@@ -60,6 +59,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from hallnav.shared import atomic
 from hallnav.shared.contract import INPUT_SIZE, TASKS
 from hallnav.shared.modelfile import FORMAT as MODEL_FORMAT
 from hallnav.shared.progress import Progress
@@ -74,9 +74,8 @@ from hallnav.training.tails import _freeze_depthwise, _set_modes, _trainable_par
 # ---------------------------------------------------------------- files
 
 def atomic_torch_save(obj, path: Path) -> None:
-    tmp = path.with_name(f".{path.name}.partial")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
+    with atomic.target(path) as tmp:
+        torch.save(obj, tmp)
 
 
 def save_model(net: HallNet, meta: dict, path: str | Path, half: bool = False) -> dict:

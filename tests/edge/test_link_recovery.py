@@ -52,3 +52,21 @@ def test_a_route_from_the_offboard_after_its_restart_releases_the_link_hold(smal
     finally:
         loop.close()
         parts.camera.disconnect()
+
+
+def test_resume_after_the_link_is_back_goes_on_with_the_route_it_kept(small_map):
+    """What a restarted service sends to an edge that still runs its mission (mid-turn, say)."""
+    loop, parts = _loop(small_map)
+    try:
+        loop.set_offboard_alive(True)
+        acks = []
+        loop.submit_command(_route(small_map), acks.append)
+        assert _run(loop) > 0.1
+        loop.set_offboard_alive(False)
+        assert _run(loop) == 0.0
+        loop.set_offboard_alive(True)
+        loop.submit_command(Command(robot="r1", kind="resume", id="go-on"), acks.append)
+        assert _run(loop) > 0.1 and acks[-1].accepted and loop.executor.mission == "m1"
+    finally:
+        loop.close()
+        parts.camera.disconnect()

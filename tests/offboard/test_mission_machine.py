@@ -438,6 +438,46 @@ def test_restart_resumes_an_underway_mission_from_the_localisation(cfg, small_ma
     assert rig.mission.state == "underway" and rig.mission.replans == 2  # a resume is not a replan
 
 
+def test_restart_mid_turn_lets_the_edge_go_on_with_its_route_instead_of_replanning(cfg, small_map, store):
+    """Mid-turn the hallway ahead is not the one the route leads to: a re-plan from it sent the robot
+    the long way round (hallnav bench chaos --kill-on turn_start). The edge still runs the mission."""
+    store.save_mission(stored("underway", step=0), wait=True)
+    rig = Rig(cfg, small_map, store)
+    rig.alive()
+    rig.wait(0.1)
+    rig.predict(7)                                               # what it sees ahead, mid-turn: not on the route
+    rig.status(mode="stopped", mission="r1-m1", step=0)         # held by the link-loss policy, route kept
+    [go_on] = sends(rig.tick())
+    assert go_on.kind == "resume"
+    rig.ack(go_on)
+    assert rig.mission.state == "underway" and rig.mission.replans == 2 and hallways(rig.mission) == [1, 3, 5]
+
+
+def test_restart_replans_when_the_edge_will_not_go_on(cfg, small_map, store):
+    store.save_mission(stored("underway", step=1), wait=True)
+    rig = Rig(cfg, small_map, store)
+    rig.alive()
+    rig.wait(0.1)
+    rig.predict(3)
+    rig.status(mode="estop", mission="r1-m1", step=1)
+    [go_on] = sends(rig.tick())
+    effects = rig.ack(go_on, accepted=False, reason="e-stopped: send reset first")
+    assert sends(effects) == [] and rig.mission.need_dispatch
+    rig.wait(3.0)
+    rig.status(mode="estop", mission="r1-m1", step=1)
+    [route] = sends(rig.tick())
+    assert route.kind == "route" and hallways(route) == [3, 5]
+
+
+def test_restart_while_the_edge_drives_on_sends_nothing(cfg, small_map, store):
+    store.save_mission(stored("underway", step=1), wait=True)
+    rig = Rig(cfg, small_map, store)
+    rig.alive()
+    rig.wait(0.1)
+    rig.status(mode="following", mission="r1-m1", step=1, hallway=3)
+    assert sends(rig.tick()) == [] and rig.mission.state == "underway" and not rig.mission.need_dispatch
+
+
 def test_restart_without_a_localisation_resends_the_remaining_steps(cfg, small_map, store):
     store.save_mission(stored("dispatched", step=1), wait=True)
     rig = Rig(cfg, small_map, store)
