@@ -128,11 +128,10 @@ class EdgeNode:
     def _on_command(self, query: zenoh.Query) -> None:
         try:
             cmd = M.Command.decode(payload_bytes(query))
-        except M.DecodeError as exc:
-            self.decode_errors += 1
-            if self.loop is not None:
-                self.loop.decode_errors = self.decode_errors
-            self._bad_log.warning("cmd", "refused a command that does not decode: %s", exc)
+            if cmd.robot != self.robot:
+                raise M.DecodeError("Command", "robot", f"command for robot {cmd.robot!r}, this is {self.robot!r}")
+        except Exception as exc:   # DecodeError, or anything else: counted and answered, never raised
+            self._count_refused(f"query: {exc}")
             try:
                 query.reply(self._cmd_key, M.Ack(robot=self.robot, id="", accepted=False,
                                                  reason=M.clip(f"bad command: {exc}")).pack())
@@ -158,7 +157,7 @@ class EdgeNode:
             for event in list(loop.recent_events):
                 if event.boot != ask.boot or event.seq > ask.after:
                     query.reply(keys.events(self.robot), event.pack())
-        except M.DecodeError as exc:
+        except Exception as exc:   # DecodeError, or anything else: counted and answered, never raised
             self._count_refused(f"events query: {exc}")
             query.reply_err(M.clip(f"bad events request: {exc}").encode())
         finally:
@@ -170,8 +169,8 @@ class EdgeNode:
             cmd = M.Command.decode(payload_bytes(sample))
             if cmd.robot != self.robot:
                 raise M.DecodeError("Command", "robot", f"{cmd.robot!r} on the key of {self.robot!r}")
-        except M.DecodeError as exc:
-            self._count_refused(f"does not decode: {exc}")
+        except Exception as exc:   # DecodeError, or anything else: counted, never raised
+            self._count_refused(f"put: {exc}")
             return
         if cmd.kind not in ("stop", "estop"):
             self._count_refused(f"kind {cmd.kind!r}: a put carries only stop and estop; send the rest as a query")
@@ -182,7 +181,7 @@ class EdgeNode:
         self.decode_errors += 1
         if self.loop is not None:
             self.loop.decode_errors = self.decode_errors
-        self._bad_log.warning("cmd-put", "refused a command put: %s", why)
+        self._bad_log.warning("cmd", "refused a command %s", why)
 
     def _on_offboard_alive(self, sample: zenoh.Sample) -> None:
         self._opened_loop().set_offboard_alive(sample.kind == zenoh.SampleKind.PUT)

@@ -92,11 +92,16 @@ def Int(lo: int = 0, hi: int = INT64_MAX) -> Check:
 
 def Float(lo: float = -math.inf, hi: float = math.inf) -> Check:
     def check(value: Any) -> float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
-                or not lo <= value <= hi:
+        number = math.nan
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            try:
+                number = float(value)   # an int past 1e308 overflows: not a number this field can hold
+            except OverflowError:
+                pass
+        if not math.isfinite(number) or not lo <= number <= hi:
             rng = f" in {lo:g}..{hi:g}" if math.isfinite(lo) or math.isfinite(hi) else ""
             raise ValueError(f"expected a number{rng}, got {_got(value)}")
-        return float(value)
+        return number
     return check
 
 
@@ -210,7 +215,7 @@ class Message:
         for f in dataclasses.fields(self):
             try:
                 value = f.metadata["check"](getattr(self, f.name))
-            except ValueError as exc:
+            except (ValueError, TypeError, OverflowError) as exc:   # a decoder is total: one typed error
                 raise DecodeError(type(self).__name__, f.name, str(exc)) from None
             object.__setattr__(self, f.name, value)
 

@@ -194,11 +194,12 @@ def test_malformed_commands_are_refused_with_the_reason(node_factory, observer, 
 
 def test_foreign_and_mismatched_commands_are_refused(node_factory, observer, zenoh_hub, small_map):
     hub, _ = zenoh_hub
-    node_factory()
+    node, _ = node_factory()
     observer.wait(lambda: observer.items("prediction"), 5.0, "predictions")
     foreign = M.Command(robot="r2", kind="route", id="x", steps=(M.RouteStep(1, "none"),)).pack()
     ack = query(hub, foreign)
     assert not ack.accepted and "for robot 'r2'" in ack.reason
+    assert node.decode_errors == 1                     # refused and counted (hallnav bench fuzz found it uncounted)
     wrong_map = dict(route_cmd(small_map), map="deadbeef")
     ack = command(hub, "route", **wrong_map)
     assert not ack.accepted and "map deadbeef" in ack.reason and small_map.hash in ack.reason

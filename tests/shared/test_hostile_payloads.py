@@ -67,3 +67,10 @@ def test_a_huge_or_garbage_payload_is_refused_without_echoing_it():
     assert len(str(err.value)) < 200
     with pytest.raises(DecodeError):
         MissionRequest.decode(json.dumps({"v": 1, "robot": "r1", "op": "goto", "dest": "x" * 10**5}).encode())
+
+
+def test_a_number_past_float_range_is_a_decode_error_not_an_overflow():
+    """Found by hallnav bench fuzz: math.isfinite of a 400-digit int raised OverflowError out of the edge."""
+    payload = b'{"v": 1, "robot": "r1", "kind": "stop", "teleop_v": ' + b"1" * 400 + b"}"
+    with pytest.raises(DecodeError, match="teleop_v"):
+        Command.decode(payload)
