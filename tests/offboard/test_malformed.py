@@ -110,3 +110,28 @@ def test_ten_thousand_malformed_payloads(service, make_robot, operator_session, 
     reply = request(operator_session, "r1", "goto", dest="office")
     assert reply.ok, reply
     assert service.internal_errors == 0
+
+
+def test_replies_name_the_concrete_key_and_every_request_is_answered(service, make_robot, operator_session):
+    """A query on a wildcard gets replies keyed with the robot's own key, never the wildcard; a request
+    on a key that names no robot, or nested 1,000 deep, is still answered (an error), and counted."""
+    from hallnav.shared.messages import MissionReply, MissionRequest
+    from hallnav.shared.session import payload_bytes
+
+    make_robot("r1", hallway=1)
+    wait_alive(service, "r1")
+    ask = MissionRequest(robot="r1", op="status").pack()
+    [reply] = list(operator_session.get("hallnav/r1/mission/request", payload=ask, timeout=5.0))
+    assert str(reply.ok.key_expr) == "hallnav/r1/mission/request" and MissionReply.decode(payload_bytes(reply.ok)).ok
+    [wild] = list(operator_session.get("hallnav/*/mission/request", payload=ask, timeout=5.0))
+    assert "*" not in str(wild.ok.key_expr)              # a concrete key, not the querier's wildcard ...
+    assert MissionReply.decode(payload_bytes(wild.ok)).code == "bad_request"   # ... and a key must name a robot
+    for key, payload in (("hallnav/r1/mission/request", b"\x91" * 1000 + b"\xc0"),
+                         ("hallnav/r1/mission/request", b'{"a":' + b"[" * 1000),
+                         ("hallnav/-bad-/mission/request", ask)):
+        replies = list(operator_session.get(key, payload=payload, timeout=5.0))
+        assert len(replies) == 1, (key, payload[:20])
+        answer = replies[0].ok if replies[0].ok is not None else replies[0].err
+        assert not MissionReply.decode(payload_bytes(answer)).ok
+    wait_until(lambda: (telemetry(operator_session, "r1", "health") or {}).get("decode_errors_by_key", {})
+               .get("request") == 2, 5.0, "the two bad requests on r1's key counted")
