@@ -23,7 +23,7 @@ def _event(seq: int, boot: int = 7, t_ns: int | None = None, kind: str = "inters
 
 
 def test_events_match_by_boot_and_seq_and_gaps_count_what_nobody_stored():
-    from hallnav.deploy.chaos import compare_events
+    from hallnav.deploy.chaos_checks import compare_events
 
     published = [_event(1), _event(2), _event(4)]   # 3 never reached this subscriber
     stored = [(7, 1, 1001, "intersection"), (7, 2, 1002, "intersection"), (7, 2, 1002, "intersection")]
@@ -34,7 +34,7 @@ def test_events_match_by_boot_and_seq_and_gaps_count_what_nobody_stored():
 
 
 def test_events_without_numbers_match_by_time_and_kind():
-    from hallnav.deploy.chaos import compare_events
+    from hallnav.deploy.chaos_checks import compare_events
 
     published = [_event(0, boot=0, t_ns=5, kind="arrived"), _event(0, boot=0, t_ns=6, kind="fault")]
     got = compare_events(published, [(0, 0, 5, "arrived"), (0, 0, 6, "link_lost")], db_has_boot=False)
