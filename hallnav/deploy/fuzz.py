@@ -141,6 +141,7 @@ def _settle(dep: Deployment, fleet: Latest, edge: Latest, base: dict, expected: 
                    and now["r1"]["request"] == expected["r1"]["request"]
                    and now["edge_bad_commands"] == expected["edge_bad_commands"]
                    + expected["edge_robot_mismatch_queries"]
+                   and now["r1"]["cmd"] == now["edge_bad_commands"]   # the offboard's relay has caught up
                    and now["fleet_decode_errors"] + now["other_decode_errors"] == expected["other_invalid"])
         still = still + 1 if now == last else 0
         if matched or still >= 3 or time.monotonic() > deadline:
