@@ -17,7 +17,8 @@ import zenoh
 
 from hallnav.offboard import requests
 from hallnav.offboard.config import OffboardConfig
-from hallnav.offboard.mission import Missions, Request
+from hallnav.offboard.effects import Request
+from hallnav.offboard.mission import Missions
 from hallnav.offboard.store import Store
 from hallnav.shared import keys
 from hallnav.shared.messages import Ack, DecodeError, EdgeStatus, Event, MissionRequest, Prediction

@@ -47,16 +47,15 @@ import collections
 import logging
 import math
 import uuid
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 from hallnav.offboard.config import OffboardConfig
+from hallnav.offboard.effects import Effect, Now, OnAck, Publish, PublishFleet, Reply, Request, Send
 from hallnav.offboard.store import MissionRow, Store
 from hallnav.offboard.telemetry import (
     ACTIVE_STATES,
     EventSummary,
-    FleetTelemetry,
     fleet_telemetry,
     robot_telemetry,
 )
@@ -70,7 +69,6 @@ from hallnav.shared.messages import (
     Event,
     Message,
     MissionReply,
-    MissionRequest,
     Prediction,
     clip,
 )
@@ -83,62 +81,6 @@ RETRY_S = 2.0  # a re-dispatch the edge did not ack is retried after this
 LOG_FIRST_ERRORS = 20  # per robot and key; then one line per 1000
 MAX_SEQ_GAP = 10_000  # a larger jump in a prediction's seq is a restart, not 10,000 lost frames
 TELEMETRY_KINDS = ("pose", "mission", "safety", "health")
-
-
-@dataclass(frozen=True)
-class Now:
-    """The clock as the caller read it: ``mono`` (monotonic s) for the rules, ``wall`` (Unix s) for stamps."""
-
-    mono: float
-    wall: float
-
-    def after(self, seconds: float) -> Now:
-        return Now(self.mono + seconds, self.wall + seconds)
-
-
-# --- what the core asks its caller to do --------------------------------------
-@dataclass
-class Request:
-    """An operator's request while it waits for its reply (maybe on an edge Ack)."""
-
-    handle: Any  # the caller's (a Zenoh query); never looked at here
-    as_json: bool  # reply in JSON, as the request came
-    request: MissionRequest | None  # None: it did not decode
-
-
-@dataclass(frozen=True)
-class Send:
-    """Send ``command`` to the edge of ``command.robot``; its Ack goes to ``on_ack(command.id, ...)``."""
-
-    command: Command
-
-
-@dataclass(frozen=True)
-class Reply:
-    """Answer the request ``to`` with ``reply`` (then the request is done)."""
-
-    to: Request
-    reply: MissionReply
-
-
-@dataclass(frozen=True)
-class Publish:
-    """Put ``value`` on ``hallnav/<robot>/telemetry/<kind>``."""
-
-    robot: str
-    kind: str
-    value: Message
-
-
-@dataclass(frozen=True)
-class PublishFleet:
-    """Put ``value`` on ``hallnav/fleet/telemetry``."""
-
-    value: FleetTelemetry
-
-
-Effect = Send | Reply | Publish | PublishFleet
-OnAck = Callable[[Ack | None, str, Now], None]
 
 
 # --- state -----------------------------------------------------------------------
@@ -556,8 +498,11 @@ class Missions:
                 r.dirty.add("health")
             m = r.mission
             if m is not None:
+                # Wait for a status since it came back: only a status says whether the edge still runs the
+                # mission (a prediction comes first, and mid-turn its hallway is not where the route goes).
+                fresh_status = r.status_mono is not None and r.status_mono > r.alive_since
                 if m.need_dispatch and not m.inflight and r.alive and now.mono >= m.retry_at and \
-                        (self._fresh_hallway(r) is not None or now.mono - r.alive_since >= self.cfg.resume_wait_s):
+                        (fresh_status or now.mono - r.alive_since >= self.cfg.resume_wait_s):
                     self._resume_dispatch(r, m, now)
                 elif m.resume_on_alive and m.offline_since is not None and m.state == "paused" \
                         and now.mono - m.offline_since > self.cfg.offline_fail_s:

@@ -29,7 +29,8 @@ import time
 import uuid
 from collections.abc import Callable
 
-from hallnav.offboard.mission import Effect, Mission, Missions, Now, Request, RobotState
+from hallnav.offboard.effects import Effect, Now, Request
+from hallnav.offboard.mission import Mission, Missions, RobotState
 from hallnav.offboard.telemetry import ACTIVE_STATES
 from hallnav.shared import keys
 from hallnav.shared import route as planner

@@ -31,8 +31,9 @@ import zenoh
 
 from hallnav.offboard import requests
 from hallnav.offboard.config import OffboardConfig
+from hallnav.offboard.effects import Effect, Now, Publish, PublishFleet, Reply, Send
 from hallnav.offboard.intake import Intake
-from hallnav.offboard.mission import TELEMETRY_KINDS, Effect, Missions, Now, Publish, PublishFleet, Reply, Send
+from hallnav.offboard.mission import TELEMETRY_KINDS, Missions
 from hallnav.offboard.store import Store
 from hallnav.shared import keys, systemd
 from hallnav.shared.mapfile import Map, load_map

@@ -9,7 +9,8 @@ from __future__ import annotations
 
 from hallnav.offboard import requests
 from hallnav.offboard.config import OffboardConfig, ReplanConfig
-from hallnav.offboard.mission import Missions, Now, Reply, Request, Send
+from hallnav.offboard.effects import Now, Reply, Request, Send
+from hallnav.offboard.mission import Missions
 from hallnav.offboard.store import MissionRow, Store
 from hallnav.shared.messages import Ack, EdgeStatus, Event, MissionRequest, Prediction, RouteStep
 

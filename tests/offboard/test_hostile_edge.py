@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import pytest
 
-from hallnav.offboard.mission import Publish, PublishFleet
+from hallnav.offboard.effects import Publish, PublishFleet
 from hallnav.offboard.store import Store
 from hallnav.shared.messages import INT64_MAX, TEXT_MAX, Prediction
 

@@ -167,6 +167,7 @@ def test_offline_pauses_and_reconnect_redispatches(service, make_robot, operator
     assert telemetry(operator_session, "r1", "mission")["reason"] == "robot offline"
     assert request(operator_session, "r1", "goto", dest="office").code == "robot_offline"
     robot.hallway = 3
+    robot.mission, robot.mode = None, "idle"   # it rebooted while away: its route is gone, so it is sent again
     robot.online()
     again = robot.wait_command("route", count=2, timeout=5.0)
     assert again.mission == reply.mission and [s.hallway for s in again.steps] == [3, 5]

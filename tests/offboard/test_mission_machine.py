@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import pytest
 
-from hallnav.offboard.mission import RETRY_S, Missions, Publish, PublishFleet, Reply
+from hallnav.offboard.effects import Publish, PublishFleet, Reply
+from hallnav.offboard.mission import RETRY_S, Missions
 from hallnav.offboard.store import Store
 
 from mission_rig import OFFLINE_FAIL_S, T0, Rig, hallways, make_cfg, off_route, replies, sends, stored
@@ -432,6 +433,8 @@ def test_restart_resumes_an_underway_mission_from_the_localisation(cfg, small_ma
     rig.wait(1.0)
     rig.alive()
     rig.predict(3)
+    rig.wait(0.05)
+    rig.status(mode="idle", mission=None, hallway=3)   # an edge without it
     [again] = sends(rig.tick())
     assert again.mission == "r1-m1" and hallways(again) == [3, 5]
     rig.ack(again)
@@ -451,6 +454,20 @@ def test_restart_mid_turn_lets_the_edge_go_on_with_its_route_instead_of_replanni
     assert go_on.kind == "resume"
     rig.ack(go_on)
     assert rig.mission.state == "underway" and rig.mission.replans == 2 and hallways(rig.mission) == [1, 3, 5]
+
+
+def test_restart_waits_for_a_status_before_deciding_not_for_the_first_prediction(cfg, small_map, store):
+    """Predictions come first (10 Hz against 5): deciding on one re-planned from the hallway seen ahead."""
+    store.save_mission(stored("underway", step=0), wait=True)
+    rig = Rig(cfg, small_map, store)
+    rig.alive()
+    rig.wait(0.05)
+    rig.predict(7)                                              # mid-turn: the hallway ahead, off the route
+    assert sends(rig.tick()) == []                              # not yet: what does the edge say?
+    rig.wait(0.1)
+    rig.status(mode="stopped", mission="r1-m1", step=0, hallway=7)
+    [go_on] = sends(rig.tick())
+    assert go_on.kind == "resume"
 
 
 def test_restart_replans_when_the_edge_will_not_go_on(cfg, small_map, store):
@@ -517,6 +534,8 @@ def test_restart_of_a_mission_paused_offline(cfg, small_map, store):
     back = Rig(cfg, small_map, store)
     back.alive()
     back.predict(3)
+    back.wait(0.05)
+    back.status(mode="idle", mission=None, hallway=3)   # an edge without it
     [again] = sends(back.tick())
     assert hallways(again) == [3, 5]
     back.ack(again)
@@ -532,6 +551,8 @@ def test_robot_back_online_is_dispatched_again_from_its_new_localisation(online)
     rig.wait(0.1)
     assert sends(rig.tick()) == []  # what it said before it went is no news
     rig.predict(3)
+    rig.wait(0.05)
+    rig.status(mode="idle", mission=None, hallway=3)   # an edge without it
     [again] = sends(rig.tick())
     assert again.mission == route.mission and hallways(again) == [3, 5]
     assert rig.mission.state == "paused"
@@ -548,6 +569,8 @@ def test_a_redispatch_the_edge_does_not_ack_is_retried(online):
     rig.alive(False)
     rig.alive(True)
     rig.predict(3)
+    rig.wait(0.05)
+    rig.status(mode="idle", mission=None, hallway=3)   # an edge without it
     [first] = sends(rig.tick())
     rig.wait(rig.cfg.dispatch_timeout_s + 2.1)
     assert sends(rig.tick()) == [] and rig.mission.state == "paused"

@@ -44,12 +44,13 @@ def test_sigkill_and_restart_resumes_the_mission(zenoh_hub, make_robot, operator
 
     proc = start_service_process(config)
     try:
-        # Back: the route is sent again, from where the robot is now, with the same mission id.
-        again = robot.wait_command("route", count=2, timeout=15.0)
-        assert again.mission == reply.mission
-        assert [s.hallway for s in again.steps] == [3, 5]
+        # Back: the robot still drives the mission (its status says so), so the service takes it up where
+        # the robot is -- step 1 -- and sends nothing: a new route planned mid-turn could send it round.
+        wait_until(lambda: (telemetry(operator_session, "r1", "mission") or {}).get("step") == 1, 15.0,
+                   "the mission taken up at the robot's step")
         mission = telemetry(operator_session, "r1", "mission")
         assert mission["id"] == reply.mission and mission["state"] == "underway" and mission["dest"] == "5"
+        assert len(robot.commands_of("route")) == 1
         robot.hallway, robot.route_step = 5, 1
         robot.event("arrived", hallway=5)
         wait_until(lambda: telemetry(operator_session, "r1", "mission")["state"] == "arrived", 3.0, "arrived")
