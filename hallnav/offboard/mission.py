@@ -171,6 +171,7 @@ class Missions:
                 mission.offline_since = now.mono
             restored = self.robot(row.robot)
             restored.mission, restored.heard_mono = mission, now.mono   # its time to be forgotten starts now
+            restored.in_junction = store.in_junction(row.robot)   # mid-turn, what it sees ahead is not off route
             log.info("restored mission %s of %s (%s, step %d of %d)", mission.id, row.robot, mission.state,
                      mission.step, len(mission.steps))
 
@@ -524,6 +525,7 @@ class Missions:
     def _carry_on(self, r: RobotState, m: Mission, st: EdgeStatus, now: Now) -> None:
         """The edge still has ``m``: let it drive on (``resume`` if it holds); re-plan only if it will not."""
         m.need_dispatch, m.step = False, st.route_step or 0
+        m.off_count, m.agree_odom = 0, r.odometry   # off route counts again only once it has driven on
         if st.mode in MOVING_MODES:   # it never stopped (link policy finish_hallway, or a short outage)
             self.set_state(r, "underway", "")
             return

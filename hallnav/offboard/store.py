@@ -162,6 +162,17 @@ class Store:
             conn.close()
         return (int(row[0]), int(row[1])) if row and row[0] else (0, 0)
 
+    def in_junction(self, robot: str) -> bool:
+        """Whether ``robot``'s last stored junction event left it inside an intersection (turning)."""
+        conn = _connect(self.path)
+        try:
+            row = conn.execute("SELECT kind FROM events WHERE robot = ? AND kind IN ('intersection', 'turn_start', "
+                               "'turn_done', 'mission_started', 'arrived', 'canceled') ORDER BY n DESC LIMIT 1",
+                               (robot,)).fetchone()
+        finally:
+            conn.close()
+        return row is not None and row[0] in ("intersection", "turn_start")
+
     def closed_hallways(self) -> set[int]:
         conn = _connect(self.path)
         try:

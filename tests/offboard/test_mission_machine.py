@@ -14,6 +14,7 @@ import pytest
 from hallnav.offboard.effects import Publish, PublishFleet, Reply
 from hallnav.offboard.mission import RETRY_S, Missions
 from hallnav.offboard.store import Store
+from hallnav.shared.messages import Event
 
 from mission_rig import OFFLINE_FAIL_S, T0, Rig, hallways, make_cfg, off_route, replies, sends, stored
 
@@ -468,6 +469,21 @@ def test_restart_waits_for_a_status_before_deciding_not_for_the_first_prediction
     rig.status(mode="stopped", mission="r1-m1", step=0, hallway=7)
     [go_on] = sends(rig.tick())
     assert go_on.kind == "resume"
+
+
+def test_restart_mid_turn_does_not_take_the_hallway_ahead_for_off_route(cfg, small_map, store):
+    """Killed just after the intersection event: after the restart, the predictions of the hallway straight
+    ahead (7) must not count as off route (chaos run --kill-on intersection re-planned the long way)."""
+    store.save_mission(stored("underway", step=0), wait=True)
+    store.add_event(Event(robot="r1", t_ns=1, kind="intersection", mission="r1-m1", hallway=1, seq=5, boot=9))
+    store.flush()
+    rig = Rig(cfg, small_map, store)
+    rig.alive()
+    rig.wait(0.1)
+    rig.status(mode="following", mission="r1-m1", step=0, hallway=1)
+    rig.tick()
+    effects = off_route(rig, 7, 10)
+    assert sends(effects) == [] and rig.mission.replans == 2
 
 
 def test_restart_replans_when_the_edge_will_not_go_on(cfg, small_map, store):
