@@ -16,7 +16,7 @@
 # than held-out ones). Held out: driveable 0.90 -> 0.78 %, goal 2.29 -> 2.07 % against the
 # config before these two (3 driveable turns, no mirror).
 base: train-cpu.yaml            # everything not set here is as there
-autocast: bf16                  # phase-2 tails in bfloat16 on this CPU's AMX units (fp32 weights and heads)
+autocast: auto                  # phase-2 tails in bfloat16 where the CPU has AMX or AVX512-BF16, else fp32
 train_depthwise: false          # depthwise kernels stay ImageNet: their CPU weight gradient is the slowest op
 batch_size: 16                  # at equal time, 2x the steps of 32 did better on every task (1,400 vs 2,800 steps)
 copies_flip: 1                  # + a mirrored copy (driveable, intersection, goal)

@@ -15,13 +15,14 @@ near the SGEMM rate; the gap says how much is memory-bound.
 from __future__ import annotations
 
 import os
-import platform
 import statistics
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+
+from hallnav.shared import cpu
 
 
 def count_flops(net, size=(640, 360)) -> int:
@@ -79,14 +80,18 @@ def matmul_gflops(threads: int, n: int = 1024, reps: int = 10) -> dict[str, floa
     return out
 
 
-def _time(fn, frame, runs: int, warmup: int = 3) -> list[float]:
-    for _ in range(warmup):
-        fn(frame)
-    ms = []
+def _time_side_by_side(fns: dict, frame, runs: int, warmup: int = 3) -> dict[str, list[float]]:
+    """ms per call of each runtime, run in turn (one call each per round), so that a machine
+    busy with other work slows all of them alike and the ratios hold."""
+    for fn in fns.values():
+        for _ in range(warmup):
+            fn(frame)
+    ms: dict[str, list[float]] = {name: [] for name in fns}
     for _ in range(runs):
-        t0 = time.perf_counter()
-        fn(frame)
-        ms.append((time.perf_counter() - t0) * 1000)
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            fn(frame)
+            ms[name].append((time.perf_counter() - t0) * 1000)
     return ms
 
 
@@ -104,17 +109,18 @@ def run_bench(model_path: str | Path, threads: int | None, runs: int, int8: bool
     eager = load_model(model_path, backend="torch", threads=threads)
     fast = load_model(model_path, backend="onnxruntime", threads=threads)
     res = {"model": str(model_path), "model_hash": eager.meta.get("model_hash"), "threads": threads,
-           "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
-           "torch": torch.__version__}
-    timings = {"torch eager": _time(eager.infer, frame, runs), "onnxruntime": _time(fast.infer, frame, runs)}
-    if int8:
-        ckpt = read_checkpoint(model_path)
-        with tempfile.TemporaryDirectory() as tmp:
+           "machine": cpu.describe(), "torch": torch.__version__}
+    fns = {"torch eager": eager.infer, "onnxruntime": fast.infer}
+    with tempfile.TemporaryDirectory() as tmp:
+        if int8 and not cpu.int8_units():
+            res["int8_skipped"] = ("int8 not timed: this CPU has no int8 units (VNNI or AMX-INT8); ONNX Runtime "
+                                   "runs int8 slower than fp32 here, so the edge keeps fp32 (precision: auto)")
+        elif int8:
+            ckpt = read_checkpoint(model_path)
             fp32 = export_onnx(torch_net(ckpt), ckpt["meta"], Path(tmp) / "fp32.onnx")
-            calib = _calibration_frames(calib_dir, frame)
-            q = quantize_int8(fp32, Path(tmp) / "int8.onnx", calib)
-            qmodel = PerceptionModel.load(q, threads=threads)
-            timings["onnxruntime int8"] = _time(qmodel.infer, frame, runs)
+            q = quantize_int8(fp32, Path(tmp) / "int8.onnx", _calibration_frames(calib_dir, frame))
+            fns["onnxruntime int8"] = PerceptionModel.load(q, threads=threads).infer
+        timings = _time_side_by_side(fns, frame, runs)
     res["ms"] = {k: statistics.median(v) for k, v in timings.items()}
     res["gflop_per_frame"] = count_flops(torch_net(read_checkpoint(model_path))) / 1e9
     res["matmul_gflops"] = matmul_gflops(threads)
@@ -132,7 +138,7 @@ def _calibration_frames(calib_dir: str | None, fallback: np.ndarray, n: int = 32
 
 
 def format_bench(res: dict) -> str:
-    lines = [f"inference, 640x360 RGB, batch 1, {res['threads']} threads on {res['machine']}",
+    lines = [res["machine"], f"inference, 640x360 RGB, batch 1, {res['threads']} threads, runtimes in turn",
              f"model {res['model']} ({res['model_hash']}), {res['gflop_per_frame']:.2f} GFLOP per frame"]
     base = res["ms"]["torch eager"]
     for name, ms in res["ms"].items():
@@ -142,4 +148,8 @@ def format_bench(res: dict) -> str:
     mm = res["matmul_gflops"]
     lines.append(f"  matmul 1024² fp32: numpy {mm['numpy']:.0f} GFLOP/s, torch {mm['torch']:.0f} GFLOP/s "
                  f"(the practical dense-math ceiling here)")
+    if "onnxruntime int8" in res["ms"]:
+        lines.append(f"  int8 / fp32 ONNX Runtime: {res['ms']['onnxruntime'] / res['ms']['onnxruntime int8']:.2f}x")
+    if res.get("int8_skipped"):
+        lines.append("  " + res["int8_skipped"])
     return "\n".join(lines)

@@ -57,7 +57,7 @@ class TrainConfig:
     eval_every: int = 200
     time_budget_min: float | None = None  # stop phase 2 early past this wall time
     task_optimizers: str = "shared"      # phase 2: one AdamW for all tasks, or per_task (see _make_opt)
-    autocast: str = "off"                # phase 2's backbone passes in fp32 (off) or bf16 (see _autocast)
+    autocast: str = "auto"               # phase 2's backbone passes: bf16 where the CPU/GPU has bf16 units (auto)
     train_depthwise: bool = True         # False: depthwise kernels keep their ImageNet values (see _freeze_depthwise)
     task_weights: dict | None = None     # phase 2: turns per round-robin cycle per task (see task_cycle); None = 1 each
     ema_decay: float | None = None       # phase 2: keep an exponential moving average of the weights and ship it
@@ -75,8 +75,8 @@ class TrainConfig:
                              "or both be > 0 (cached tails)")
         if self.task_optimizers not in ("shared", "per_task"):
             raise TrainError(f"task_optimizers is {self.task_optimizers!r}, expected shared or per_task")
-        if self.autocast not in ("off", "bf16"):
-            raise TrainError(f"autocast is {self.autocast!r}, expected off or bf16")
+        if self.autocast not in ("auto", "off", "bf16"):
+            raise TrainError(f"autocast is {self.autocast!r}, expected auto, off or bf16")
         if self.device not in ("auto", "cpu", "cuda"):
             raise TrainError(f"device is {self.device!r}, expected auto, cpu or cuda")
         for name in ("batch_size", "finetune_steps", "restart_steps", "threads", "head_restart_epochs"):
@@ -112,6 +112,31 @@ class TrainConfig:
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
+
+
+def resolve_autocast(setting: str, device_type: str, cuda_bf16: bool = False) -> tuple[bool, str, bool]:
+    """(run phase 2 in bf16, why, a warning) for ``autocast`` on this machine.
+
+    ``auto`` takes bf16 where it pays: a GPU with bf16, a CPU with AMX or
+    AVX512-BF16 (``hallnav.shared.cpu``). Elsewhere bf16 is emulated through
+    fp32 and slower than fp32 itself: measured on a 2-core AVX-512F Xeon, a
+    ``train-cpu-fast.yaml`` step took 1.56 s in bf16 and 0.59 s in fp32. An
+    explicit ``bf16`` there runs, with a warning naming the reason.
+    """
+    from hallnav.shared import cpu
+
+    if device_type == "cuda":
+        has, units = cuda_bf16, "this GPU " + ("has bf16" if cuda_bf16 else "has no bf16")
+    else:
+        has, units = cpu.bf16_units(), f"this CPU's units: {cpu.units_text(True)}"
+    if setting == "off":
+        return False, f"fp32 (autocast: off; {units})", False
+    if setting == "auto":
+        return has, f"{'bf16' if has else 'fp32'} (autocast: auto; {units})", False
+    if has:
+        return True, f"bf16 (autocast: bf16; {units})", False
+    return True, (f"bf16 on hardware without bf16 units (autocast: bf16; {units}): emulated, slower than "
+                  "fp32 (2.6x a step on an AVX-512F CPU); set autocast: auto"), True
 
 
 def _read_settings(path: Path, seen: tuple[Path, ...] = ()) -> dict:

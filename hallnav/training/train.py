@@ -59,12 +59,12 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from hallnav.shared import atomic
+from hallnav.shared import atomic, cpu
 from hallnav.shared.contract import INPUT_SIZE, TASKS
 from hallnav.shared.modelfile import FORMAT as MODEL_FORMAT
 from hallnav.shared.progress import Progress
 from hallnav.training.checkpoint import weights_hash
-from hallnav.training.config import TrainConfig, TrainError
+from hallnav.training.config import TrainConfig, TrainError, resolve_autocast
 from hallnav.training.data import Dataset, open_dataset
 from hallnav.training.features import FeatureSource
 from hallnav.training.metrics import counts, format_errors, task_errors
@@ -119,6 +119,18 @@ def _outputs(net: HallNet, fa: torch.Tensor, fb: torch.Tensor) -> tuple[np.ndarr
             torch.sigmoid(o.intersection_logit).cpu().numpy(), o.goal.cpu().numpy())
 
 
+def _budget_warning(cfg: TrainConfig, step: int, s_per_step: float, left_s: float) -> str | None:
+    """A warning where phase 2 will not finish within ``time_budget_min`` at the measured pace."""
+    need = (cfg.finetune_steps - step) * s_per_step
+    if need <= left_s:
+        return None
+    reach = min(cfg.finetune_steps, step + int(max(left_s, 0) / s_per_step))
+    return (f"warning: at {s_per_step:.2f} s a step, the remaining {cfg.finetune_steps - step:,} phase-2 steps need "
+            f"{need / 3600:.1f} h; time_budget_min {cfg.time_budget_min:g} stops near step {reach:,} of "
+            f"{cfg.finetune_steps:,} ({100 * reach / cfg.finetune_steps:.0f} %). Fewer finetune_steps, a longer "
+            "budget or faster precision (autocast: auto) would finish the schedule.")
+
+
 # ---------------------------------------------------------------- the trainer
 
 def _keep_freed_memory() -> None:
@@ -171,15 +183,17 @@ class Trainer(FeatureSource):
         self.scheds: dict = {}
         self.starts = (cfg.train_from_block, cfg.start_b)     # first unfrozen block of A, B
         self.ema: list[torch.Tensor] | None = None           # phase 2's weight average (cfg.ema_decay)
+        cuda_bf16 = self.device.type == "cuda" and torch.cuda.is_bf16_supported()
+        self.bf16, why, warn = resolve_autocast(cfg.autocast, self.device.type, cuda_bf16)
+        print(f"{'warning: ' if warn else ''}phase 2 precision: {why}", file=sys.stderr)
 
     def _autocast(self):
-        """Phase 2's backbone passes in bfloat16 (``autocast: bf16``): weights, heads, losses and
-        optimizer stay fp32. On a CPU with AMX or AVX-512 BF16 (this machine) a step of
-        backbone A's tail takes 0.17 s instead of 0.37 s at batch 32, backbone B's 0.9 s
-        instead of 1.3 s (depthwise kernels frozen in both). A CPU without bf16 units gains
-        nothing from it, so time a few steps before turning it on there. Validation and the
-        edge run fp32."""
-        return torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.cfg.autocast == "bf16")
+        """Phase 2's backbone passes in bfloat16 where ``autocast`` resolved to it
+        (``resolve_autocast``): weights, heads, losses and optimizer stay fp32. On a CPU with
+        AMX or AVX-512 BF16 a step of backbone A's tail takes 0.17 s instead of 0.37 s at batch
+        32, backbone B's 0.9 s instead of 1.3 s (depthwise kernels frozen in both); without
+        bf16 units it is slower than fp32. Validation and the edge run fp32."""
+        return torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16)
 
     # -- validation ---------------------------------------------------------------
 
@@ -290,6 +304,8 @@ class Trainer(FeatureSource):
         budget = None if cfg.time_budget_min is None else cfg.time_budget_min * 60
         recent: dict[str, list[float]] = {t: [] for t in order}
         bar = Progress(cfg.finetune_steps, "phase 2: round-robin fine-tuning", done=self.state["step"])
+        first_step, first_t, projected = self.state["step"], time.monotonic(), False
+        self.state.pop("stopped_early", None)       # a resumed run goes on from where a budget stopped it
         while self.state["step"] < cfg.finetune_steps:
             step = self.state["step"]
             task = order[step % len(order)]
@@ -327,8 +343,18 @@ class Trainer(FeatureSource):
                 self._log({"phase": 2, "step": step + 1, "val": self.validate()})
             if (step + 1) % cfg.checkpoint_every == 0:
                 self.checkpoint(t_start)
+            if budget is not None and not projected and step + 1 - first_step == 50:
+                projected = True
+                warning = _budget_warning(cfg, step + 1, (time.monotonic() - first_t) / 50,
+                                          budget - self.state["elapsed_s"] - (time.monotonic() - t_start))
+                if warning:
+                    bar.stream.write(f"\n{warning}\n")
             if budget is not None and self.state["elapsed_s"] + time.monotonic() - t_start > budget:
-                bar.stream.write(f"\ntime budget of {cfg.time_budget_min} min reached at step {step + 1}\n")
+                self.state["stopped_early"] = {"reason": "time budget", "step": step + 1, "of": cfg.finetune_steps}
+                share = 100 * (step + 1) / cfg.finetune_steps
+                bar.stream.write(f"\nwarning: time budget of {cfg.time_budget_min:g} min reached at phase-2 step "
+                                 f"{step + 1:,} of {cfg.finetune_steps:,} ({share:.0f} %); the model ships from "
+                                 "there (its metadata says stopped_early)\n")
                 self._log({"phase": 2, "step": step + 1, "stopped": "time budget",
                            "val": self.validate()})
                 break
@@ -409,6 +435,8 @@ class Trainer(FeatureSource):
                             "train": len(self.train_idx), "val": len(self.val_idx)},
                 "metrics": {"val": metrics, "val_counts": counts(self.data.labels.subset(self.val_idx))},
                 "train_seconds": round(self.state["elapsed_s"], 1), "device": self.device.type,
+                "phase2_precision": "bf16" if self.bf16 else "fp32", "cpu": cpu.describe(),
+                "stopped_early": self.state.get("stopped_early"),
                 "torch": str(torch.__version__)}
 
 

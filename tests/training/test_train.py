@@ -88,7 +88,7 @@ def test_cpu_config_file_loads():
     cfg = load_config(Path(__file__).resolve().parents[2] / "deploy" / "config" / "train-cpu.yaml")
     assert cfg.lr == 3e-3 and cfg.train_from_block == 15
     fast = load_config(Path(__file__).resolve().parents[2] / "deploy" / "config" / "train-cpu-fast.yaml")
-    assert fast.autocast == "bf16" and not fast.train_depthwise
+    assert fast.autocast == "auto" and not fast.train_depthwise
     assert (fast.batch_size, fast.finetune_steps) == (16, 13950)
     assert fast.arch == cfg.arch and fast.driveable_from_block == 11 and fast.augment == cfg.augment
 
@@ -376,8 +376,36 @@ def test_bf16_steps_with_frozen_depthwise_kernels_train_the_rest(toy_data, tmp_p
         assert t._features(np.array([0]), "train", "b", grad=False).dtype == torch.bfloat16
     weights = [v for v in after.values() if v.is_floating_point()]
     assert all(v.dtype == torch.float32 and torch.isfinite(v).all() for v in weights)
-    with pytest.raises(TrainError, match="autocast is 'fp16', expected off or bf16"):
+    with pytest.raises(TrainError, match="autocast is 'fp16', expected auto, off or bf16"):
         dataclasses.replace(TINY, autocast="fp16")
+
+
+def test_autocast_auto_takes_bf16_only_where_the_cpu_has_bf16_units(monkeypatch):
+    """auto: bf16 on AMX / AVX512-BF16, fp32 under a cap that removes them (as on an AVX-512F-only
+    Xeon); an explicit bf16 there runs but warns with the reason; off is always fp32."""
+    from hallnav.shared import cpu
+    from hallnav.training.config import resolve_autocast
+
+    monkeypatch.setenv("ONEDNN_MAX_CPU_ISA", "AVX512_CORE")
+    assert resolve_autocast("auto", "cpu") == (False, "fp32 (autocast: auto; this CPU's units: "
+                                               f"{cpu.units_text(True)})", False)
+    on, why, warn = resolve_autocast("bf16", "cpu")
+    assert on and warn and "without bf16 units" in why and "set autocast: auto" in why
+    assert resolve_autocast("off", "cpu")[0] is False
+    monkeypatch.delenv("ONEDNN_MAX_CPU_ISA")
+    assert resolve_autocast("auto", "cpu")[0] == cpu.bf16_units()
+    assert resolve_autocast("auto", "cuda", cuda_bf16=True)[:1] == (True,)
+
+
+def test_a_budget_that_will_cut_phase_2_is_said_before_and_when_it_does():
+    """At the measured pace, a schedule that does not fit the budget is a warning with the step it
+    will stop at; one that fits says nothing."""
+    from hallnav.training.train import _budget_warning
+
+    cfg = dataclasses.replace(TINY, finetune_steps=13950, time_budget_min=60)
+    text = _budget_warning(cfg, 50, 1.56, 45 * 60)
+    assert text is not None and "13,900 phase-2 steps need 6.0 h" in text and "near step 1,780 of 13,950 (13 %)" in text
+    assert _budget_warning(cfg, 50, 0.18, 45 * 60) is None
 
 
 def test_training_runs_channels_last_and_the_layout_changes_neither_outputs_nor_gradients(tmp_path):
