@@ -68,18 +68,23 @@ def clip(text: str, limit: int = TEXT_MAX) -> str:
 
 
 def _depth(value: Any) -> int:
-    """How deeply lists and maps nest in ``value`` (iterative: a hostile payload cannot overflow it)."""
+    """How deeply lists and maps nest in ``value`` (iterative: a hostile payload cannot overflow it).
+
+    Only containers go on the stack: a Prediction's 13 scalars cost one ``isinstance`` each."""
+    if not isinstance(value, _CONTAINERS):
+        return 0
     deepest, stack = 0, [(value, 1)]
     while stack:
         item, depth = stack.pop()
-        if isinstance(item, (list, tuple, dict)):
-            deepest = max(deepest, depth)
-            if depth > MAX_DEPTH:
-                return depth
-            stack.extend((child, depth + 1) for child in (item.values() if isinstance(item, dict) else item))
-            if isinstance(item, dict):
-                stack.extend((key, depth + 1) for key in item)
+        deepest = max(deepest, depth)
+        if depth > MAX_DEPTH:
+            return depth
+        children = [*item, *item.values()] if isinstance(item, dict) else item   # keys too: a tuple key nests
+        stack.extend((child, depth + 1) for child in children if isinstance(child, _CONTAINERS))
     return deepest
+
+
+_CONTAINERS = (list, tuple, dict)
 
 
 def Int(lo: int = 0, hi: int = INT64_MAX) -> Check:
@@ -189,6 +194,32 @@ def Nested(cls: type[Message]) -> Check:
     return check
 
 
+def _check_version(message_type: str, version: Any) -> None:
+    if type(version) is not int or version != SCHEMA_VERSION:   # exact: true and 1.0 are not 1
+        raise DecodeError(message_type, "v", f"unsupported schema version {_got(version)} "
+                                             f"(this build speaks v{SCHEMA_VERSION})")
+
+
+def _json_default(value: Any) -> Any:
+    if isinstance(value, bytes):
+        return list(value)
+    raise TypeError(f"cannot encode {type(value).__name__}")
+
+
+# One encoder for every to_json: json.dumps with any option builds a new JSONEncoder per call.
+_JSON = json.JSONEncoder(default=_json_default, separators=(",", ":"))
+
+
+def _default_of(f: dataclasses.Field) -> Callable[[], Any] | None:
+    """What makes the value of field ``f`` when a payload leaves it out (None: it must be there)."""
+    if f.default_factory is not dataclasses.MISSING:
+        return f.default_factory
+    if f.default is not dataclasses.MISSING:
+        value = f.default
+        return lambda: value
+    return None
+
+
 def checked(check: Check, **kwargs: Any) -> Any:
     """A dataclass field with its check."""
     return field(metadata={"check": check}, **kwargs)
@@ -207,60 +238,95 @@ class Message:
 
     PACK_AS_ARRAY: ClassVar[bool] = False
     HAS_ROBOT: ClassVar[bool] = True
+    _FIELDS: ClassVar[tuple[tuple[str, Check, Callable[[], Any] | None], ...] | None] = None   # see _fields
     if TYPE_CHECKING:
         # What @dataclass gives every subclass; it lets the type checker take a Message for a dataclass.
         __dataclass_fields__: ClassVar[dict[str, dataclasses.Field[Any]]]
 
     def __post_init__(self) -> None:
-        for f in dataclasses.fields(self):
-            try:
-                value = f.metadata["check"](getattr(self, f.name))
-            except (ValueError, TypeError, OverflowError) as exc:   # a decoder is total: one typed error
-                raise DecodeError(type(self).__name__, f.name, str(exc)) from None
-            object.__setattr__(self, f.name, value)
+        fields, name = self._fields(), ""
+        values = self.__dict__   # frozen: write past __setattr__, as dataclasses do
+        try:
+            for name, check, _ in fields:
+                values[name] = check(values[name])
+        except (ValueError, TypeError, OverflowError) as exc:   # a decoder is total: one typed error
+            raise DecodeError(type(self).__name__, name, str(exc)) from None
+
+    @classmethod
+    def _fields(cls) -> tuple[tuple[str, Check, Callable[[], Any] | None], ...]:
+        """(name, check, default) of each field, in order; the default makes the value of a field that
+        is absent, None for a required one.
+
+        Computed once per class: ``dataclasses.fields`` per message was a tenth of the decode time."""
+        cached = cls.__dict__.get("_FIELDS")
+        if cached is None:
+            cached = tuple((f.name, f.metadata["check"], _default_of(f)) for f in dataclasses.fields(cls))
+            if cls.HAS_ROBOT and any(name == "v" for name, _, _ in cached):
+                raise TypeError(f"{cls.__name__}: a field named v would shadow the schema version")
+            cls._FIELDS = cached
+        return cached
 
     # dict form -----------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {"v": SCHEMA_VERSION} if self.HAS_ROBOT else {}
-        for f in dataclasses.fields(self):
-            value = getattr(self, f.name)
-            if isinstance(value, Message):
-                value = value.to_dict()
-            elif isinstance(value, tuple):
-                value = [item.to_dict() if isinstance(item, Message) else item for item in value]
-            out[f.name] = value
+        values = self.__dict__
+        for name, _, _ in self._fields():
+            value = values[name]
+            if isinstance(value, _NESTS):   # rare: test once for both
+                value = value.to_dict() if isinstance(value, Message) else \
+                    [item.to_dict() if isinstance(item, Message) else item for item in value]
+            out[name] = value
         return out
 
     @classmethod
     def from_dict(cls, data: Any, nested: bool = False) -> Self:
-        name = cls.__name__
         if not isinstance(data, dict):
-            raise DecodeError(name, "", f"expected a mapping, got {_got(data)}")
-        data = dict(data)
+            raise DecodeError(cls.__name__, "", f"expected a mapping, got {_got(data)}")
         if not nested and _depth(data) > MAX_DEPTH:
-            raise DecodeError(name, "", f"nested deeper than {MAX_DEPTH} levels")
-        if cls.HAS_ROBOT and not nested:
+            raise DecodeError(cls.__name__, "", f"nested deeper than {MAX_DEPTH} levels")
+        return cls._from_mapping(data, nested)
+
+    @classmethod
+    def _from_mapping(cls, data: dict, nested: bool) -> Self:
+        """``from_dict`` after the depth check (``unpack`` has made it already: once per payload is enough)."""
+        name = cls.__name__
+        versioned = cls.HAS_ROBOT and not nested
+        if versioned:
             if "v" not in data:
                 raise DecodeError(name, "v", "missing")
-            version = data.pop("v")
-            if type(version) is not int or version != SCHEMA_VERSION:   # exact: true and 1.0 are not 1
-                raise DecodeError(name, "v", f"unsupported schema version {_got(version)} "
-                                             f"(this build speaks v{SCHEMA_VERSION})")
-        kwargs = {}
-        for f in dataclasses.fields(cls):
-            if f.name in data:
-                kwargs[f.name] = data.pop(f.name)
-            elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
-                raise DecodeError(name, f.name, "missing")
-        if data:
-            raise DecodeError(name, sorted(map(str, data))[0], "unknown field")
-        return cls(**kwargs)
+            _check_version(name, data["v"])
+        values: list[Any] = []
+        present = int(versioned)
+        for field_name, _, default in cls._fields():
+            if field_name in data:
+                values.append(data[field_name])
+                present += 1
+            elif default is None:
+                raise DecodeError(name, field_name, "missing")
+            else:
+                values.append(default())
+        if len(data) != present:   # a key that is no field
+            known = {field_name for field_name, _, _ in cls._fields()} | ({"v"} if versioned else set())
+            raise DecodeError(name, sorted(str(k) for k in data if k not in known)[0], "unknown field")
+        return cls._checked(values)
+
+    @classmethod
+    def _checked(cls, values: list[Any]) -> Self:
+        """A message of the field ``values`` in order, each through its check (what ``__init__`` does,
+        without setting every field twice: decoding makes one of these per message)."""
+        if cls.__post_init__ is not Message.__post_init__:   # a class with checks of its own: the long way
+            return cls(**{field_name: value for (field_name, _, _), value in zip(cls._fields(), values)})
+        message = object.__new__(cls)
+        message.__dict__.update(zip([field_name for field_name, _, _ in cls._fields()], values))
+        message.__post_init__()
+        return message
 
     # msgpack ---------------------------------------------------------------
     def pack(self) -> bytes:
         if self.PACK_AS_ARRAY:
-            values = [SCHEMA_VERSION] + [getattr(self, f.name) for f in dataclasses.fields(self)]
-            return msgpack.packb(values, use_bin_type=True, use_single_float=True)
+            values = self.__dict__
+            return msgpack.packb([SCHEMA_VERSION, *[values[name] for name, _, _ in self._fields()]],
+                                 use_bin_type=True, use_single_float=True)
         return msgpack.packb(self.to_dict(), use_bin_type=True)
 
     @classmethod
@@ -277,20 +343,19 @@ class Message:
             raise DecodeError(name, "", f"not msgpack ({type(exc).__name__})") from None
         if _depth(data) > MAX_DEPTH:
             raise DecodeError(name, "", f"nested deeper than {MAX_DEPTH} levels")
-        if cls.PACK_AS_ARRAY:
-            fields = dataclasses.fields(cls)
-            if not isinstance(data, list) or len(data) != len(fields) + 1:
-                raise DecodeError(name, "", f"expected an array of {len(fields) + 1} values, got {_got(data)}")
-            data = {"v": data[0], **{f.name: value for f, value in zip(fields, data[1:])}}
-        return cls.from_dict(data)
+        if not cls.PACK_AS_ARRAY:
+            if not isinstance(data, dict):
+                raise DecodeError(name, "", f"expected a mapping, got {_got(data)}")
+            return cls._from_mapping(data, nested=False)
+        fields = cls._fields()
+        if not isinstance(data, list) or len(data) != len(fields) + 1:
+            raise DecodeError(name, "", f"expected an array of {len(fields) + 1} values, got {_got(data)}")
+        _check_version(name, data[0])   # positional: every field is there, and nothing else
+        return cls._checked(data[1:])
 
     # JSON --------------------------------------------------------------------
     def to_json(self) -> str:
-        def default(value: Any) -> Any:
-            if isinstance(value, bytes):
-                return list(value)
-            raise TypeError(f"cannot encode {type(value).__name__}")
-        return json.dumps(self.to_dict(), default=default, separators=(",", ":"))
+        return _JSON.encode(self.to_dict())
 
     @classmethod
     def from_json(cls, payload: str | bytes) -> Self:
@@ -315,6 +380,9 @@ class Message:
 
     def replace(self, **changes: Any) -> Self:
         return dataclasses.replace(self, **changes)
+
+
+_NESTS = (Message, tuple)   # field values that to_dict turns into dicts or lists
 
 
 # --- the messages ------------------------------------------------------------

@@ -13,7 +13,16 @@ import msgpack
 import pytest
 
 from hallnav.shared import keys
-from hallnav.shared.messages import TEXT_MAX, Command, DecodeError, Event, MissionReply, MissionRequest, clip
+from hallnav.shared.messages import (
+    TEXT_MAX,
+    Command,
+    DecodeError,
+    Event,
+    MissionReply,
+    MissionRequest,
+    Prediction,
+    clip,
+)
 
 DEEP = [b"\x91" * 1000 + b"\xc0", b"\x91" * 100_000 + b"\xc0", b'{"a":' + b"[" * 1000,
         b'{"a":' + b"[" * 100_000 + b"]" * 100_000 + b"}", msgpack.packb({"v": 1, "x": [[[[[[[[[1]]]]]]]]]}),
@@ -74,3 +83,25 @@ def test_a_number_past_float_range_is_a_decode_error_not_an_overflow():
     payload = b'{"v": 1, "robot": "r1", "kind": "stop", "teleop_v": ' + b"1" * 400 + b"}"
     with pytest.raises(DecodeError, match="teleop_v"):
         Command.decode(payload)
+
+
+@pytest.mark.parametrize("v", [True, 1.0, "1", None, 2])
+def test_the_positional_prediction_checks_its_version_exactly_too(v):
+    """The array form has its own path (no mapping is built for it): the same rule, the same error."""
+    good = Prediction(robot="r1", seq=1, t_capture_ns=2, hallway=3, hallway_conf=0.5, hallway_filtered=None,
+                      driveable=bytes(64), intersection=0.0, goal=(0.5, 0.5), infer_ms=1.0, model="m", map="h")
+    wire = msgpack.unpackb(good.pack())
+    assert Prediction.unpack(msgpack.packb(wire)) == good
+    with pytest.raises(DecodeError, match=r"Prediction\.v: unsupported schema version"):
+        Prediction.unpack(msgpack.packb([v, *wire[1:]]))
+
+
+def test_a_missing_field_is_named_before_an_unknown_one_and_defaults_fill_the_rest():
+    base = {"v": 1, "robot": "r1", "t_ns": 5, "kind": "estop"}
+    assert Event.unpack(msgpack.packb(base)) == Event(robot="r1", t_ns=5, kind="estop")
+    with pytest.raises(DecodeError) as err:
+        Event.unpack(msgpack.packb({**{k: v for k, v in base.items() if k != "t_ns"}, "zz": 1, "aa": 2}))
+    assert err.value.field == "t_ns" and "missing" in str(err.value)
+    with pytest.raises(DecodeError) as err:
+        Event.unpack(msgpack.packb({**base, "zz": 1, "aa": 2}))
+    assert err.value.field == "aa" and "unknown field" in str(err.value)   # the first by name
