@@ -47,6 +47,7 @@ import collections
 import logging
 import math
 import uuid
+import zlib
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -56,6 +57,7 @@ from hallnav.offboard.store import MissionRow, Store
 from hallnav.offboard.telemetry import (
     ACTIVE_STATES,
     EventSummary,
+    Window,
     fleet_telemetry,
     robot_telemetry,
 )
@@ -81,6 +83,11 @@ RETRY_S = 2.0  # a re-dispatch the edge did not ack is retried after this
 LOG_FIRST_ERRORS = 20  # per robot and key; then one line per 1000
 MAX_SEQ_GAP = 10_000  # a larger jump in a prediction's seq is a restart, not 10,000 lost frames
 TELEMETRY_KINDS = ("pose", "mission", "safety", "health")
+
+
+def _phase(name: str) -> float:
+    """A fraction in (0, 1] that stays the same for a robot's name (not hash(): that changes per process)."""
+    return (zlib.crc32(name.encode()) % 1000 + 1) / 1000.0
 
 
 # --- state -----------------------------------------------------------------------
@@ -118,7 +125,7 @@ class RobotState:
     seq_gaps: int = 0
     events: int = 0
     decode_errors: collections.Counter = field(default_factory=collections.Counter)
-    latencies: collections.deque = field(default_factory=lambda: collections.deque(maxlen=2000))
+    latencies: Window = field(default_factory=lambda: Window(2000))   # ms, capture -> handled
     last_events: collections.deque = field(default_factory=lambda: collections.deque(maxlen=10))
     mission: Mission | None = None
     dirty: set = field(default_factory=set)
@@ -509,11 +516,16 @@ class Missions:
                         and now.mono - m.offline_since > self.cfg.offline_fail_s:
                     self.set_state(r, "failed", f"robot offline for more than {self.cfg.offline_fail_s:g} s")
             if now.mono >= r.next_publish:
-                r.next_publish = now.mono + period
+                # A new robot's first set goes out at once; its schedule then starts at a phase of its own,
+                # so that robots that appear together (a fleet, a service restart) do not all publish in one
+                # tick, ever after: 4 values for each of hundreds of robots at once stalled the loop.
+                r.next_publish = now.mono + period * (_phase(r.name) if r.next_publish == 0.0 else 1.0)
                 r.dirty.clear()
                 kinds: Any = TELEMETRY_KINDS
-            else:
+            elif r.dirty:
                 kinds, r.dirty = r.dirty, set()
+            else:
+                continue
             self._out.extend(Publish(r.name, kind, self.telemetry(r, kind, now)) for kind in kinds)
         if now.mono >= self._next_fleet:
             self._forget_silent(now)

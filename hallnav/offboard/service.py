@@ -8,20 +8,19 @@ loop, the watchdog. Events an edge sent while the service was away are asked
 for again (``hallnav/<r>/edge/events``) and stored once each.
 
 Threads. Zenoh callbacks only decode (a ``DecodeError`` is counted per robot
-and per key, logged, never raised) and hand off to one queue; edge events go
+and per key, logged, never raised) and hand off to one inbox; edge events go
 through the SQLite writer first (``store.Store.add_event``), so an event is on
 disk before the service acts on it. ``run``'s loop thread feeds each item and
-the clock to the core, carries out the effects it returns, and kicks the
-systemd watchdog every iteration. Commands to the edge are asynchronous
-``get``s whose Ack comes back through the queue: one slow robot never stalls
-the others.
+the clock to the core and carries out the effects it returns; every
+``TICK_S`` it ticks the core (timeouts, telemetry) and kicks the systemd
+watchdog. Commands to the edge are asynchronous ``get``s whose Ack comes back
+through the inbox: one slow robot never stalls the others.
 """
 
 from __future__ import annotations
 
 import json
 import logging
-import queue
 import threading
 import time
 from collections.abc import Callable
@@ -32,7 +31,7 @@ import zenoh
 from hallnav.offboard import requests
 from hallnav.offboard.config import OffboardConfig
 from hallnav.offboard.effects import Effect, Now, Publish, PublishFleet, Reply, Send
-from hallnav.offboard.intake import Intake
+from hallnav.offboard.intake import Inbox, Intake
 from hallnav.offboard.mission import TELEMETRY_KINDS, Missions
 from hallnav.offboard.store import Store
 from hallnav.shared import keys, systemd
@@ -48,6 +47,10 @@ from hallnav.shared.session import BYTES, JSON, declare_publisher, open_session
 
 log = logging.getLogger(__name__)
 
+TICK_S = 0.01      # the core's tick walks every robot: at most this often, not after every input
+IDLE_WAIT_S = 0.02  # the loop wakes at least this often
+BATCH = 5000       # inputs handled between ticks at most, however full the inbox: timeouts and telemetry go on
+
 
 def _now() -> Now:
     return Now(time.monotonic(), time.time())
@@ -59,14 +62,19 @@ class MissionService:
     def __init__(self, cfg: OffboardConfig, map_: Map | None = None):
         self.cfg = cfg
         self.map = map_ if map_ is not None else load_map(cfg.map)
-        # queue.Queue, not SimpleQueue: on CPython 3.11 a signal that lands in SimpleQueue.get(timeout)
-        # can leave it waiting forever, and this loop waits in get() on the main thread, where SIGTERM
-        # arrives (measured: the stop hung in 2 of 8 end-to-end runs, and a signal storm hangs it at once).
-        self.queue: queue.Queue = queue.Queue()
-        self.store = Store(cfg.db, forward=lambda event: self.queue.put(("event", event)))
+        # Not SimpleQueue: on CPython 3.11 a signal that lands in SimpleQueue.get(timeout) can leave it
+        # waiting forever, and this loop waits on the main thread, where SIGTERM arrives (measured: the stop
+        # hung in 2 of 8 end-to-end runs). The inbox waits on a threading.Event, as queue.Queue did.
+        self.inbox = Inbox()
+        self.store = Store(cfg.db, forward=lambda event: self.inbox.put(("event", event)))
         self.core = Missions(cfg, self.map, self.store, _now())
         self.internal_errors = 0
-        self.intake = Intake(cfg, self.core, self.store, self.queue)
+        self.intake = Intake(cfg, self.core, self.store, self.inbox)
+        core = self.core   # the inbox items that are the core's inputs, fed with the clock after their arguments
+        self._inputs: dict[str, Callable[..., list[Effect]]] = {
+            "prediction": core.on_prediction, "status": core.on_status, "event": core.on_event,
+            "event_refused": core.on_event_refused, "alive": core.on_alive, "ack": core.on_ack,
+            "ack_done": core.on_ack_done}
         self.session: zenoh.Session | None = None
         self._declared: list[Any] = []
         self._publishers: dict[tuple[str, str], Any] = {}
@@ -85,8 +93,8 @@ class MissionService:
             s.declare_subscriber(keys.ANY_STATUS, self.intake.message(EdgeStatus, "status")),
             s.declare_subscriber(keys.ANY_EVENT, self.intake.message(Event, "event")),
             s.declare_queryable(keys.ANY_MISSION_REQUEST, self.intake.request),
-            s.declare_queryable(keys.ANY_TELEMETRY, lambda q: self.queue.put(("telemetry_query", q))),
-            s.declare_queryable(keys.MAP, lambda q: self.queue.put(("map_query", q))),
+            s.declare_queryable(keys.ANY_TELEMETRY, lambda q: self.inbox.put(("telemetry_query", q))),
+            s.declare_queryable(keys.MAP, lambda q: self.inbox.put(("map_query", q))),
             s.liveliness().declare_subscriber(keys.ANY_EDGE_ALIVE, self.intake.alive, history=True),
         ]
         self._fleet_pub = fleet_pub = declare_publisher(s, keys.FLEET_TELEMETRY, "json")
@@ -127,21 +135,31 @@ class MissionService:
     def run(self, stop: threading.Event) -> None:
         watchdog = systemd.Watchdog()
         systemd.notify_ready(f"mission service on map {self.map.name}")
+        inbox, next_tick, handled = self.inbox, 0.0, False
         try:
             while not stop.is_set():
-                for n in range(5000):  # then a tick, however full the queue: timeouts and telemetry go on
-                    try:
-                        item = self.queue.get(timeout=0.02) if n == 0 else self.queue.get_nowait()
-                    except queue.Empty:
+                # Idle, sleep; after an input, only until the tick that publishes what it changed.
+                inbox.wait(min(IDLE_WAIT_S, next_tick - time.monotonic()) if handled else IDLE_WAIT_S)
+                for _ in range(BATCH):
+                    item = inbox.pop()
+                    if item is None:
                         break
                     self._handle(item)
-                self._step("tick", self.core.tick)
-                watchdog.kick()
+                    handled = True
+                mono = time.monotonic()
+                if mono >= next_tick:
+                    next_tick, handled = mono + TICK_S, False
+                    self._step("tick", self.core.tick)
+                    watchdog.kick()
         finally:
             systemd.notify_stopping()
 
     def _handle(self, item: tuple) -> None:
         kind, args = item[0], item[1:]
+        on_input = self._inputs.get(kind)
+        if on_input is not None:   # first: predictions and status are nearly every item
+            self._step(kind, lambda now: on_input(*args, now))
+            return
         core = self.core
         if kind in ("telemetry_query", "map_query"):
             self._guard(kind, getattr(self, f"_answer_{kind}"), *args)
@@ -154,7 +172,7 @@ class MissionService:
             self._step(kind, lambda now: requests.bad_request(core, *args))
         elif kind == "bad":
             self._step(kind, lambda now: core.on_bad(*args))
-        else:  # prediction, status, event, alive, ack, ack_done
+        else:   # none other is put; a bug that puts one is counted as an internal error, as any
             self._step(kind, lambda now: getattr(core, f"on_{kind}")(*args, now))
 
     def _guard(self, what: str, fn: Callable, *args: Any) -> Any:
@@ -209,7 +227,7 @@ class MissionService:
     def _send(self, command: Command) -> None:
         token = command.id
         handler: zenoh.handlers.Callback[zenoh.Reply] = zenoh.handlers.Callback(
-            lambda reply: self.intake.ack(token, reply), lambda: self.queue.put(("ack_done", token)))
+            lambda reply: self.intake.ack(token, reply), lambda: self.inbox.put(("ack_done", token)))
         try:
             self._live_session().get(keys.cmd(command.robot), handler, payload=command.pack(), encoding=BYTES,
                              timeout=self.cfg.dispatch_timeout_s)

@@ -19,7 +19,9 @@ service's per-robot state (``mission.RobotState``), with the clock passed in.
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+import bisect
+import collections
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, ClassVar
 
@@ -178,12 +180,39 @@ TELEMETRY_CLASSES: dict[str, type[Message]] = {
 }
 
 
-def percentile(values: list[float], q: float) -> float | None:
-    """The ``q`` quantile (0..1) of ``values`` by nearest rank; None for no values."""
+def percentile(values: list[float], q: float, ordered: bool = False) -> float | None:
+    """The ``q`` quantile (0..1) of ``values`` (``ordered``: sorted already) by nearest rank; None for none."""
     if not values:
         return None
-    ordered = sorted(values)
-    return ordered[min(len(ordered) - 1, int(round(q * (len(ordered) - 1))))]
+    if not ordered:
+        values = sorted(values)
+    return values[min(len(values) - 1, int(round(q * (len(values) - 1))))]
+
+
+class Window:
+    """The last ``size`` values, kept in order of arrival and in sorted order, for quantiles.
+
+    Health telemetry asks every robot's latency quantiles twice a second; sorting 2000 values each time
+    (200 us) was 8 % of a core for 200 robots. Keeping them sorted costs about 1 us per value added."""
+
+    def __init__(self, size: int):
+        self._arrived: collections.deque[float] = collections.deque(maxlen=size)
+        self._sorted: list[float] = []
+
+    def append(self, value: float) -> None:
+        if len(self._arrived) == self._arrived.maxlen:
+            del self._sorted[bisect.bisect_left(self._sorted, self._arrived[0])]   # the oldest leaves
+        self._arrived.append(value)
+        bisect.insort(self._sorted, value)
+
+    def quantile(self, q: float) -> float | None:
+        return percentile(self._sorted, q, ordered=True)
+
+    def __len__(self) -> int:
+        return len(self._arrived)
+
+    def __iter__(self) -> Iterator[float]:
+        return iter(self._arrived)
 
 
 def robot_telemetry(r: RobotState, kind: str, map_hash: str, wall: float, mono: float) -> Message:
@@ -206,7 +235,6 @@ def robot_telemetry(r: RobotState, kind: str, map_hash: str, wall: float, mono: 
                                last_events=tuple(r.last_events))
     if kind != "health":
         raise ValueError(f"telemetry kind must be one of {', '.join(TELEMETRY_CLASSES)}, got {kind!r}")
-    lat = list(r.latencies)
     by_key = dict(r.decode_errors)
     if st is not None and st.bad_commands:
         by_key["cmd"] = st.bad_commands       # counted on the edge, which refused them
@@ -214,8 +242,8 @@ def robot_telemetry(r: RobotState, kind: str, map_hash: str, wall: float, mono: 
         robot=r.name, t=wall, frame_hz=st.frame_hz if st else 0.0, infer_ms=st.infer_ms if st else 0.0,
         e2e_ms=st.e2e_ms if st else 0.0, edge_drops=st.drops if st else 0, predictions=r.predictions,
         seq_gaps=r.seq_gaps, events=r.events, decode_errors=sum(by_key.values()),
-        decode_errors_by_key=by_key, latency_p50_ms=percentile(lat, 0.50),
-        latency_p99_ms=percentile(lat, 0.99), link="up" if r.link_up else "down",
+        decode_errors_by_key=by_key, latency_p50_ms=r.latencies.quantile(0.50),
+        latency_p99_ms=r.latencies.quantile(0.99), link="up" if r.link_up else "down",
         link_changes=r.link_changes, edge_alive=r.alive, map_match=(st.map == map_hash) if st else None)
 
 
