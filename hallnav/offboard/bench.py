@@ -9,11 +9,15 @@ free loopback port) so that its CPU time can be read from /proc/<pid>/stat
 apart from the load generator. This process opens one Zenoh client session
 per robot (``--sessions`` fewer to share them), declares each robot's
 liveliness token, and publishes predictions at ``--hz`` with the edge's QoS
-(best effort, drop, express) and status at 5 Hz. After the run it asks the
+(best effort, drop, express) and status at 5 Hz. The service is configured
+to take every bench robot (``max_robots``), and a shared session gets the
+transmit queue its robots' own sessions would have (``_client_config``). After the run it asks the
 service for its health telemetry and reports:
 
 - messages/s handled (predictions counted by the service, per second of run),
-- drops: predictions published minus those the service counted,
+- drops: predictions published minus those the service counted, and how
+  many of them were lost on the way (gaps in the robots' seq: dropped by a
+  publisher under congestion, as the edge's QoS says it may),
 - the service's CPU use in cores (user + system time over wall time),
 - prediction latency, capture time to handling in the service's loop
   (p50 median over robots, p99 of the worst robot).
@@ -59,6 +63,23 @@ def _cpu_model() -> str:
     return platform.processor() or "unknown CPU"
 
 
+def _client_config(workdir: Path, robots: int, sessions: int) -> Path:
+    """A Zenoh config for the bench's client sessions, each of which stands in for several robots.
+
+    An edge's prediction publisher drops a frame (congestion DROP, express) when its session's transmit
+    queue has no free batch for 1 ms. Zenoh's default queue is 2 batches per priority: enough for one
+    robot's one frame per period, but a bench session puts a frame and a status for each of its robots
+    within a millisecond or two. With the default queue those bursts were where the drops came from (the
+    service had counted all it received: each drop was a gap in a robot's seq, and a queue of 16 made them
+    go). So the queue gets two batches (frame, status) per robot it carries, up to Zenoh's limit of 16.
+    """
+    per_session = -(-robots // sessions)
+    path = workdir / "bench-client.json5"
+    path.write_text(json.dumps({"transport": {"link": {"tx": {"queue": {"size": {
+        "data": max(2, min(16, 2 * per_session))}}}}}}))
+    return path
+
+
 def run_bench(args) -> int:
     from hallnav.shared import keys
     from hallnav.shared.mapfile import default_map_path, load_map
@@ -67,6 +88,8 @@ def run_bench(args) -> int:
 
     if args.robots < 1 or args.hz <= 0 or args.seconds <= 0:
         raise CommandError("--robots, --hz and --seconds must be positive", 2)
+    if args.robots > 4096:
+        raise CommandError(f"--robots: at most 4096 (the service's max_robots), got {args.robots}", 2)
     map_path = Path(args.map) if args.map else default_map_path()
     m = load_map(map_path)
     map_hash = m.hash
@@ -76,6 +99,7 @@ def run_bench(args) -> int:
     config = workdir / "offboard.yaml"
     config.write_text(json.dumps({"offboard": {
         "map": str(map_path), "db": str(workdir / "offboard.db"),
+        "max_robots": max(100, args.robots),   # the default (100) would refuse the rest, counted as drops
         "zenoh": {"mode": "peer", "listen": [f"tcp/127.0.0.1:{port}"]}}}))
     service = subprocess.Popen([sys.executable, "-m", "hallnav.cli", "offboard", "--config", str(config),
                                 "--log-level", "warning"], stderr=subprocess.PIPE, text=True)
@@ -83,10 +107,12 @@ def run_bench(args) -> int:
     sessions = []
     try:
         n_sessions = max(1, min(args.sessions or args.robots, args.robots))
+        client = SessionConfig.loopback(port, mode="client", config_file=str(_client_config(workdir, args.robots,
+                                                                                            n_sessions)))
         deadline = time.monotonic() + 20.0
         while True:
             try:
-                sessions = [open_session(SessionConfig.loopback(port, mode="client")) for _ in range(n_sessions)]
+                sessions = [open_session(client) for _ in range(n_sessions)]
                 break
             except RuntimeError:
                 for s in sessions:
@@ -163,6 +189,7 @@ def run_bench(args) -> int:
     p50s = [h["latency_p50_ms"] for h in health.values() if h["latency_p50_ms"] is not None]
     p99s = [h["latency_p99_ms"] for h in health.values() if h["latency_p99_ms"] is not None]
     decode = sum(h["decode_errors"] for h in health.values())
+    gaps = sum(h["seq_gaps"] for h in health.values())
     print(f"hallnav bench offboard: {args.robots} robots x {args.hz:g} Hz for {args.seconds:g} s "
           f"({n_sessions} Zenoh client sessions) on {os.cpu_count()} x {_cpu_model()}, "
           f"Python {platform.python_version()}")
@@ -170,7 +197,8 @@ def run_bench(args) -> int:
     print(f"  predictions published       {published} ({published / seconds:.0f}/s)")
     print(f"  predictions handled         {handled} ({handled / seconds:.0f}/s)")
     dropped = published - handled
-    print(f"  drops                       {dropped} ({100.0 * dropped / max(1, published):.2f} %)")
+    print(f"  drops                       {dropped} ({100.0 * dropped / max(1, published):.2f} %), "
+          f"{gaps} of them lost in transit (gaps in seq)")
     print(f"  decode errors               {decode}")
     print(f"  service CPU                 {(cpu1 - cpu0) / seconds:.2f} cores")
     if p50s:
