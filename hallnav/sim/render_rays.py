@@ -17,6 +17,23 @@ N_BINS = 1280
 MAX_RANGE_M = 80.0
 
 
+class WorkBuffers:
+    """The per-frame intermediates of one camera, allocated once: fresh megabyte arrays every frame
+    cost more than the arithmetic that fills them. Rows ``r0:`` see the floor, rows ``:r1`` the soffits."""
+
+    def __init__(self, H: int, W: int, r0: int, r1: int):
+        f32, u8 = np.float32, np.uint8
+        self.D, self.hgt, self.z, self.mx, self.my, self.tmp, self.shade = (np.empty((H, W), f32) for _ in range(7))
+        self.over, self.over_dirty = np.full((H, W), np.inf, f32), []  # see render_actors.SceneDepth
+        self.floor, self.wall, self.sky = (np.empty((H, W), bool) for _ in range(3))
+        self.cmx, self.cmy = np.empty((r1, W), f32), np.empty((r1, W), f32)
+        self.ceil_top, self.ceil_near = np.empty((r1, W), u8), np.empty((r1, W), bool)
+        self.fmx, self.fmy = np.empty((H - r0, W), f32), np.empty((H - r0, W), f32)
+        self.m1, self.m2 = np.empty((H, W, 2), np.int16), np.empty((H, W), np.uint16)
+        self.rgb, self.rgb_tmp, self.u8_tmp = np.empty((H, W, 3), u8), np.empty((H, W, 3), u8), np.empty((H, W), u8)
+        self.shade3, self.img = np.empty((H, W, 3), f32), np.empty((H, W, 3), f32)
+
+
 class RayTables:
     """Per-pixel ray tables of ``self.camera`` and the bin-ray caster against ``self.world``'s segments."""
 
@@ -37,6 +54,8 @@ class RayTables:
         self.tan_lo, self.tan_hi = float(tan_b.min()), float(tan_b.max())
         idx = np.rint((tan_b - self.tan_lo) / (self.tan_hi - self.tan_lo) * (N_BINS - 1)).astype(np.int32)
         self.bin_of = idx
+        self.bin_flat = idx.ravel().astype(np.intp)  # gather index of per-bin tables, one row per pixel
+        self.col_bin_min, self.col_bin_max = idx.min(axis=0), idx.max(axis=0)
         self._bin_maps = cv2.convertMaps(idx.astype(np.float32), np.zeros(idx.shape, np.float32), cv2.CV_16SC2)
         tb = np.linspace(self.tan_lo, self.tan_hi, N_BINS)
         self.bin_dir = np.stack([1.0 / np.sqrt(1 + tb**2), tb / np.sqrt(1 + tb**2)], -1)  # robot frame, unit
@@ -73,9 +92,8 @@ class RayTables:
         w = self.world
         self._seg_len = w.walls.length.astype(np.float32)
         self._rail_len = w.rails.length.astype(np.float32)
-        self._rgb_buf = np.empty((H, W, 3), np.uint8)
-        self._shade_buf = np.empty((H, W), np.float32)
         self._noise_bank = (self._noise_bank.astype(np.float32))
+        self._work = WorkBuffers(H, W, self.floor_row0, self.ceil_rows)
 
     # -- ray casting -------------------------------------------------------------
 
@@ -107,14 +125,20 @@ class RayTables:
         e = e[keep].astype(np.float32)
         wv = wa[keep].astype(np.float32)
         dx, dy = dirs[:, 0:1].astype(np.float32), dirs[:, 1:2].astype(np.float32)
-        den = dx * e[:, 1] - dy * e[:, 0]
+        den = dx * e[:, 1]
+        den -= dy * e[:, 0]
         cross_we = wv[:, 0] * e[:, 1] - wv[:, 1] * e[:, 0]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            inv = 1.0 / den
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            inv = np.divide(1.0, den, out=den)
             t = cross_we * inv
-            a = (wv[:, 0] * dy - wv[:, 1] * dx) * inv
-        bad = (t <= 1e-4) | (a < 0.0) | (a > 1.0) | ~np.isfinite(t)
-        t[bad] = np.inf
+            a = dy * wv[:, 0]
+            a -= dx * wv[:, 1]
+            a *= inv
+            bad = t <= 1e-4
+            bad |= a < 0.0
+            bad |= a > 1.0
+            bad |= ~np.isfinite(t)
+        np.copyto(t, np.float32(np.inf), where=bad)
         j = np.argmin(t, axis=1)
         rows = np.arange(n)
         return t[rows, j], keep[j].astype(np.int32), a[rows, j]

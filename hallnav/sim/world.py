@@ -188,11 +188,11 @@ class World:
         dist = np.hypot(p[0] - q[:, 0], p[1] - q[:, 1])
         lat = (dv[:, 0] * rel[:, 1] - dv[:, 1] * rel[:, 0]) / np.maximum(seg_len, 1e-12)
         s_all = cum + t * seg_len
-        out = []
-        for k in range(len(starts) - 1):
-            j = starts[k] + int(np.argmin(dist[starts[k]:starts[k + 1]]))
-            out.append((float(s_all[j]), float(lat[j])))
-        return out
+        # Per hallway, its nearest segment (the first of equals, as argmin): one pass for all hallways.
+        first = np.asarray(starts[:-1])
+        nearest = np.flatnonzero(dist == np.repeat(np.minimum.reduceat(dist, first), np.diff(starts)))
+        j = nearest[np.searchsorted(nearest, first)]
+        return list(zip(s_all[j].tolist(), lat[j].tolist()))
 
     def marker_s(self, hallway_id: int) -> float:
         """Arclength of the intersection marker of a directed hallway: where it enters its end square."""

@@ -1,0 +1,86 @@
+"""The renderer's bytes are frozen: frames hash to values recorded from the renderer before its speed-ups.
+
+A dataset is only reproducible if the same seed gives the same bytes, so a
+change that makes the renderer faster must not move a single pixel or label.
+The frames below cover walls, floor, soffits, handrails, pedestrians and
+furniture, sun shadows and overcast, noise and vignette; a hash covers the
+RGB, the semantic buffer and all four labels (and the depth, for one frame).
+
+The hashes were recorded with numpy 2.4 and OpenCV 5.1 on x86-64: other
+versions may round a float differently, so there the test is skipped, not
+failed. To re-record after an intended change of the picture, run this file
+with HALLNAV_RECORD_GOLDEN=1 and paste what it prints into GOLDEN.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import platform
+
+import numpy as np
+import pytest
+
+from hallnav.shared.mapfile import default_map_path, load_map
+from hallnav.sim.actors import Crowd
+from hallnav.sim.lighting import Lighting
+from hallnav.sim.render import Renderer
+from hallnav.sim.world import World
+
+RECORDED_WITH = ("2.4", "5.1", "x86_64")  # numpy, OpenCV, machine
+
+# (hallway, fraction along, lateral, heading offset, lighting, with depth)
+FRAMES = [
+    (1, 0.30, 0.2, 0.10, Lighting(time_of_day=9.0, noise_sigma=3.0, shadow=0.8, vignette=0.3), False),
+    (4, 0.55, -0.3, -0.25, Lighting(time_of_day=16.5, brightness=0.7, colour_temperature_k=4200, shadow=0.0), False),
+    (7, 0.80, 0.0, 0.40, Lighting(time_of_day=12.0, noise_sigma=6.0, shadow=1.0, vignette=0.1), False),
+    (12, 0.15, 0.4, -0.45, Lighting(time_of_day=18.5, noise_sigma=0.0, shadow=0.4, vignette=0.0), False),
+    (21, 0.65, -0.1, 0.05, Lighting(time_of_day=7.5, noise_sigma=1.5, shadow=0.6, vignette=0.2), False),
+    (10, 0.45, 0.1, 0.00, Lighting(time_of_day=11.0, noise_sigma=2.0), True),
+]
+
+GOLDEN = [
+    "3a2b7a0dcc1f27671a29ba66b8f6a91d19c8f5690d1f304778d66ef30d86f8db",
+    "41989257788a39eaf042e73f7ec56e691f51eb5cf7d1ab7e1997bf24039288d7",
+    "943605a100a1e5a26a588c369230db2004703cd090649e871458c33d6c5b58d2",
+    "345231159e79467ca9a95466e6f22e9fde8b7c07bf74a2d0a20abb831a2f3e09",
+    "d8ab394f10eb5a11122c20de03656e469d7d370dc1afca3b5d4f09784da21806",
+    "fe24174b642677fd51608dffb7446a5fb52b968550c087eb5c7c3849c0b61471",
+]
+
+
+def _frame_hashes() -> list[str]:
+    m = load_map(default_map_path())
+    world = World.from_map(m, seed=3)
+    crowd = Crowd(world, np.random.default_rng(11), n=24, furniture=10)
+    renderer = Renderer(world)
+    out = []
+    for k, (hid, frac, lat, dth, light, with_depth) in enumerate(FRAMES):
+        pose = world.pose_at(hid, frac, lat, dth)
+        crowd.step(0.05)
+        f = renderer.render(pose, crowd.obstacles(), light, np.random.default_rng(k), with_depth=with_depth)
+        h = hashlib.sha256(f.rgb.tobytes() + f.semantic.tobytes())
+        lab = f.labels
+        h.update(json.dumps([lab.hallway, lab.intersection, lab.goal, lab.driveable.tolist()]).encode())
+        if f.depth is not None:
+            h.update(f.depth.tobytes())
+        out.append(h.hexdigest())
+    return out
+
+
+def _versions() -> tuple[str, str, str]:
+    import cv2
+
+    return (".".join(np.__version__.split(".")[:2]), ".".join(cv2.__version__.split(".")[:2]), platform.machine())
+
+
+@pytest.mark.skipif(_versions() != RECORDED_WITH and not os.environ.get("HALLNAV_RECORD_GOLDEN"),
+                    reason=f"golden frames recorded with numpy/OpenCV/machine {RECORDED_WITH}, not {_versions()}")
+def test_frames_match_the_recorded_bytes():
+    got = _frame_hashes()
+    if os.environ.get("HALLNAV_RECORD_GOLDEN"):
+        print("GOLDEN = [\n" + "".join(f'    "{h}",\n' for h in got) + "]")
+        return
+    assert got == GOLDEN, "rendered bytes changed: frames " + ", ".join(
+        str(k) for k, (a, b) in enumerate(zip(got, GOLDEN)) if a != b)
