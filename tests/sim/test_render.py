@@ -252,3 +252,12 @@ def test_semantic_floor_projects_onto_walkway_and_labels_come_from_it(default):
     drive = (f.semantic == SEM_FLOOR)[::-1]
     n = np.where(drive.all(axis=0), cam.height, np.argmin(drive, axis=0))
     assert np.allclose(f.labels.driveable, n.reshape(N_SLICES, -1).min(axis=1) / cam.height)
+
+
+def test_depth_under_a_soffit(default):
+    """with_depth works where a covered walkway's soffit is in view (it used to raise there)."""
+    w, r = default
+    f = r.render(w.pose_at(2, 0.45, 0.1), (), CLEAN, with_depth=True)
+    soffit = (f.semantic == 0) & np.isfinite(f.depth)  # SEM_SKY covers sky and soffits; only soffits are near
+    assert soffit.any() and f.depth[soffit].max() < 80.0
+    assert np.isfinite(f.depth[f.semantic == SEM_FLOOR]).all()
