@@ -104,7 +104,7 @@ one hallnav edge (robot r1 on the simulator, ground-truth perception), each its 
 process on a free loopback port; then, logged in with the shipped edge and operator
 configs, send N hostile payloads to every key the services subscribe to (r1's and
 hostile robots' edge/prediction, status, event; edge/cmd puts) and every queryable
-they serve (r1's mission/request, edge/cmd, telemetry/**, hallnav/map): random bytes,
+they serve (r1's mission/request, edge/cmd, edge/events, telemetry/**, hallnav/map): random bytes,
 mutated valid messages (truncated, bit-flipped, fields removed/added/retyped, wrong v,
 NaN), deep nesting, sizes up to 1 MB, hostile robot names in payloads and keys. Only
 valid messages of fake robots and valid status requests are ever sent valid.

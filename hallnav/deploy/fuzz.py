@@ -8,11 +8,12 @@ It starts ``hallnav router`` (the shipped router.json5: logins and access
 control) on a free loopback port, ``hallnav offboard`` (the shipped
 offboard.yaml) and one ``hallnav edge`` for robot r1 on the simulator with
 ground-truth perception, each a separate process (``procs.ProcessGroup``).
-Once the offboard sees r1 it opens two sessions with the shipped logins --
-``edge`` (may put on ``hallnav/*/edge/{prediction,status,event}``) and
+Once the offboard sees r1 it opens three sessions with the shipped logins --
+``edge`` (may put on ``hallnav/*/edge/{prediction,status,event}``),
 ``operator`` (may query ``edge/cmd``, ``mission/request``, telemetry and the
-map, and put on ``edge/cmd``) -- and sends N payloads over every key a service
-subscribes to and every queryable it serves.
+map, and put on ``edge/cmd``) and ``offboard`` (the one role that may ask an
+edge for its recent events, ``edge/events``) -- and sends N payloads over
+every key a service subscribes to and every queryable it serves.
 
 Payloads (``fuzz_payloads.Fuzzer``, pure and deterministic per seed): random bytes; valid
 messages mutated (truncated, bit-flipped, a field removed, added or retyped, a
@@ -38,7 +39,8 @@ payloads, and at least the sweep that opens each stream) and at the end. The
 sweep spends, once, what a service keeps once spent: a burst of payloads up to
 1 MB to every receiver and every fake robot's keys, with valid messages that
 fill the offboard's robot table (max_robots). What grows after it is growth
-under sustained hostile input. The services run with ``MALLOC_ARENA_MAX=1``
+under sustained hostile input: the two streams are paced to the same share
+(``Sender``), so the mix of traffic after the warm-up is the mix in it. The services run with ``MALLOC_ARENA_MAX=1``
 (``--malloc-arena-max``; 0: glibc's default, as deployed): with one arena per
 thread, a 1 MB payload that lands on a zenoh thread whose arena never held one
 raises that process's RSS by a step of 10-20 MB that it keeps but does not
@@ -119,7 +121,7 @@ def _expected(tally: Tally) -> dict:
         "r1": {k: t(kind=k, verdict="invalid", robot_class="r1") for k in ("prediction", "status", "event", "request")},
         # The edge counts the command queries that do not decode and every command put (all are refused).
         "edge_bad_commands": t(kind="cmd", verdict="invalid") - t(kind="cmd", verdict="invalid", why="robot")
-        + t(kind="cmd_put"),
+        + t(kind="cmd_put") + t(kind="events", verdict="invalid"),
         "edge_robot_mismatch_queries": t(kind="cmd", verdict="invalid", why="robot"),
         "other_invalid": sum(t(kind=k, verdict="invalid", robot_class=c)
                              for k in ("prediction", "status", "event", "request") for c in ("other", "hostile")),

@@ -147,7 +147,7 @@ class Deployment:
     def open_sessions(self) -> None:
         from hallnav.shared.session import SessionConfig, open_session
 
-        for role in ("edge", "operator"):
+        for role in ("edge", "operator", "offboard"):
             cfg = SessionConfig(config_file=str(paths.shipped(f"deploy/zenoh/{role}.json5")),
                                 connect=[self.endpoint])
             self.sessions[role] = open_session(cfg)
@@ -215,7 +215,10 @@ class Deployment:
 
 
 class Sender:
-    """Sends the cases of both streams: puts as fast as the link takes them, gets with a bound in flight."""
+    """Sends the cases of both streams: gets with a bound in flight, puts as fast as the link takes them but
+    never more than 1 % of their share ahead of the gets. Paced so, the mix of traffic is the same from the
+    warm-up to the end, and the memory check compares like with like: unpaced, the puts finished first and a
+    gets-only stretch at the end raised the edge's RSS by a one-time step of 10-18 MB (flat after it)."""
 
     def __init__(self, dep: Deployment, tally: Tally, seed: int, n_put: int, n_get: int, in_flight: int,
                  get_timeout: float, deadline: float, stop: threading.Event):
@@ -233,6 +236,7 @@ class Sender:
         self.sent = {"put": 0, "get": 0}
         self.recent: dict[str, deque] = {"put": deque(maxlen=20), "get": deque(maxlen=20)}
         self._keyexprs: dict[str, Any] = {}
+        self.gets_over = threading.Event()
 
     def progress(self) -> int:
         return self.sent["put"] + self.sent["get"]
@@ -243,10 +247,17 @@ class Sender:
             ke = self._keyexprs[key] = self.z.KeyExpr(key)
         return ke
 
+    def _puts_ahead(self) -> bool:
+        if self.gets_over.is_set() or not self.n_get:
+            return False
+        return self.sent["put"] / self.n_put > self.sent["get"] / self.n_get + 0.01
+
     def run_puts(self) -> None:
         sessions = self.dep.sessions
         block = self.z.CongestionControl.BLOCK
         for case in Fuzzer(self.seed, "put").cases(self.n_put):
+            while self._puts_ahead() and not self.stop.is_set():
+                time.sleep(0.002)
             if self.stop.is_set() or time.monotonic() > self.deadline:
                 return
             self.recent["put"].append(case)
@@ -260,7 +271,12 @@ class Sender:
             self.sent["put"] += 1
 
     def run_gets(self) -> None:
-        session = self.dep.sessions["operator"]
+        try:
+            self._send_gets()
+        finally:
+            self.gets_over.set()
+
+    def _send_gets(self) -> None:
         for case in Fuzzer(self.seed, "get").cases(self.n_get):
             while not self.slots.acquire(timeout=0.5):
                 if self.stop.is_set() or time.monotonic() > self.deadline:
@@ -276,7 +292,8 @@ class Sender:
                     else (False, reply.err.payload.to_bytes())),
                 lambda p=pending: self._finished(p))
             try:
-                session.get(self._keyexpr(case.key), handler, payload=case.payload, timeout=self.get_timeout)
+                self.dep.sessions[case.role].get(self._keyexpr(case.key), handler, payload=case.payload,
+                                                 timeout=self.get_timeout)
             except Exception as exc:  # the local session refused it
                 with self.tally.lock:
                     self.tally.send_errors[f"get {case.kind}: {str(exc).splitlines()[0][:80]}"] += 1
@@ -317,9 +334,13 @@ def _judge(tally: Tally, pending: _Get) -> None:
         tally.gets_done += 1
         tally.replies += len(pending.replies)
         if not pending.replies:
-            tally.unanswered.append(case.describe())
+            if not (case.kind == "events" and case.verdict == "valid"):   # nothing newer: nothing to send
+                tally.unanswered.append(case.describe())
             return
     for ok, body in pending.replies:
+        if case.kind == "events":
+            _judge_events(tally, case, ok, body)
+            continue
         if case.kind not in ("request", "cmd"):
             with tally.lock:
                 tally.reply_codes[f"{case.kind}: {'ok' if ok else 'err'}"] += 1
@@ -336,6 +357,23 @@ def _judge(tally: Tally, pending: _Get) -> None:
             tally.reply_codes[f"{case.kind} {case.verdict}: {code}"] += 1
             if accepted and case.verdict != "valid":
                 tally.ok_invalid.append({**case.describe(), "reply": str(reply)[:300]})
+
+
+def _judge_events(tally: Tally, case, ok: bool, body: bytes) -> None:
+    """An events reply: an Event of r1 to a valid request, an error to an invalid one."""
+    problem = None
+    if ok and case.verdict != "valid":
+        problem = "ok reply to an invalid events request"
+    elif ok:
+        try:
+            if M.Event.unpack(body).robot != ROBOT:
+                problem = "an event of another robot"
+        except M.DecodeError as exc:
+            problem = str(exc)
+    with tally.lock:
+        tally.reply_codes[f"events {case.verdict}: {'ok' if ok else 'err'}"] += 1
+        if problem:
+            tally.bad_replies.append({**case.describe(), "reply": body[:200].hex(), "problem": problem})
 
 
 class Latest:

@@ -39,10 +39,10 @@ WEIRD_VALUES = (None, True, False, -1, 2**63 - 1, 2**64 - 1, -(2**63), 1.5, -0.0
                 "", "x", "é" * 40, "\x00", "a" * 5000, b"", b"\xff" * 64, [], [1, 2], {}, {"a": 1},
                 [[[[[[[[1]]]]]]]], "route", "goto", 1e308)
 PUT_KINDS = ("prediction", "status", "event", "cmd_put", "acl")
-GET_KINDS = ("request", "cmd", "telemetry", "map")
+GET_KINDS = ("request", "cmd", "events", "telemetry", "map")
 # Shares of the payloads: the puts of one stream, the gets of the other.
 PUT_WEIGHTS = {"prediction": 30, "status": 24, "event": 24, "cmd_put": 18, "acl": 4}
-GET_WEIGHTS = {"request": 45, "cmd": 43, "telemetry": 8, "map": 4}
+GET_WEIGHTS = {"request": 42, "cmd": 38, "events": 8, "telemetry": 8, "map": 4}
 PUT_SHARE = 0.6
 # The warm-up (see Fuzzer._sweep_case): each stream opens with BURST big payloads back to back, then every
 # other case up to SWEEP goes to a fake robot.
@@ -50,10 +50,12 @@ BURST = 200
 SWEEP = {"put": 6000, "get": 2000}
 MAX_SIZE = 1 << 20
 MESSAGE_OF = {"prediction": M.Prediction, "status": M.EdgeStatus, "event": M.Event, "cmd_put": M.Command,
-              "cmd": M.Command, "request": M.MissionRequest}
+              "cmd": M.Command, "request": M.MissionRequest, "events": M.EventsRequest}
 # How each receiver decodes: the offboard's subscribers take msgpack only; commands and requests take JSON too.
 DECODER = {"prediction": M.Prediction.unpack, "status": M.EdgeStatus.unpack, "event": M.Event.unpack,
-           "cmd_put": M.Command.decode, "cmd": M.Command.decode, "request": M.MissionRequest.decode}
+           "cmd_put": M.Command.decode, "cmd": M.Command.decode, "request": M.MissionRequest.decode,
+           "events": M.EventsRequest.decode}
+JSON_TOO = ("cmd", "cmd_put", "request", "events")   # the receivers that take JSON as well as msgpack
 SAFE_VALID_OPS = ("status",)   # the only valid request the fuzz may send: it moves nothing
 
 
@@ -128,6 +130,8 @@ def _allowed_valid(kind: str, key_robot: str | None, payload: bytes) -> bool:
     if kind == "request":
         message = decoded(kind, payload)
         return isinstance(message, M.MissionRequest) and message.op in SAFE_VALID_OPS
+    if kind == "events":
+        return True                    # asking an edge for its recent events moves nothing
     return False                       # a valid command would be operator action, not fuzz
 
 
@@ -155,7 +159,7 @@ class Fuzzer:
         robot table). The memory check then measures growth, not these."""
         puts = self.stream == "put"
         if index < BURST:
-            kinds = ("prediction", "status", "event", "cmd_put") if puts else ("request", "cmd")
+            kinds = ("prediction", "status", "event", "cmd_put") if puts else ("request", "cmd", "events")
             return self._case(rng, index, kinds[index % len(kinds)], self.robot, "biggest")
         if puts:
             robot = FAKE_ROBOTS[(j // 3) % len(FAKE_ROBOTS)]
@@ -169,7 +173,7 @@ class Fuzzer:
 
     # --- keys ---------------------------------------------------------------------------------------
     def _robot_for_key(self, rng: random.Random, kind: str) -> str:
-        if kind in ("cmd", "cmd_put"):
+        if kind in ("cmd", "cmd_put", "events"):
             return self.robot
         x = rng.random()
         r1_share = 0.6 if kind in ("prediction", "status", "event") else 0.85
@@ -183,7 +187,7 @@ class Fuzzer:
     def _key(kind: str, robot: str) -> str:
         # Built by hand: keys.* refuse hostile robot names, which is what these keys are for.
         tail = {"prediction": "edge/prediction", "status": "edge/status", "event": "edge/event",
-                "cmd": "edge/cmd", "cmd_put": "edge/cmd", "request": "mission/request"}[kind]
+                "cmd": "edge/cmd", "cmd_put": "edge/cmd", "request": "mission/request", "events": "edge/events"}[kind]
         return f"{keys.ROOT}/{robot}/{tail}"
 
     # --- cases ---------------------------------------------------------------------------------------
@@ -201,7 +205,8 @@ class Fuzzer:
             return self._acl_case(rng, index)
         robot = robot or self._robot_for_key(rng, kind)
         key = self._key(kind, robot)
-        role = "edge" if kind in ("prediction", "status", "event") else "operator"
+        # Only a mission service may ask an edge for its events (router.json5).
+        role = {"prediction": "edge", "status": "edge", "event": "edge", "events": "offboard"}.get(kind, "operator")
         for _attempt in range(20):
             used, payload = self._payload(rng, kind, robot, strategy)
             verdict, why = classify(kind, key, payload)
@@ -228,10 +233,10 @@ class Fuzzer:
     # --- payloads ------------------------------------------------------------------------------------
     def _payload(self, rng: random.Random, kind: str, robot: str, strategy: str | None = None) -> tuple[str, bytes]:
         strategies = [("random", 14), ("fields", 36), ("bytes", 22), ("nonfinite", 7), ("deep", 5),
-                      ("huge", 1), ("toplevel", 5), ("json", 6 if kind in ("cmd", "cmd_put", "request") else 2)]
+                      ("huge", 1), ("toplevel", 5), ("json", 6 if kind in JSON_TOO else 2)]
         if kind in ("prediction", "status", "event") and robot != self.robot and robot in FAKE_ROBOTS:
             strategies.append(("valid", 8))
-        if kind == "request":
+        if kind in ("request", "events"):
             strategies.append(("valid", 3))
         names, weights = zip(*strategies)
         strategy = strategy or rng.choices(names, weights=weights)[0]
@@ -282,7 +287,7 @@ class Fuzzer:
             data = _set_item(data, rng.choice(floats), value)
         else:
             data = _set_item(data, rng.randrange(len(_items(data))), value)
-        if kind in ("cmd", "cmd_put", "request") and rng.random() < 0.5:
+        if kind in JSON_TOO and rng.random() < 0.5:
             text = json.dumps(data, default=_jsonable, allow_nan=True)
             token = rng.choice(("NaN", "Infinity", "-Infinity", "1e400", "-1e400", "1" * 400))
             for literal in ("NaN", "-Infinity", "Infinity"):
@@ -386,7 +391,7 @@ class Fuzzer:
     # --- encoding ----------------------------------------------------------------------------------------
     @staticmethod
     def _encode(rng: random.Random, kind: str, data: Any, allow_json: bool = True) -> bytes:
-        if allow_json and kind in ("cmd", "cmd_put", "request") and rng.random() < 0.3:
+        if allow_json and kind in JSON_TOO and rng.random() < 0.3:
             return json.dumps(data, default=_jsonable, allow_nan=True).encode()
         return msgpack.packb(data, use_bin_type=rng.random() < 0.85, use_single_float=rng.random() < 0.2)
 
@@ -489,6 +494,8 @@ def valid_message(rng: random.Random, kind: str, robot: str) -> M.Message:
                          mission=rng.choice((None, _word(rng, 12))), steps=steps,
                          map=rng.choice((None, _word(rng, 8))), teleop_v=u() - 0.5, teleop_w=u() - 0.5,
                          deadman=rng.random() < 0.5, t_ns=rng.randrange(2**62), sender="fuzz")
+    if cls is M.EventsRequest:
+        return M.EventsRequest(robot=robot, boot=rng.choice((0, rng.randrange(2**62))), after=rng.randrange(2**20))
     return M.MissionRequest(robot=robot, op=rng.choice(M.MISSION_OPS),
                             dest=rng.choice((None, DESTINATION, "cafe", str(rng.randint(1, 63)), _word(rng, 6))),
                             hallway=rng.choice((None, rng.randint(1, 63))), id=_word(rng, 10), sender="fuzz")

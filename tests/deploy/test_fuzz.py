@@ -63,13 +63,16 @@ def test_nothing_valid_moves_a_robot_or_speaks_for_r1(cases):
         message = DECODER[c.kind](c.payload)
         if c.kind == "request":
             assert message.op == "status", c.describe()
+        elif c.kind == "events":                                        # asking for events moves nothing
+            assert c.role == "offboard" and message.robot == c.key_robot == ROBOT, c.describe()
         else:
             assert c.key_robot != ROBOT and message.robot == c.key_robot, c.describe()   # a fake robot
 
 
 def test_it_covers_every_key_and_the_hostile_forms(cases):
     kinds = Counter(c.kind for c in cases)
-    assert set(kinds) == {"prediction", "status", "event", "cmd_put", "acl", "request", "cmd", "telemetry", "map"}
+    assert set(kinds) == {"prediction", "status", "event", "cmd_put", "acl", "request", "cmd", "events",
+                          "telemetry", "map"}
     whys = Counter(c.why for c in cases if c.verdict == "invalid")
     assert whys["decode"] > 1000 and whys["key"] > 20 and whys["robot"] > 0
     payloads = [c.payload for c in cases]
