@@ -40,6 +40,7 @@ edge:
     type: network                      # network | sim_oracle (TEST/DEV ONLY: the sim's ground-truth labels)
     model: ../../models/default.onnx  # exported by ./run setup (hallnav export)
     threads: 1                         # intra-op threads (0: runtime default; 1 is fastest on 2 cores)
+    precision: auto                    # auto: default.int8.onnx where the CPU has int8 units and it exists | fp32 | int8
     confidence: 0.6                    # localisation confidence gate (paper A)
     window: 10                         # mode of the last N confident localisations
     intersection_threshold: 0.5

@@ -8,6 +8,7 @@ and registers here: the edge never imports the simulator.
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -29,6 +30,8 @@ class Parts:
     model_hash: str
 
 
+log = logging.getLogger(__name__)
+
 # The simulator behind the ``sim`` camera and body: hallnav.sim registers it
 # (register_sim), because the edge itself never imports the simulator.
 _SIM_FACTORY: Callable[[C.EdgeConfig, Map], Any] | None = None
@@ -48,10 +51,12 @@ def make_source(cfg: C.EdgeConfig, map_: Map):
             raise CommandError("perception sim_oracle needs camera type sim (it reads the simulator's labels)", 2)
         return SimOraclePerception(map_)
     if isinstance(pc, C.NetworkPerceptionConfig):
-        from hallnav.edge.inference import ModelError
+        from hallnav.edge.inference import ModelError, choose_model
 
         try:
-            return NetworkPerception(pc.model, map_.hash, pc.threads)
+            path, why, slow = choose_model(pc.model, pc.precision)
+            log.log(logging.WARNING if slow else logging.INFO, "perception: %s", why)
+            return NetworkPerception(str(path), map_.hash, pc.threads)
         except ModelError as exc:
             raise CommandError(f"perception: {exc}", 2) from None
     raise CommandError(f"perception: no implementation for {type(pc).__name__}", 2)

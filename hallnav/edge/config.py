@@ -188,11 +188,16 @@ class NetworkPerceptionConfig(PerceptionConfig):
 
     model: str = "models/default.onnx"
     threads: int = 1  # intra-op threads; 0: the runtime's default (on 2 CPU cores 1 is faster: no spin-waiting pool)
+    # auto: the int8 model beside ``model`` (default.int8.onnx) where the CPU has int8 units (VNNI, AMX-INT8)
+    # and the file exists, else fp32; fp32 | int8 to insist (see hallnav.edge.inference.choose_model).
+    precision: str = "auto"
 
     def __post_init__(self) -> None:
         super().__post_init__()
         if self.threads < 0:
             raise ValueError(f"threads must be >= 0, got {self.threads}")
+        if self.precision not in ("auto", "fp32", "int8"):
+            raise ValueError(f"precision is {self.precision!r}, expected auto, fp32 or int8")
 
 
 @perceptions.register("sim_oracle")

@@ -31,7 +31,7 @@ import numpy as np
 from hallnav.shared.contract import INPUT_HEIGHT, INPUT_WIDTH
 from hallnav.shared.modelfile import META_KEY, ModelError, check_meta
 
-__all__ = ["ModelError", "PerceptionModel", "RawPrediction", "cache_dir", "timed_infer"]
+__all__ = ["ModelError", "PerceptionModel", "RawPrediction", "cache_dir", "choose_model", "int8_path", "timed_infer"]
 
 
 @dataclass
@@ -158,6 +158,46 @@ def _open_onnx(path: Path, threads: int | None):
         return session.run(None, {name: batch})
 
     return meta, run
+
+
+PRECISIONS = ("auto", "fp32", "int8")
+
+
+def int8_path(path: str | Path) -> Path:
+    """Where the int8 model of an fp32 one lives: ``models/default.onnx`` -> ``models/default.int8.onnx``."""
+    path = Path(path)
+    return path if path.name.endswith(".int8.onnx") else path.with_name(path.stem + ".int8.onnx")
+
+
+def choose_model(path: str | Path, precision: str) -> tuple[Path, str, bool]:
+    """(the model file to run, why, a warning) for ``precision`` on this CPU.
+
+    ``auto`` runs the int8 model beside ``path`` where the CPU has int8 units
+    (VNNI or AMX-INT8, ``hallnav.shared.cpu``) and the file exists, else
+    fp32: without those units ONNX Runtime's int8 kernels are slower than fp32
+    (74.0 vs 70.5 ms measured on an AVX-512F-only Xeon). ``int8`` insists
+    (a warning where it will be slow); ``fp32`` never takes the int8 file.
+    """
+    from hallnav.shared import cpu
+
+    if precision not in PRECISIONS:
+        raise ModelError(f"precision is {precision!r}, expected one of {', '.join(PRECISIONS)}")
+    path, units = Path(path), f"this CPU's units: {cpu.units_text(False)}"
+    q, fast = int8_path(path), cpu.int8_units()
+    slow = "" if fast else "; no int8 units here: slower than fp32"
+    if path == q:                                      # an int8 file named outright
+        return path, f"{path.name} (an int8 model{slow}; {units})", not fast
+    if precision == "fp32":
+        return path, f"{path.name} (precision: fp32; {units})", False
+    if precision == "int8":
+        if not q.is_file():
+            raise ModelError(f"{q}: precision int8 needs the int8 model; make it with: hallnav export "
+                             f"--model {path.with_suffix('.pt')} --out {q} --int8 --calib DATASET")
+        return q, f"{q.name} (precision: int8{slow}; {units})", not fast
+    if fast and q.is_file():
+        return q, f"{q.name} (precision: auto, int8 units; {units})", False
+    why = "no int8 model beside it" if fast else "no int8 units"
+    return path, f"{path.name} (precision: auto, {why}; {units})", False
 
 
 def timed_infer(model: PerceptionModel, rgb: np.ndarray) -> tuple[RawPrediction, float]:

@@ -42,12 +42,12 @@ ISA_CAPS: dict[str, set[str]] = {
 
 @functools.cache
 def _cpuinfo() -> tuple[str, frozenset[str]]:
-    """(model name, flags) of the first CPU in /proc/cpuinfo; ('', {}) where there is none."""
+    """(model name, flags) of the first CPU in /proc/cpuinfo; no flags where there is none."""
     try:
         text = Path("/proc/cpuinfo").read_text()
     except OSError:
         return platform.processor() or platform.machine(), frozenset()
-    model, flags = "", frozenset()
+    model, flags = "", frozenset[str]()
     for line in text.splitlines():
         name, _, value = line.partition(":")
         name = name.strip()
