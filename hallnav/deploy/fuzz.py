@@ -40,7 +40,9 @@ sweep spends, once, what a service keeps once spent: a burst of payloads up to
 1 MB to every receiver and every fake robot's keys, with valid messages that
 fill the offboard's robot table (max_robots). What grows after it is growth
 under sustained hostile input: the two streams are paced to the same share
-(``Sender``), so the mix of traffic after the warm-up is the mix in it. The services run with ``MALLOC_ARENA_MAX=1``
+(``Sender``), so the mix of traffic after the warm-up is the mix in it, and the
+offboard forgets a silent fake robot after 20 s (``FORGET_AFTER_S``; deployed:
+600 s), so its robot table churns from the start. The services run with ``MALLOC_ARENA_MAX=1``
 (``--malloc-arena-max``; 0: glibc's default, as deployed): with one arena per
 thread, a 1 MB payload that lands on a zenoh thread whose arena never held one
 raises that process's RSS by a step of 10-20 MB that it keeps but does not

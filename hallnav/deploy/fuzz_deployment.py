@@ -119,6 +119,25 @@ def write_edge_config(folder: Path, endpoint: str) -> Path:
     return path
 
 
+# Fake robots are forgotten this long after they fall silent (deployed: 600 s), so that the robot table
+# churns -- robots dropped, new ones admitted -- from the warm-up on, not first late in a long run.
+FORGET_AFTER_S = 20.0
+
+
+def write_offboard_config(folder: Path) -> Path:
+    """deploy/config/offboard.yaml with forget_after_s FORGET_AFTER_S (paths made absolute)."""
+    import yaml
+
+    shipped = paths.shipped("deploy/config/offboard.yaml")
+    doc = yaml.safe_load(shipped.read_text())
+    off = doc["offboard"]
+    off.update(map=str(paths.shipped("deploy/maps/default.yaml")), forget_after_s=FORGET_AFTER_S,
+               zenoh=dict(off.get("zenoh") or {}, config_file=str(paths.shipped("deploy/zenoh/offboard.json5"))))
+    path = folder / "offboard.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    return path
+
+
 class Deployment:
     """router + offboard + edge as child processes, and the fuzzer's two logged-in sessions."""
 
@@ -137,8 +156,7 @@ class Deployment:
         self.procs.start("router", hallnav_argv("router", "--config", str(zenoh_dir / "router.json5"),
                                                 "--listen", self.endpoint), env=env)
         wait_listening(self.port, self.procs, timeout=timeout)
-        self.procs.start("offboard", hallnav_argv("offboard", "--config",
-                                                  str(paths.shipped("deploy/config/offboard.yaml")),
+        self.procs.start("offboard", hallnav_argv("offboard", "--config", str(write_offboard_config(self.folder)),
                                                   "--db", str(self.folder / "offboard.db"),
                                                   "--connect", self.endpoint), env=env)
         edge_cfg = write_edge_config(self.folder, self.endpoint)

@@ -159,7 +159,7 @@ class Missions:
         self.closed: set[int] = store.closed_hallways()
         self.robots: dict[str, RobotState] = {}
         self.pending: dict[str, Pending] = {}
-        self.unattributed_errors = 0  # bad payloads on keys of robots we do not know
+        self.unattributed_errors = 0  # bad payloads on keys of robots we do not know (or have forgotten)
         self._next_fleet = 0.0
         self.bad_log = Throttled(log, first=LOG_FIRST_ERRORS, every=1000)
         self.robots_refused = 0  # inputs ignored because max_robots robots are served already
@@ -216,6 +216,7 @@ class Missions:
             active = r.mission is not None and r.mission.state in ACTIVE_STATES
             if not (listed or active or r.alive) and now.mono - r.heard_mono > self.cfg.forget_after_s:
                 log.info("forgetting robot %s: not heard from for %.0f s", name, now.mono - r.heard_mono)
+                self.unattributed_errors += sum(r.decode_errors.values())   # its bad payloads stay counted
                 del self.robots[name]
 
     def telemetry(self, r: RobotState, kind: str, now: Now) -> Message:

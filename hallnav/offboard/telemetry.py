@@ -167,7 +167,7 @@ class FleetTelemetry(Message):
     t: float = checked(Float(0.0))
     map: str = checked(Str(16))  # hash of the map the service plans on
     robots: tuple[FleetEntry, ...] = checked(ListOf(Nested(FleetEntry), 4096))
-    decode_errors: int = checked(Int(), default=0)  # bad payloads on keys of robots the service does not know
+    decode_errors: int = checked(Int(), default=0)  # bad payloads on keys of robots it does not know or forgot
     robots_refused: int = checked(Int(), default=0)  # inputs from robots beyond max_robots, ignored
     v: int = checked(Int(SCHEMA_VERSION, SCHEMA_VERSION), default=SCHEMA_VERSION)
 

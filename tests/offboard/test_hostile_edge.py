@@ -63,6 +63,9 @@ def test_one_edge_login_cannot_create_unlimited_robots_and_silent_ones_are_forgo
             status = rig.core.robots["r1"].status.replace(robot=f"fake{k}")
             rig.core.on_status(f"fake{k}", status, rig.now)
         assert len(rig.core.robots) == 5 and rig.core.robots_refused == 496
+        rig.core.on_bad("fake0", "prediction", "not msgpack")   # a known robot's bad payloads...
+        rig.core.on_bad("fake0", "event", "not msgpack")
+        rig.core.on_bad("nobody", "status", "not msgpack")      # ...and one of a robot never admitted
         rig.wait(1.0)
         fleet = [e.value for e in rig.tick() if isinstance(e, PublishFleet)][0]
         assert len(fleet.robots) == 5 and fleet.robots_refused == 496
@@ -71,6 +74,7 @@ def test_one_edge_login_cannot_create_unlimited_robots_and_silent_ones_are_forgo
             rig.status(mode="idle", mission=None)
             rig.tick()
         assert list(rig.core.robots) == ["r1"]
+        assert rig.core.unattributed_errors == 3               # forgotten, its bad payloads still counted
         rig.core.on_status("fake9", status.replace(robot="fake9"), rig.now)   # room again
         assert "fake9" in rig.core.robots
     finally:
