@@ -153,3 +153,60 @@ def format_bench(res: dict) -> str:
     if res.get("int8_skipped"):
         lines.append("  " + res["int8_skipped"])
     return "\n".join(lines)
+
+
+def step_bench(config: str | Path, runs: int) -> dict:
+    """Seconds per phase-2 step of each backbone's tail, fp32 and bf16 autocast in turn.
+
+    The tails, batch and frozen depthwise kernels are the config's
+    (``train-cpu-fast.yaml``); the inputs are random frames through the frozen
+    trunk, so no dataset is needed. What ``autocast: auto`` chooses is printed
+    beside the times, so the choice can be checked on the machine at hand
+    (``ONEDNN_MAX_CPU_ISA=AVX512_CORE`` makes torch behave like a CPU without
+    VNNI, BF16 and AMX).
+    """
+    import torch
+
+    from hallnav.training.config import load_config, resolve_autocast
+    from hallnav.training.model import build_model
+    from hallnav.training.tails import _freeze_depthwise, _set_modes, _tail, _trunk
+
+    cfg = load_config(config)
+    if not cfg.cached:
+        raise ValueError(f"{config}: train_from_block 0 trains the whole network (a GPU config); "
+                         "this benchmark times the CPU configs' tails")
+    torch.set_num_threads(cfg.threads)
+    torch.manual_seed(0)
+    net = build_model(cfg.arch, pretrained=True).to(memory_format=torch.channels_last)
+    if not cfg.train_depthwise:
+        _freeze_depthwise(net)
+    starts = (cfg.train_from_block, cfg.start_b)
+    images = torch.rand(cfg.batch_size, 3, 360, 640).contiguous(memory_format=torch.channels_last)
+    with torch.no_grad():
+        inputs = {name: _trunk(bb, images, start).contiguous(memory_format=torch.channels_last)
+                  for name, bb, start in (("a", net.backbone_a, starts[0]), ("b", net.backbone_b, starts[1]))}
+    _set_modes(net, starts, train=True, freeze_bn=cfg.freeze_bn)
+
+    def step(name: str, bf16: bool) -> None:
+        bb = net.backbone_a if name == "a" else net.backbone_b
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+            features = _tail(bb, inputs[name], starts[0 if name == "a" else 1])
+        features.float().sum().backward()
+
+    cases = {f"{name} {p}": (name, p == "bf16") for name in "ab" for p in ("fp32", "bf16")}
+    fns = {case: (lambda _frame, c=c: step(*c)) for case, c in cases.items()}
+    timings = _time_side_by_side(fns, None, runs, warmup=1)
+    chosen, why, _ = resolve_autocast(cfg.autocast, "cpu")
+    return {"machine": cpu.describe(), "config": str(config), "batch": cfg.batch_size, "threads": cfg.threads,
+            "s": {k: statistics.median(v) / 1000 for k, v in timings.items()}, "autocast": cfg.autocast, "chosen": why}
+
+
+def format_step_bench(res: dict) -> str:
+    s = res["s"]
+    lines = [res["machine"], f"phase-2 tail steps of {res['config']}: batch {res['batch']}, {res['threads']} threads, "
+             "fp32 and bf16 in turn"]
+    for name, what in (("a", "backbone A (localisation, intersection, goal)"), ("b", "backbone B (driveable)")):
+        lines.append(f"  {what:<46} fp32 {s[f'{name} fp32']:.3f} s  bf16 {s[f'{name} bf16']:.3f} s  "
+                     f"bf16/fp32 {s[f'{name} bf16'] / s[f'{name} fp32']:.2f}")
+    lines.append(f"  autocast: {res['autocast']} chooses {res['chosen']}")
+    return "\n".join(lines)

@@ -16,6 +16,7 @@ import json
 from contextlib import contextmanager
 from pathlib import Path
 
+from hallnav.shared import paths
 from hallnav.shared.errors import CommandError
 
 DEFAULT_MODEL = Path(__file__).resolve().parents[2] / "models" / "default.pt"
@@ -138,6 +139,20 @@ def _bench(args) -> int:
     return 0
 
 
+def _bench_step(args) -> int:
+    with _user_errors():
+        from hallnav.training.bench import format_step_bench, step_bench
+
+        try:
+            res = step_bench(args.config, args.runs)
+        except ValueError as exc:
+            raise CommandError(str(exc), 2) from None
+        print(format_step_bench(res))
+        if args.json:
+            Path(args.json).write_text(json.dumps(res, indent=1))
+    return 0
+
+
 def register(groups) -> None:
     import argparse
 
@@ -210,6 +225,19 @@ def register(groups) -> None:
     p.add_argument("--calib", help="dataset to calibrate INT8 on (default: one random frame)")
     p.add_argument("--json", help="also write the figures as JSON")
     p.set_defaults(func=_bench)
+
+    p = groups["bench"].add_parser(
+        "train-step", help="s per phase-2 training step, fp32 vs bf16, and what autocast: auto picks",
+        description="Seconds per phase-2 step of each backbone's tail (the config's batch, tails and frozen\n"
+                    "depthwise kernels; random frames, no dataset), fp32 and bf16 autocast timed in turn,\n"
+                    "and what the config's autocast setting chooses on this CPU.",
+        epilog="example:\n  hallnav bench train-step --config deploy/config/train-cpu-fast.yaml --runs 5\n"
+               "  ONEDNN_MAX_CPU_ISA=AVX512_CORE hallnav bench train-step   # as on a CPU without bf16 units", **raw)
+    p.add_argument("--config", default=str(paths.shipped("deploy/config/train-cpu-fast.yaml")),
+                   help="training config (default: the shipped train-cpu-fast.yaml)")
+    p.add_argument("--runs", type=int, default=5, help="steps timed per case (default: %(default)s)")
+    p.add_argument("--json", help="also write the figures as JSON")
+    p.set_defaults(func=_bench_step)
 
 
 def _doc(module: str) -> str:
