@@ -23,7 +23,7 @@ from typing import Any
 
 from hallnav.deploy.fuzz_payloads import ROBOT, Case, Fuzzer
 from hallnav.deploy.procs import ProcessGroup, hallnav_argv, wait_listening
-from hallnav.shared import keys, paths
+from hallnav.shared import cpu, keys, paths
 from hallnav.shared import messages as M
 
 
@@ -100,8 +100,7 @@ def machine_line() -> str:
         zenoh_version = version("eclipse-zenoh")
     except Exception:  # not installed as a distribution
         zenoh_version = "?"
-    return (f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, load {load:.1f}, "
-            f"python {platform.python_version()}, zenoh {zenoh_version}")
+    return f"{cpu.describe()}; load {load:.1f}; python {platform.python_version()}, zenoh {zenoh_version}"
 
 
 def write_edge_config(folder: Path, endpoint: str) -> Path:

@@ -36,6 +36,7 @@ import threading
 import time
 from pathlib import Path
 
+from hallnav.shared.cpu import machine_line
 from hallnav.shared.errors import CommandError
 
 
@@ -51,16 +52,6 @@ def _cpu_seconds(pid: int) -> float:
     with open(f"/proc/{pid}/stat") as f:
         fields = f.read().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-
-def _cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
 
 
 def _client_config(workdir: Path, robots: int, sessions: int) -> Path:
@@ -191,8 +182,8 @@ def run_bench(args) -> int:
     decode = sum(h["decode_errors"] for h in health.values())
     gaps = sum(h["seq_gaps"] for h in health.values())
     print(f"hallnav bench offboard: {args.robots} robots x {args.hz:g} Hz for {args.seconds:g} s "
-          f"({n_sessions} Zenoh client sessions) on {os.cpu_count()} x {_cpu_model()}, "
-          f"Python {platform.python_version()}")
+          f"({n_sessions} Zenoh client sessions), Python {platform.python_version()}")
+    print(machine_line())
     print(f"  robots seen by the service  {len(health)} of {args.robots}")
     print(f"  predictions published       {published} ({published / seconds:.0f}/s)")
     print(f"  predictions handled         {handled} ({handled / seconds:.0f}/s)")

@@ -27,6 +27,7 @@ def _one_core() -> None:
 
 
 def run(args) -> int:
+    from hallnav.shared.cpu import machine_line
     from hallnav.shared.errors import CommandError
 
     if args.frames < 1:
@@ -74,13 +75,11 @@ def run(args) -> int:
     if sys.stderr.isatty():
         print("\r", end="", file=sys.stderr)
     ms = np.array(times) * 1000
-    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     cam = renderer.camera
     print(f"hallnav bench sim: map {m.name} ({len(m.directed)} directed hallways), seed {args.seed}, "
           f"{args.pedestrians} pedestrians + {len(sim.crowd.static)} furniture, {cam.width}x{cam.height}, "
           f"{cam.hfov_deg:g} deg HFOV")
-    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, load {load:.1f}, "
-          f"python {platform.python_version()}, 1 thread (cv2/OMP/BLAS)")
+    print(f"{machine_line()}; python {platform.python_version()}, 1 thread (cv2/OMP/BLAS)")
     print(f"world build: {build_s:.2f} s ({len(sim.world.walls)} wall segments, {len(sim.world.rails)} rail segments)")
     print(f"frames: {len(poses)} in {total:.2f} s = {len(poses) / total:.1f} frames/s wall clock "
           f"(median {np.median(ms):.1f} ms, p95 {np.percentile(ms, 95):.1f} ms per frame, render + semantic + labels); "
