@@ -54,12 +54,29 @@ def export_onnx(net, meta: dict, out: str | Path) -> Path:
     return out
 
 
+HEADS = ("hallway_head", "driveable_head", "intersection_head", "goal_head")   # HallNet's head modules
+
+
+def _head_nodes(model) -> list[str]:
+    """The graph's nodes of the four heads and the output activations (kept fp32 by ``quantize_int8``)."""
+    return [n.name for n in model.graph.node
+            if any(f"/{head}/" in n.name for head in HEADS) or n.op_type in ("Sigmoid", "Softmax")]
+
+
 def quantize_int8(fp32_path: str | Path, out: str | Path, calibration: list[np.ndarray]) -> Path:
-    """Static INT8 quantisation (QDQ, per-channel) calibrated on real frames.
+    """Static INT8 quantisation of the backbones, the heads kept fp32, calibrated on real frames.
 
     Static rather than dynamic: dynamic quantisation leaves convolutions in fp32,
-    and convolutions are all the time. Activations are calibrated on
-    ``calibration`` (uint8 RGB frames from the training set).
+    and convolutions are all the time. Every convolution, depthwise ones
+    included, becomes a QLinearConv on ONNX Runtime's u8s8 kernels (VNNI, AMX).
+    The four heads and the output activations stay fp32 (``_head_nodes``): a
+    few MFLOP, and quantised they cost the regression outputs most (held out:
+    goal 2.02 -> 2.35 %, driveable 0.77 -> 0.99 %; kept fp32: 2.12 and 0.79 %).
+    QOperator rather than QDQ: the same numbers, without the transposes and
+    re-quantisations ORT keeps between fused QDQ pairs (one thread on the AMX
+    host: 2.50x fp32 against 1.88x). Activations are calibrated with min/max
+    on ``calibration`` (32 uint8 RGB frames of the training set: more frames
+    widen the ranges and lose resolution).
     """
     import onnx
     from onnxruntime.quantization import CalibrationDataReader, QuantFormat, QuantType, quantize_static
@@ -78,11 +95,16 @@ def quantize_int8(fp32_path: str | Path, out: str | Path, calibration: list[np.n
     with tempfile.TemporaryDirectory(dir=out.parent) as work, atomic.target(out) as tmp:
         pre = Path(work) / "pre.onnx"
         quant_pre_process(str(fp32_path), str(pre), skip_symbolic_shape=True)
-        quantize_static(str(pre), str(tmp), _Frames(), quant_format=QuantFormat.QDQ,
+        quantize_static(str(pre), str(tmp), _Frames(), quant_format=QuantFormat.QOperator,
                         per_channel=True, activation_type=QuantType.QUInt8,
-                        weight_type=QuantType.QInt8)
+                        weight_type=QuantType.QInt8, nodes_to_exclude=_head_nodes(onnx.load(str(pre))))
         src = onnx.load(str(fp32_path))
         model = onnx.load(str(tmp))
+        kept = [(p.key, p.value) for p in model.metadata_props if p.key != META_KEY]
+        del model.metadata_props[:]                      # quantize_static copied the fp32 entry: one, not two
+        for key, value in kept:
+            entry = model.metadata_props.add()
+            entry.key, entry.value = key, value
         for prop in src.metadata_props:
             if prop.key == META_KEY:
                 meta = json.loads(prop.value)
