@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hallnav.edge.config import ControlConfig, SafetyConfig
-from hallnav.edge.safety import free_distance, max_safe_speed, stopping_distance
+from hallnav.edge.safety import free_distances, max_safe_speed, stopping_distance
 from hallnav.shared.mapfile import Map
 
 # --- local planner -----------------------------------------------------------------
@@ -71,7 +71,10 @@ class LocalPlanner:
         self.front_m = safety.robot_width_m / 2.0 if front_m is None else front_m
         t = np.linspace(-1.0, 1.0, control.candidates | 1)
         self.headings = math.radians(control.max_heading_deg) * np.sign(t) * t * t  # denser near straight ahead
+        self._lowest, self._highest = float(self.headings[0]), float(self.headings[-1])  # symmetric
+        self._band_m = self.half_width + max(self.clearance_ref_m, 0.0) + 0.01
         self.gain = control.heading_gain
+        self._max_w = control.max_turn_rate_radps
         # Blocked: the best heading cannot even fit a creep-speed stop.
         self.min_free_m = stopping_distance(safety.creep_mps, safety) + 0.1
 
@@ -80,38 +83,58 @@ class LocalPlanner:
         """``spread``: only consider headings within this of the goal bearing (rad)."""
         v_des = self.cfg.cruise_mps if v_des is None else v_des
         pts = np.asarray(obstacles, dtype=float).reshape(-1, 2)
-        goal_bearing = float(np.clip(goal_bearing, self.headings[0], self.headings[-1]))
+        goal_bearing = float(min(max(goal_bearing, self._lowest), self._highest))
         candidates = np.append(self.headings, goal_bearing)
         if spread is not None:
             candidates = candidates[np.abs(candidates - goal_bearing) <= spread]
         hw, front, cap = self.half_width, self.front_m, self.max_range_m
+        ray_pts = pts
+        if pts.size:
+            r = np.hypot(pts[:, 0], pts[:, 1])
+            # A point counts for a heading only ahead of it (along >= 0) and less than hw + clearance_ref_m
+            # to its side: within the fan of headings widened by that band's angle at the point's range.
+            # The others change no free length and no clearance, so the (K, N) work below skips them.
+            widen = np.arcsin(np.minimum(1.0, np.divide(self._band_m, r, out=np.full_like(r, np.inf), where=r > 0)))
+            ray_pts = pts[np.abs(np.arctan2(pts[:, 1], pts[:, 0])) <= self._highest + widen + 0.01]
         # Every candidate heading at once: the scan in each heading's frame, (K, N).
         cos, sin = np.cos(candidates)[:, None], np.sin(candidates)[:, None]
-        x, y = (pts[:, 0][None, :], pts[:, 1][None, :]) if pts.size else (np.zeros((1, 0)), np.zeros((1, 0)))
+        x, y = np.ascontiguousarray(ray_pts[:, 0])[None, :], np.ascontiguousarray(ray_pts[:, 1])[None, :]
         along = x * cos + y * sin
-        lateral = np.abs(-x * sin + y * cos)
+        lateral = np.abs(y * cos - x * sin)
         in_lane = (lateral <= hw) & (along > 0.0)
         free_ray = np.clip(np.where(in_lane, along, np.inf).min(axis=1, initial=np.inf) - front, 0.0, cap)
-        near = pts[np.hypot(pts[:, 0], pts[:, 1]) < 2.5] if pts.size else pts
+        headings = candidates.tolist()
+        commands = [self._command(th, v_des) for th in headings]  # (w, v) per heading
+        # The robot drives the arc (v, w), not the ray, and the safety rule checks that arc: a
+        # heading whose first stopping distance of arc is blocked is blocked (further on, w changes).
+        arc_limit = [stopping_distance(v, self.safety) + 0.3 for _, v in commands]
+        near = pts
+        if pts.size:
+            # Only an arc free for less than its limit counts, and a point that ends an arc that short
+            # lies within limit + front + half width of the robot (an arc is no shorter than its
+            # chord): the points beyond cannot change a free distance that counts.
+            reach_m = min(2.5, max(arc_limit, default=0.0) + front + hw + 0.01)
+            near = pts[r < reach_m]
+        free_arc = free_distances(near, hw, [path_curvature(v, w, self.safety) for w, v in commands], front,
+                                  max_range=cap).tolist()
+        free = free_ray.tolist()
+        for k, limit in enumerate(arc_limit):
+            if free_arc[k] < limit:
+                free[k] = min(free[k], free_arc[k])
+        # Clearance to the scan over each heading's near part (up to clearance_m, or its free length).
+        reach = np.minimum(free, self.clearance_m) + front
+        span = (along >= 0.0) & (along <= reach[:, None])
+        clear = np.clip(np.where(span, lateral, np.inf).min(axis=1, initial=np.inf) - hw, 0.0,
+                        self.clearance_ref_m).tolist()
         best: tuple[float, float, float, float, float] | None = None  # cost, heading, free, v, w
-        for k, th in enumerate(candidates):
-            w, v = self._command(float(th), v_des)
-            free = float(free_ray[k])
-            # The robot drives the arc (v, w), not the ray, and the safety rule checks that arc: a
-            # heading whose first stopping distance of arc is blocked is blocked (further on, w changes).
-            free_arc = free_distance(near, hw, path_curvature(v, w, self.safety), front, max_range=cap)
-            if free_arc < stopping_distance(v, self.safety) + 0.3:
-                free = min(free, free_arc)
-            reach = min(free, self.clearance_m) + front
-            span = (along[k] >= 0.0) & (along[k] <= reach)
-            clear = float(np.clip(lateral[k][span].min(initial=np.inf) - hw, 0.0, self.clearance_ref_m))
+        for th, (w, v), f, c in zip(headings, commands, free, clear):
             cost = (abs(th - goal_bearing) / (math.pi / 2)
-                    + max(0.0, 1.0 - free / self.comfort_m)
-                    + self.cfg.clearance_weight * (1.0 - clear / self.clearance_ref_m))
-            if free * math.cos(th) < self.min_free_m:
+                    + max(0.0, 1.0 - f / self.comfort_m)
+                    + self.cfg.clearance_weight * (1.0 - c / self.clearance_ref_m))
+            if f * math.cos(th) < self.min_free_m:
                 cost += 100.0  # blocked: only if every heading is
             if best is None or cost < best[0]:
-                best = (cost, float(th), free, v, w)
+                best = (cost, th, f, v, w)
         if best is None:  # only a spread that leaves out even the goal bearing (negative, or a NaN bearing)
             raise ValueError(f"no candidate heading within {spread} rad of the goal bearing {goal_bearing}")
         _, th, free, v, w = best
@@ -124,7 +147,7 @@ class LocalPlanner:
         return Plan(v, w, False, free, th)
 
     def _command(self, heading: float, v_des: float) -> tuple[float, float]:
-        w = float(np.clip(self.gain * heading, -self.cfg.max_turn_rate_radps, self.cfg.max_turn_rate_radps))
+        w = min(max(self.gain * heading, -self._max_w), self._max_w)
         v = v_des * max(0.25, math.cos(min(abs(heading) * 1.5, math.pi / 2)))  # slow while swinging round
         return w, v
 
@@ -161,13 +184,19 @@ class ObstacleMemory:
         self.max_points = max_points
         self.points = np.zeros((0, 2))  # odometry frame
         self.stamps = np.zeros(0)
+        self._to_image = camera.ground_to_image_matrix().T  # built once, not on every frame
 
     def in_image(self, local: np.ndarray) -> np.ndarray:
         """Which robot-frame floor points project inside the image."""
-        u, v = self.camera.ground_to_pixel(local[:, 0], local[:, 1])
-        with np.errstate(invalid="ignore"):
-            return np.isfinite(u) & np.isfinite(v) & (u >= 0) & (u < self.camera.width) & (v >= 0) & \
-                (v < self.camera.height)
+        homogeneous = np.empty((len(local), 3))  # then as CameraModel.ground_to_pixel
+        homogeneous[:, :2] = local
+        homogeneous[:, 2] = 1.0
+        p = homogeneous @ self._to_image
+        with np.errstate(divide="ignore", invalid="ignore"):
+            w = np.where(p[..., 2] > 1e-9, p[..., 2], np.nan)
+            u, v = p[..., 0] / w, p[..., 1] / w
+            # NaN and +-inf fail these comparisons: no isfinite needed.
+            return (u >= 0) & (u < self.camera.width) & (v >= 0) & (v < self.camera.height)
 
     def update(self, now: float, pose: tuple[float, float, float], hits: np.ndarray) -> np.ndarray:
         """Remember ``hits`` (robot frame); return them plus the remembered out-of-view points (robot frame)."""
@@ -177,7 +206,9 @@ class ObstacleMemory:
         kept = np.zeros((0, 2))
         if self.points.size:
             d = self.points - np.array([x, y])
-            local = np.stack([d[:, 0] * c + d[:, 1] * s, -d[:, 0] * s + d[:, 1] * c], axis=1)
+            local = np.empty_like(d)
+            local[:, 0] = d[:, 0] * c + d[:, 1] * s
+            local[:, 1] = -d[:, 0] * s + d[:, 1] * c
             rng = np.hypot(local[:, 0], local[:, 1])
             age = now - self.stamps
             # In view: replaced by the new scan once older than persist_s (the network loses a close
@@ -191,7 +222,9 @@ class ObstacleMemory:
             self.points, self.stamps = self.points[keep], self.stamps[keep]
             kept = local[keep]
         if hits.size:
-            world = np.stack([x + hits[:, 0] * c - hits[:, 1] * s, y + hits[:, 0] * s + hits[:, 1] * c], axis=1)
+            world = np.empty_like(hits)
+            world[:, 0] = x + hits[:, 0] * c - hits[:, 1] * s
+            world[:, 1] = y + hits[:, 0] * s + hits[:, 1] * c
             self.points = np.concatenate([self.points, world])[-self.max_points:]
             self.stamps = np.concatenate([self.stamps, np.full(len(world), now)])[-self.max_points:]
         return np.concatenate([hits, kept]) if kept.size else hits

@@ -50,6 +50,10 @@ class Verdict:
         return self.state in (STOP, ESTOP)
 
 
+# A rule with nothing to say answers the same every frame: one shared (frozen) verdict per rule.
+_CLEAR = {rule: Verdict(rule) for rule in ("estop", "obstacle", "link", "teleop", "stale")}
+
+
 # --- geometry of the protective stop -----------------------------------------
 
 
@@ -79,28 +83,52 @@ def free_distance(points: np.ndarray, half_width: float, curvature: float = 0.0,
     Points outside the corridor, or more than half a circle along an arc, do
     not count.
     """
+    return float(free_distances(points, half_width, (curvature,), front_m, max_range)[0])
+
+
+def free_distances(points: np.ndarray, half_width: float, curvatures, front_m: float = 0.0,
+                   max_range: float = 50.0) -> np.ndarray:
+    """``free_distance`` for several paths through the same points: one free travel per curvature.
+
+    The local planner checks every candidate heading's arc each frame; one
+    (paths x points) pass costs about what a single path's call used to.
+    """
+    curv = np.asarray(curvatures, dtype=float).reshape(-1)
+    out = np.full(curv.shape, float(max_range))
     pts = np.asarray(points, dtype=float).reshape(-1, 2)
     if pts.size == 0:
-        return max_range
+        return out
     x, y = pts[:, 0], pts[:, 1]
-    if abs(curvature) < 1e-3:
+    straight = np.abs(curv) < 1e-3
+    if straight.any():
         inside = (np.abs(y) <= half_width) & (x > 0.0)
-        along = x
-    else:
-        radius = 1.0 / curvature
-        dx, dy = x, y - radius
-        r = np.hypot(dx, dy)
-        inside = np.abs(r - abs(radius)) <= half_width
-        theta = np.arctan2(dy, dx)
-        if radius > 0:  # left: counter-clockwise from angle -pi/2
-            phi = np.mod(theta + math.pi / 2.0, 2.0 * math.pi)
-        else:  # right: clockwise from angle +pi/2
-            phi = np.mod(math.pi / 2.0 - theta, 2.0 * math.pi)
-        inside &= phi < math.pi
-        along = abs(radius) * phi
-    if not np.any(inside):
-        return max_range
-    return float(max(0.0, min(max_range, float(np.min(along[inside])) - front_m)))
+        if inside.any():
+            out[straight] = max(0.0, min(max_range, float(np.min(x[inside])) - front_m))
+    arc = ~straight
+    if arc.any():
+        radius = 1.0 / curv[arc, None]  # (paths, 1); the circle's centre is (0, radius)
+        dy = np.ascontiguousarray(y) - radius
+        # Within half_width of the circle: usually a few points per path, so the exact distance and
+        # the angle are only worked out for those that pass a cheaper test on squared distances
+        # (with a margin far beyond its rounding: it only picks the points to test).
+        ring = np.abs(radius)
+        margin = half_width + 1e-6 * (ring + 1.0)
+        d2 = np.multiply(dy, dy, out=np.empty_like(dy))
+        d2 += np.ascontiguousarray(x) ** 2
+        candidate = np.less_equal(d2, (ring + margin) ** 2)
+        candidate &= d2 >= np.maximum(ring - margin, 0.0) ** 2
+        rows, cols = np.nonzero(candidate)
+        r, dy, xs = radius[rows, 0], dy[rows, cols], x[cols]
+        on = np.abs(np.hypot(xs, dy) - np.abs(r)) <= half_width
+        rows, r, dy, xs = rows[on], r[on], dy[on], xs[on]
+        # Angle travelled along the circle: to the left counter-clockwise from -pi/2, to the right
+        # clockwise from +pi/2 (theta times -1, plus pi/2, is exactly pi/2 - theta).
+        phi = np.mod(np.arctan2(dy, xs) * np.where(r > 0, 1.0, -1.0) + math.pi / 2.0, 2.0 * math.pi)
+        ahead = phi < math.pi
+        along = np.full(len(radius), np.inf)
+        np.minimum.at(along, rows[ahead], np.abs(r[ahead]) * phi[ahead])
+        out[arc] = [max_range if a == math.inf else max(0.0, min(max_range, a - front_m)) for a in along.tolist()]
+    return out
 
 
 # --- the rules ----------------------------------------------------------------
@@ -116,7 +144,7 @@ def obstacle_rule(free_m: float, v_now: float, cfg: SafetyConfig, v_max: float,
     v_allow = max(cfg.creep_mps, max_safe_speed(free_m, cfg, cfg.slow_zone_m))
     if v_allow < v_max:
         return Verdict("obstacle", SLOW, f"slow: free {free_m:.2f} m", v_limit=v_allow)
-    return Verdict("obstacle")
+    return _CLEAR["obstacle"]
 
 
 def stale_rule(now: float, last_prediction_at: float | None, period_s: float, cfg: SafetyConfig) -> Verdict:
@@ -128,7 +156,7 @@ def stale_rule(now: float, last_prediction_at: float | None, period_s: float, cf
     if age > limit:
         return Verdict("stale", STOP, f"perception stale: no prediction for {age * 1000:.0f} ms "
                        f"(> {cfg.stale_frames:g} frames = {limit * 1000:.0f} ms)", v_limit=0.0, turn_allowed=False)
-    return Verdict("stale")
+    return _CLEAR["stale"]
 
 
 class EStopLatch:
@@ -154,7 +182,7 @@ class EStopLatch:
         if self.active:
             return Verdict("estop", ESTOP, f"e-stop latched ({self.reason}); send reset", v_limit=0.0,
                            turn_allowed=False)
-        return Verdict("estop")
+        return _CLEAR["estop"]
 
 
 class LinkGuard:
@@ -205,7 +233,7 @@ class LinkGuard:
             state = "down" if self.alive is False else "back"
             return Verdict("link", STOP, f"offboard link lost while moving (link {state}); waiting for resume",
                            v_limit=0.0, turn_allowed=False)
-        return Verdict("link")
+        return _CLEAR["link"]
 
 
 class TeleopGate:
@@ -241,7 +269,7 @@ class TeleopGate:
         if self.command is not None and self.current(now) is None:
             return Verdict("teleop", STOP, f"teleop: no fresh deadman for {self.timeout_s:g} s", v_limit=0.0,
                            turn_allowed=False)
-        return Verdict("teleop")
+        return _CLEAR["teleop"]
 
 
 # --- combining ----------------------------------------------------------------

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from hallnav.edge.config import ControlConfig, SafetyConfig
-from hallnav.edge.control import ControlInputs, LocalPlanner, RouteExecutor
+from hallnav.edge.control import ControlInputs, LocalPlanner, Plan, RouteExecutor, path_curvature
+from hallnav.edge.safety import free_distance, max_safe_speed, stopping_distance
 from hallnav.shared.mapfile import load_map
 from hallnav.shared.messages import RouteStep
 
@@ -44,6 +45,61 @@ def test_planner_stops_and_waits_when_the_way_is_blocked():
     wall_ahead = np.stack([np.full_like(ys, 0.7), ys], 1)
     plan = p.plan(0.0, wall_ahead)
     assert plan.blocked and plan.v == 0.0 and plan.w == 0.0
+
+
+def _plan_every_point(p: LocalPlanner, goal_bearing, pts, v_des, spread):
+    """The planner's rule heading by heading over every point, without the planner's shortcuts
+    (points that cannot matter skipped, all headings at once): its plans must be the same, bit for bit."""
+    goal_bearing = float(np.clip(goal_bearing, p.headings[0], p.headings[-1]))
+    candidates = np.append(p.headings, goal_bearing)
+    if spread is not None:
+        candidates = candidates[np.abs(candidates - goal_bearing) <= spread]
+    near = pts[np.hypot(pts[:, 0], pts[:, 1]) < 2.5]
+    best = None
+    for th, cos, sin in zip(candidates.tolist(), np.cos(candidates), np.sin(candidates)):
+        along = pts[:, 0] * cos + pts[:, 1] * sin
+        lateral = np.abs(pts[:, 1] * cos - pts[:, 0] * sin)
+        free = float(np.clip(along[(lateral <= p.half_width) & (along > 0.0)].min(initial=np.inf) - p.front_m,
+                             0.0, p.max_range_m))
+        w, v = p._command(th, v_des)
+        free_arc = free_distance(near, p.half_width, path_curvature(v, w, SAFETY), p.front_m, max_range=p.max_range_m)
+        if free_arc < stopping_distance(v, SAFETY) + 0.3:
+            free = min(free, free_arc)
+        span = (along >= 0.0) & (along <= min(free, p.clearance_m) + p.front_m)
+        clear = float(np.clip(lateral[span].min(initial=np.inf) - p.half_width, 0.0, p.clearance_ref_m))
+        cost = (abs(th - goal_bearing) / (math.pi / 2) + max(0.0, 1.0 - free / p.comfort_m)
+                + CONTROL.clearance_weight * (1.0 - clear / p.clearance_ref_m))
+        if free * math.cos(th) < p.min_free_m:
+            cost += 100.0
+        if best is None or cost < best[0]:
+            best = (cost, th, free, v, w)
+    _, th, free, v, w = best
+    if free * math.cos(th) < p.min_free_m:
+        return Plan(0.0, 0.0, True, free, th)
+    v_safe = min(v, max(SAFETY.creep_mps, max_safe_speed(free, SAFETY, SAFETY.slow_zone_m)))
+    if v_safe < v:
+        w *= v_safe / v
+        v = v_safe
+    return Plan(v, w, False, free, th)
+
+
+def test_planner_shortcuts_change_no_plan():
+    p = LocalPlanner(CONTROL, SAFETY)
+    rng = np.random.default_rng(11)
+    for i in range(150):
+        n = int(rng.integers(1, 300))
+        if i % 3 == 0:   # a hallway with clutter, and remembered points beside and behind the robot
+            pts = np.concatenate([walls(float(rng.uniform(0.6, 1.5))), rng.uniform(-2.5, 3.0, (n, 2))])
+        elif i % 3 == 1:  # on the edge of the fan of headings the planner looks along
+            r = rng.uniform(0.3, 3.0, n)
+            a = (math.radians(CONTROL.max_heading_deg) + np.arcsin(np.minimum(1.0, 0.96 / r))
+                 * rng.uniform(0.97, 1.03, n)) * rng.choice([-1.0, 1.0], n)
+            pts = np.stack([r * np.cos(a), r * np.sin(a)], 1)
+        else:
+            pts = rng.normal(size=(n, 2)) * rng.uniform(0.5, 3.0)
+        bearing, v_des = float(rng.normal() * 0.7), float(rng.choice([CONTROL.cruise_mps, 0.3, 0.05]))
+        spread = [None, math.radians(80), math.radians(25)][i % 3]
+        assert p.plan(bearing, pts, v_des=v_des, spread=spread) == _plan_every_point(p, bearing, pts, v_des, spread)
 
 
 @pytest.fixture

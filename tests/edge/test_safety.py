@@ -19,6 +19,7 @@ from hallnav.edge.safety import (
     TeleopGate,
     combine,
     free_distance,
+    free_distances,
     max_safe_speed,
     obstacle_rule,
     stale_rule,
@@ -154,3 +155,32 @@ def test_safety_emits_one_stop_and_one_clear_event_per_episode():
     assert s.trigger_estop("test") == [("estop", "test")]
     d, _ = s.evaluate(0.4, 8.0, 0.0, 0.4, moving=True)
     assert d.state == ESTOP and d.apply(0.5, 0.5) == (0.0, 0.0)
+
+
+def _free_distance_one_path(pts, half_width, curvature, front_m, max_range):
+    """The corridor rule written out for one path, point by point: what free_distances must agree with."""
+    best = math.inf
+    for x, y in pts:
+        if abs(curvature) < 1e-3:
+            inside, along = abs(y) <= half_width and x > 0.0, x
+        else:
+            radius = 1.0 / curvature
+            theta = math.atan2(y - radius, x)
+            phi = (theta + math.pi / 2.0 if radius > 0 else math.pi / 2.0 - theta) % (2.0 * math.pi)
+            inside = abs(math.hypot(x, y - radius) - abs(radius)) <= half_width and phi < math.pi
+            along = abs(radius) * phi
+        if inside:
+            best = min(best, along)
+    return max_range if best == math.inf else max(0.0, min(max_range, best - front_m))
+
+
+def test_free_distances_for_many_paths_agree_with_each_path_alone():
+    rng = np.random.default_rng(7)
+    curvatures = [0.0, 5e-4, -5e-4, 0.3, -0.3, 1.0, -2.5, 6.0, -6.0]
+    for _ in range(40):
+        pts = rng.normal(size=(int(rng.integers(1, 80)), 2)) * 1.5
+        got = free_distances(pts, 0.45, curvatures, front_m=0.3, max_range=8.0)
+        want = [_free_distance_one_path(pts, 0.45, c, 0.3, 8.0) for c in curvatures]
+        assert got == pytest.approx(want, abs=1e-9)
+        assert [free_distance(pts, 0.45, c, 0.3, 8.0) for c in curvatures] == got.tolist()
+    assert free_distances(np.zeros((0, 2)), 0.45, curvatures, max_range=9.0).tolist() == [9.0] * len(curvatures)
