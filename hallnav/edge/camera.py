@@ -79,14 +79,13 @@ def uyvy_to_rgb(buf: np.ndarray | bytes, width: int = 1920, height: int = 1080,
         if (width, height) != (WIDTH, HEIGHT):
             rgb = cv2.resize(rgb, (WIDTH, HEIGHT), interpolation=cv2.INTER_AREA)
         return rgb
-    pairs = raw.reshape(height, width // 2, 4)[1::3]  # middle row of each 3-row block
-    out = np.empty((HEIGHT, WIDTH // 2, 4), dtype=np.uint8)
-    first = pairs[:, 0::3]  # pair 3m: U Y0 V Y1 -> output pixel 2m = its Y0
-    out[..., 0] = first[..., 0]
-    out[..., 1] = first[..., 1]
-    out[..., 2] = first[..., 2]
-    out[..., 3] = pairs[:, 1::3, 3]  # output pixel 2m+1 = source pixel 6m+3 = Y1 of pair 3m+1
-    return cv2.cvtColor(out.reshape(HEIGHT, WIDTH, 2), cv2.COLOR_YUV2RGB_UYVY)
+    # One UYVY pair is one 32-bit word: copy pair 3m whole (U Y0 V, and a Y1 overwritten next), then
+    # byte 3 (Y1) from pair 3m+1 -- two strided copies instead of four single-byte ones.
+    raw = np.ascontiguousarray(raw, dtype=np.uint8)  # a no-op for a driver's buffer
+    words = raw.view(np.uint32).reshape(height, width // 2)[1::3]  # middle row of each 3-row block
+    packed = words[:, 0::3].copy().view(np.uint8).reshape(HEIGHT, WIDTH // 2, 4)
+    packed[..., 3] = raw.reshape(height, width // 2, 4)[1::3, 1::3, 3]
+    return cv2.cvtColor(packed.reshape(HEIGHT, WIDTH, 2), cv2.COLOR_YUV2RGB_UYVY)
 
 
 def to_rgb640(bgr_or_rgb: np.ndarray, is_bgr: bool) -> np.ndarray:

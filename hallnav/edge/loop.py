@@ -499,8 +499,8 @@ class EdgeLoop:
         d = self.safety.last
         return M.EdgeStatus(
             robot=self.robot, t_ns=time.time_ns(), mode=self._mode_now(), safety=d.state,
-            safety_reason=(getattr(self, "_reason", "") or "")[:200], v_cmd=float(np.clip(self.v, -10, 10)),
-            w_cmd=float(np.clip(self.w, -20, 20)), mission=ex.mission if ex.active else None,
+            safety_reason=(getattr(self, "_reason", "") or "")[:200], v_cmd=float(min(max(self.v, -10), 10)),
+            w_cmd=float(min(max(self.w, -20), 20)), mission=ex.mission if ex.active else None,
             route_step=ex.index if ex.active else None, hallway=self.pipeline.localisation.filtered,
             frame_hz=min(self.timer.rate_hz(), 1e4), infer_ms=min(self.last.infer_ms if self.last else 0.0, 1e6),
             e2e_ms=min(max(self.e2e_ms, 0.0), 1e6), drops=self.drops, map=self.map_hash, model=self.model_hash,

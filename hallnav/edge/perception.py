@@ -41,19 +41,27 @@ class LocalisationFilter:
     def __init__(self, confidence: float = 0.6, window: int = 10) -> None:
         self.confidence = confidence
         self.history: deque[int] = deque(maxlen=window)
+        self._mode: tuple[int | None] | None = None  # the mode of the history as it is; None: work it out
 
     def update(self, probs: np.ndarray) -> tuple[int, float, int | None]:
         """(raw argmax ID, its probability, filtered ID or None)."""
         probs = np.asarray(probs, dtype=float).reshape(-1)
-        raw = int(np.argmax(probs))
-        conf = float(np.clip(probs[raw], 0.0, 1.0))
+        raw = int(probs.argmax())
+        conf = clip_unit(float(probs[raw]))
         if conf >= self.confidence and raw >= 1:
             self.history.append(raw)
+            self._mode = None
         return raw, conf, self.filtered
 
     @property
     def filtered(self) -> int | None:
-        """The mode; a tie goes to the ID seen most recently."""
+        """The mode; a tie goes to the ID seen most recently (worked out once per change, read several
+        times a frame)."""
+        if self._mode is None:
+            self._mode = (self._mode_of_history(),)
+        return self._mode[0]
+
+    def _mode_of_history(self) -> int | None:
         if not self.history:
             return None
         counts = Counter(self.history)
@@ -69,6 +77,13 @@ class LocalisationFilter:
 
     def reset(self) -> None:
         self.history.clear()
+        self._mode = None
+
+
+def clip_unit(x: float) -> float:
+    """``float(np.clip(x, 0.0, 1.0))`` for one number, without numpy's call overhead (NaN stays NaN and
+    -0.0 stays -0.0, as there)."""
+    return min(max(x, 0.0), 1.0)
 
 
 class IntersectionFilter:
@@ -110,27 +125,50 @@ class Scan:
 
 
 class Projector:
-    """Driveable boundary -> ground points -> scan, and goal pixel -> bearing."""
+    """Driveable boundary -> ground points -> scan, and goal pixel -> bearing.
+
+    The camera's matrices are worked out once here: ``CameraModel`` builds
+    them on every call, which was most of this per-frame step. The rays are
+    the same products as ``CameraModel.pixel_rays`` and ``pixel_to_ground``.
+    """
 
     def __init__(self, camera: CameraModel, max_range_m: float = 8.0) -> None:
         self.camera = camera
         self.max_range_m = max_range_m
         scale = camera.width / (NUM_COLUMNS * COLUMN_WIDTH_PX)
         self.u = (np.arange(NUM_COLUMNS) * COLUMN_WIDTH_PX + COLUMN_WIDTH_PX / 2.0) * scale
+        self._K = camera.intrinsics()
+        self._RT = camera.rotation_cam_to_robot().T
         rays = camera.pixel_rays(self.u, np.full(NUM_COLUMNS, camera.height / 2.0))
         self.column_bearing = np.arctan2(rays[:, 1], rays[:, 0])
+
+    def _rays(self, u, v) -> np.ndarray:
+        K = self._K
+        u = np.asarray(u, dtype=float)
+        dc = np.empty(u.shape + (3,))  # filled in place: np.stack and np.ones_like cost more than the maths
+        dc[..., 0] = (u - K[0, 2]) / K[0, 0]
+        dc[..., 1] = (np.asarray(v, dtype=float) - K[1, 2]) / K[1, 1]
+        dc[..., 2] = 1.0
+        return dc @ self._RT
 
     def scan(self, fractions: np.ndarray) -> Scan:
         f = np.clip(np.asarray(fractions, dtype=float).reshape(-1), 0.0, 1.0)
         if f.size != NUM_COLUMNS:
             raise ValueError(f"driveable boundary has {f.size} columns, expected {NUM_COLUMNS}")
         v = self.camera.height * (1.0 - f)
-        x, y = self.camera.pixel_to_ground(self.u, v)
+        d = self._rays(self.u, v)  # then the floor point, as CameraModel.pixel_to_ground
+        dz = d[..., 2]
+        down = dz < -1e-9  # the ray meets the floor; elsewhere NaN
+        t = np.divide(self.camera.mount_height_m, -dz, out=np.full_like(dz, np.nan), where=down)
+        x = self.camera.forward_offset_m + t * d[..., 0]
+        y = t * d[..., 1]
         r = np.hypot(x, y)
         hit = np.isfinite(r) & (r < self.max_range_m)
         bearing = np.where(np.isfinite(r), np.arctan2(y, x), self.column_bearing)
         rng = np.where(hit, r, self.max_range_m)
-        xy = np.stack([rng * np.cos(bearing), rng * np.sin(bearing)], axis=1)
+        xy = np.empty((f.size, 2))
+        xy[:, 0] = rng * np.cos(bearing)
+        xy[:, 1] = rng * np.sin(bearing)
         return Scan(bearing, rng, xy, hit)
 
     def goal_bearing(self, goal: np.ndarray) -> float:
@@ -138,7 +176,7 @@ class Projector:
         gx, gy = float(goal[0]), float(goal[1])
         u = gx * self.camera.width - 0.5
         v = gy * self.camera.height - 0.5
-        d = self.camera.pixel_rays(u, v)
+        d = self._rays(u, v)
         return float(math.atan2(d[1], d[0]))
 
 
@@ -176,7 +214,7 @@ class PerceptionPipeline:
 
     def process(self, raw, seq: int, t_capture_ns: int, infer_ms: float, at: float) -> Perceived:
         hallway, conf, filtered = self.localisation.update(raw.hallway_probs)
-        p_int = float(np.clip(raw.intersection, 0.0, 1.0))
+        p_int = clip_unit(float(raw.intersection))
         detected = self.intersection.update(p_int)
         driveable = np.clip(np.asarray(raw.driveable, dtype=float), 0.0, 1.0)
         goal = np.clip(np.asarray(raw.goal, dtype=float), 0.0, 1.0)

@@ -19,8 +19,7 @@ from __future__ import annotations
 import logging
 import time
 from collections import deque
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 
 import numpy as np
 
@@ -47,15 +46,10 @@ class LoopTimer:
         self._warn_every_s = warn_every_s
         self._last_warn = -float("inf")
 
-    @contextmanager
-    def stage(self, name: str) -> Iterator[None]:
-        t0 = self.clock()
-        if self._start is None:
-            self._start = t0
-        try:
-            yield
-        finally:
-            self.add(name, (self.clock() - t0) * 1000.0)
+    def stage(self, name: str) -> _Stage:
+        """``with timer.stage(name):`` adds the block's wall time to ``name`` (a plain object, not a
+        generator-based context manager: the loop enters several a frame)."""
+        return _Stage(self, name)
 
     def add(self, name: str, ms: float) -> None:
         """Record a duration measured elsewhere (e.g. inference in its worker)."""
@@ -104,6 +98,25 @@ class LoopTimer:
         if self.totals:
             out["total"] = _stats(self.totals)
         return out
+
+
+class _Stage:
+    __slots__ = ("timer", "name", "t0")
+
+    def __init__(self, timer: LoopTimer, name: str) -> None:
+        self.timer = timer
+        self.name = name
+        self.t0 = 0.0
+
+    def __enter__(self) -> None:
+        timer = self.timer
+        self.t0 = timer.clock()
+        if timer._start is None:
+            timer._start = self.t0
+
+    def __exit__(self, *exc: object) -> None:
+        timer = self.timer
+        timer.add(self.name, (timer.clock() - self.t0) * 1000.0)
 
 
 def _stats(values) -> dict[str, float]:

@@ -36,6 +36,16 @@ def test_uyvy_keeps_colours_apart():
     assert out[180, 500, 2] > 180 and out[180, 500, 0] < 80
 
 
+def test_uyvy_decimate_takes_pair_3m_and_the_y1_of_pair_3m_plus_1():
+    raw = np.random.default_rng(3).integers(0, 256, 1920 * 1080 * 2, dtype=np.uint8)
+    pairs = raw.reshape(1080, 960, 4)[1::3]
+    want = pairs[:, 0::3].copy()
+    want[..., 3] = pairs[:, 1::3, 3]
+    expected = cv2.cvtColor(want.reshape(360, 640, 2), cv2.COLOR_YUV2RGB_UYVY)
+    for buf in (raw.tobytes(), raw, raw.reshape(1080, 3840), np.stack([raw, raw], 1)[:, 0]):
+        assert np.array_equal(uyvy_to_rgb(buf), expected)
+
+
 def test_uyvy_wrong_size_is_one_clear_error():
     with pytest.raises(ValueError, match="expected 4147200"):
         uyvy_to_rgb(b"\x00" * 100)
