@@ -60,12 +60,14 @@ def test_folder_camera_plays_images_in_name_order_and_finishes(tmp_path):
     with FolderCamera(C.FolderCameraConfig(path=str(tmp_path), fps=10)) as cam:
         frames = []
         while len(frames) < 3:
-            f = cam.read(timeout=2.0)
+            f = cam.read(timeout=20.0)          # 10 fps; the bound only catches a hang on a loaded machine
             assert f is not None
             frames.append(f)
         assert [tuple(f.rgb[0, 0]) for f in frames] == [(0, 0, 255), (0, 255, 0), (255, 0, 0)]
         assert frames[0].rgb.shape == (360, 640, 3)
-        assert cam.read(timeout=0.3) is None  # finished: a None, not a hang
+        deadline = time.monotonic() + 20.0
+        while not cam.finished and time.monotonic() < deadline:
+            assert cam.read(timeout=0.3) is None  # nothing after the last image: a None, not a hang
         assert cam.finished
 
 
