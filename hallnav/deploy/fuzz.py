@@ -218,7 +218,7 @@ def run(args) -> int:
             edge_status.close()   # the fuzz puts on this key too: decode none of it while sending
             figures["baseline"] = base
 
-            crashes = _fuzz(args, dep, tally, n_put, n_get, figures)
+            crashes = _fuzz(args, dep, tally, n_put, n_get, figures, fleet)
 
             edge_status = Latest(operator, keys.status(ROBOT), decode_edge_status)
             subs.append(edge_status)
@@ -250,9 +250,10 @@ def run(args) -> int:
     return _report(args, tally, figures, checks, folder, keep)
 
 
-def _fuzz(args, dep: Deployment, tally: Tally, n_put: int, n_get: int, figures: dict) -> list[str]:
+def _fuzz(args, dep: Deployment, tally: Tally, n_put: int, n_get: int, figures: dict, fleet: Latest) -> list[str]:
     """Send every case (two threads), watch the children and take the warm-up memory sample; the crashed."""
     stop = threading.Event()
+    figures["robots_peak"] = 0
     figures["rss_start_kb"] = dep.rss_kb()
     t0 = time.monotonic()
     sender = Sender(dep, tally, args.seed, n_put, n_get, args.in_flight, args.get_timeout,
@@ -274,6 +275,8 @@ def _fuzz(args, dep: Deployment, tally: Tally, n_put: int, n_get: int, figures: 
                 next_rss += 5.0
                 series.append([round(time.monotonic() - t0, 1), sender.progress(), dep.rss_kb(),
                                _offboard_lag(dep, tally)])
+            fleet_now = fleet.value or {}
+            figures["robots_peak"] = max(figures["robots_peak"], len(fleet_now.get("robots", [])))
             swept = sender.sent["put"] >= min(n_put, SWEEP["put"]) and sender.sent["get"] >= min(n_get, SWEEP["get"])
             if "rss_warm_kb" not in figures and sender.progress() >= warm_at and swept:
                 figures["rss_warm_kb"] = dep.rss_kb()
@@ -361,14 +364,16 @@ def _judge_run(args, tally: Tally, figures: dict, expected: dict, counted: dict,
                         f"+ other robots' {counted['other_decode_errors']}); {expected['acl']} puts from roles the "
                         f"ACL refuses sent, none may count"))
     max_robots = load_offboard(paths.shipped("deploy/config/offboard.yaml")).max_robots
-    lo = expected["other_valid"] - expected["other_valid_status"]
+    # Robots the offboard forgot (silent for FORGET_AFTER_S) take their handled counts with them, so the
+    # handled share is a lower bound; the peak, sampled every 5 s, must reach the limit and never pass it.
+    peak = max(figures.get("robots_peak", 0), counted["robots_known"])
     handled = counted["other_handled"] + counted["robots_refused"]
-    checks.append(Check(f"robot limit holds (at most {max_robots} robots) and fake robots' valid messages "
-                        f"are handled or refused",
-                        counted["robots_known"] <= max_robots and lo <= handled <= expected["other_valid"],
-                        f"{counted['robots_known']} robots known, robots_refused {counted['robots_refused']}; "
-                        f"{expected['other_valid']} valid fake-robot messages sent ({expected['other_valid_status']} "
-                        f"statuses, not counted per robot), {handled} predictions/events handled or refused"))
+    checks.append(Check(f"robot limit holds (at most {max_robots} robots, reached) and fake robots beyond it are "
+                        f"refused", peak == max_robots and counted["robots_refused"] > 0
+                        and handled <= expected["other_valid"],
+                        f"peak {peak} robots (sampled every 5 s), {counted['robots_known']} at the end, "
+                        f"robots_refused {counted['robots_refused']}; {expected['other_valid']} valid fake-robot "
+                        f"messages sent, {handled} handled by robots still known or refused"))
     start, warm, end = figures["rss_start_kb"], figures["rss_warm_kb"], figures["rss_end_kb"]
     growth = {name: (end.get(name) or 0) - (warm.get(name) or 0) for name in warm}
     figures["rss_growth_kb"] = growth
