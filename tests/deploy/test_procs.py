@@ -16,10 +16,13 @@ import pytest
 
 from hallnav.deploy.procs import hallnav_argv
 
+# As a foreground command in a terminal: SIGINT raises KeyboardInterrupt. (A shell's background job, e.g. a
+# test run under nohup or '&', starts with SIGINT ignored, and Python keeps it ignored.)
 PARENT = r"""
-import sys, time
+import signal, sys, time
 from pathlib import Path
 from hallnav.deploy.procs import ProcessGroup
+signal.signal(signal.SIGINT, signal.default_int_handler)
 with ProcessGroup(Path(sys.argv[1])) as group:
     for name in ("a", "b"):
         group.start(name, [sys.executable, "-c", "import time; time.sleep(600)"])
