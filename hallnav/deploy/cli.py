@@ -114,11 +114,11 @@ request or command is answered ok; every invalid payload is counted where the se
 report it (offboard health decode_errors_by_key, fleet decode_errors and
 robots_refused, the edge's bad_commands); RSS growth after a warm-up (the first 10 %)
 at most --max-growth-mb; telemetry still flows; a final 'goto r1 library' arrives.
-The full run is --payloads 1000000 --max-seconds 1800 (about 10 minutes on 2 cores).
+The full run is --payloads 1000000 --max-seconds 2400 (about 17 minutes on 2 cores).
 
 examples:
   hallnav bench fuzz                                        # 100,000 payloads (the CI size)
-  hallnav bench fuzz --payloads 1000000 --max-seconds 1800 --json fuzz.json   # the full run
+  hallnav bench fuzz --payloads 1000000 --max-seconds 2400 --json fuzz.json   # the full run
   hallnav bench fuzz --payloads 5000 --seed 3 --logs /tmp/fuzz
 
 exit status: 0 every check passed, 1 a check failed, 2 the deployment did not start"""
