@@ -95,12 +95,18 @@ def describe() -> str:
     return line
 
 
-def matmul_gflops(n: int = 1024, reps: int = 10) -> float:
-    """This machine's practical fp32 ceiling: the best of ``reps`` n x n numpy matrix products, GFLOP/s."""
+def matmul_gflops(n: int = 1024, reps: int = 10, wrap=None) -> float:
+    """This machine's practical fp32 ceiling: the best of ``reps`` n x n matrix products, GFLOP/s.
+
+    numpy's by default; ``wrap`` turns the two numpy operands into another library's
+    (e.g. ``torch.from_numpy``) to time that library's product instead.
+    """
     import numpy as np
 
     a = np.random.default_rng(0).standard_normal((n, n), dtype=np.float32)
     b = np.random.default_rng(1).standard_normal((n, n), dtype=np.float32)
+    if wrap is not None:
+        a, b = wrap(a), wrap(b)
     a @ b
     best = float("inf")
     for _ in range(reps):

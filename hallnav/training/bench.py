@@ -53,31 +53,16 @@ def count_flops(net, size=(640, 360)) -> int:
     return total
 
 
-def matmul_gflops(threads: int, n: int = 1024, reps: int = 10) -> dict[str, float]:
+def matmul_gflops(threads: int) -> dict[str, float]:
+    """The 1024² fp32 matmul ceiling of numpy and of torch on ``threads`` threads (hallnav.shared.cpu)."""
     import torch
 
-    a = np.random.default_rng(0).standard_normal((n, n), dtype=np.float32)
-    b = np.random.default_rng(1).standard_normal((n, n), dtype=np.float32)
-    out = {}
-    a @ b
-    t = []
-    for _ in range(reps):
-        t0 = time.perf_counter()
-        a @ b
-        t.append(time.perf_counter() - t0)
-    out["numpy"] = 2 * n ** 3 / min(t) / 1e9
-    ta, tb = torch.from_numpy(a), torch.from_numpy(b)
     prev = torch.get_num_threads()
     torch.set_num_threads(threads)
-    ta @ tb
-    t = []
-    for _ in range(reps):
-        t0 = time.perf_counter()
-        ta @ tb
-        t.append(time.perf_counter() - t0)
-    torch.set_num_threads(prev)
-    out["torch"] = 2 * n ** 3 / min(t) / 1e9
-    return out
+    try:
+        return {"numpy": cpu.matmul_gflops(), "torch": cpu.matmul_gflops(wrap=torch.from_numpy)}
+    finally:
+        torch.set_num_threads(prev)
 
 
 def _time_side_by_side(fns: dict, frame, runs: int, warmup: int = 3) -> dict[str, list[float]]:
