@@ -22,3 +22,7 @@ offboard:
     persistence: 5         # consecutive confident off-route predictions before a replan
     cooldown_s: 3.0        # at most one replan per this many seconds
     travel_m: 1.0          # ...counting only after the robot drove this far since localisation agreed
+    # An edge that finds no path through its hallway for a while sends a "blocked" event: the
+    # hallway (both directions) is then avoided like a closed one for this long, and the robot's
+    # mission is re-planned around it, turning back first. Not kept across a restart.
+    blocked_ttl_s: 300.0

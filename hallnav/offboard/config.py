@@ -10,7 +10,7 @@ Example::
       telemetry_hz: 2.0
       fleet_hz: 1.0
       dispatch_timeout_s: 2.0
-      replan: {confidence: 0.8, persistence: 5, cooldown_s: 3.0}
+      replan: {confidence: 0.8, persistence: 5, cooldown_s: 3.0, blocked_ttl_s: 300.0}
 
 Relative paths (map, db, zenoh.config_file) are taken from the folder of the
 config file that names them; on the command line, from the working directory.
@@ -39,12 +39,17 @@ class ReplanConfig:
     the robot's odometry (its status) has grown ``travel_m`` since the
     localisation last agreed with the route: a robot stopped or turning in
     place has not left its hallway, whatever the network says from there.
+
+    An edge ``blocked`` event (no path through the hallway it drives) marks
+    that physical hallway blocked for ``blocked_ttl_s``: planning avoids it
+    as if it were closed, and the robot's mission is re-planned around it.
     """
 
     confidence: float = 0.8
     persistence: int = 5
     cooldown_s: float = 3.0
     travel_m: float = 1.0
+    blocked_ttl_s: float = 300.0
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.confidence <= 1.0:
@@ -55,6 +60,8 @@ class ReplanConfig:
             raise ValueError(f"cooldown_s must be >= 0, got {self.cooldown_s}")
         if self.travel_m < 0:
             raise ValueError(f"travel_m must be >= 0 m, got {self.travel_m}")
+        if not 0.0 < self.blocked_ttl_s <= 86400.0:
+            raise ValueError(f"blocked_ttl_s must be in (0, 86400] s, got {self.blocked_ttl_s}")
 
 
 @dataclass

@@ -7,8 +7,14 @@ States per robot::
 - planned: route computed and saved; dispatched: the edge acknowledged the
   route; underway: the edge reports it is driving it (status ``mission`` and
   mode following/turning, or a mission/turn event).
-- A replan (confidently off route, an ``off_route`` event, a closed
-  hallway on the remaining route) sends a new route with the same mission id.
+- A replan (confidently off route, an ``off_route`` event, a closed or
+  blocked hallway on the remaining route) sends a new route with the same
+  mission id; from a known place in the robot's hallway it may start by
+  turning back (``blocked.position``, ``route.plan_route``).
+- blocked (an edge event): the hallway is avoided like a closed one for
+  ``replan.blocked_ttl_s`` (``blocked.Avoided``) and the mission re-planned
+  from its reverse, reason ``blocked: <detail>``; no other way: it fails
+  (``blocked: hallway H, no other way``) and the edge is told to cancel.
 - Robot offline (its ``edge/alive`` liveliness token disappears): a
   dispatched or underway mission becomes paused ("robot offline"); when the
   token is back the route is re-planned from the robot's localisation (or
@@ -43,21 +49,19 @@ persisted by the caller before they reach ``on_event``.
 
 from __future__ import annotations
 
-import collections
 import logging
-import math
 import uuid
 import zlib
-from dataclasses import dataclass, field
 from typing import Any
 
+from hallnav.offboard import blocked
 from hallnav.offboard.config import OffboardConfig
 from hallnav.offboard.effects import Effect, Now, OnAck, Publish, PublishFleet, Reply, Request, Send
-from hallnav.offboard.store import MissionRow, Store
+from hallnav.offboard.state import Mission, Pending, RobotState
+from hallnav.offboard.store import Store
 from hallnav.offboard.telemetry import (
     ACTIVE_STATES,
     EventSummary,
-    Window,
     fleet_telemetry,
     robot_telemetry,
 )
@@ -90,64 +94,6 @@ def _phase(name: str) -> float:
     return (zlib.crc32(name.encode()) % 1000 + 1) / 1000.0
 
 
-# --- state -----------------------------------------------------------------------
-@dataclass
-class Mission(MissionRow):
-    off_count: int = 0  # consecutive confident off-route predictions
-    agree_odom: float | None = None  # the robot's odometry when its localisation last agreed with the route
-    last_replan: float = -math.inf  # monotonic
-    inflight: bool = False  # a route command awaits its Ack
-    need_dispatch: bool = False  # send the route again when the robot can take it
-    resume_on_alive: bool = False
-    offline_since: float | None = None
-    retry_at: float = 0.0
-    edge_declined: bool = False  # the edge would not go on with it (resume refused): re-plan instead
-
-
-@dataclass
-class RobotState:
-    name: str
-    alive: bool = False
-    alive_since: float = 0.0
-    last_pred: Prediction | None = None
-    pred_mono: float | None = None
-    status: EdgeStatus | None = None
-    status_mono: float | None = None
-    link_up: bool = False
-    link_changes: int = 0
-    hallway: int | None = None  # latest filtered localisation (prediction or status)
-    # Between an intersection detection and the end of the turn the camera sees
-    # the square and the hallways beyond it: localisation there says nothing
-    # about being off route.
-    in_junction: bool = False
-    predictions: int = 0
-    last_seq: int | None = None
-    seq_gaps: int = 0
-    events: int = 0
-    decode_errors: collections.Counter = field(default_factory=collections.Counter)
-    latencies: Window = field(default_factory=lambda: Window(2000))   # ms, capture -> handled
-    last_events: collections.deque = field(default_factory=lambda: collections.deque(maxlen=10))
-    mission: Mission | None = None
-    dirty: set = field(default_factory=set)
-    next_publish: float = 0.0
-    heard_mono: float = 0.0  # when the robot last sent anything (for forgetting robots that went away)
-
-    @property
-    def odometry(self) -> float | None:
-        """Metres driven, from the latest edge status (None before the first)."""
-        return self.status.odometry_m if self.status is not None else None
-
-
-@dataclass
-class Pending:
-    token: str
-    robot: str
-    command: Command
-    on_ack: OnAck
-    started: float
-    done_at: float | None = None
-
-
 class Missions:
     """Every robot's mission and link state; inputs in, effects out (see the module docstring)."""
 
@@ -156,7 +102,7 @@ class Missions:
         self.map = map_
         self.map_hash = map_.hash  # a property that hashes the whole map: compute once
         self.store = store
-        self.closed: set[int] = store.closed_hallways()
+        self.closed = blocked.Avoided(store.closed_hallways())   # and the hallways found blocked
         self.robots: dict[str, RobotState] = {}
         self.pending: dict[str, Pending] = {}
         self.unattributed_errors = 0  # bad payloads on keys of robots we do not know (or have forgotten)
@@ -291,12 +237,17 @@ class Missions:
         kind = event.kind
         if kind == "turn_done" and event.hallway:
             r.hallway = event.hallway
+            if r.odometry is not None and (r.entered is None or r.entered[0] != event.hallway):
+                r.entered = (event.hallway, r.odometry)   # into the hallway it is in: a turn round in place
         if kind in ("intersection", "turn_start"):
             r.in_junction = True
         elif kind in ("turn_done", "mission_started", "arrived", "canceled"):
             r.in_junction = False
         if kind in ("intersection", "turn_start", "turn_done") and m is not None:
             m.off_count = 0
+        if kind == "blocked":
+            blocked.on_blocked(self, r, event, active, now)
+            return self.take()
         if m is None or not active:
             return self.take()
         if kind in ("turn_done", "intersection", "turn_start", "mission_started") and m.state == "dispatched":
@@ -364,6 +315,15 @@ class Missions:
             p.done_at = now.mono
         return self.take()
 
+    # blocked hallways -------------------------------------------------------------
+    def position(self, r: RobotState, hallway: int) -> float | None:
+        """The fraction of ``hallway`` the robot is at, by odometry since it turned into it (None: unknown)."""
+        return blocked.position(self.map, r.entered, r.odometry, hallway)
+
+    def _expire_blocks(self, now: Now) -> None:
+        for b in self.closed.expire(now.mono):
+            log.info("hallway %d/%d no longer marked blocked (%s reported it)", b.hallway, b.reverse, b.robot)
+
     # progress and replanning ---------------------------------------------------
     def _track(self, r: RobotState, hallway: int | None, conf: float, now: Now) -> None:
         m = r.mission
@@ -374,6 +334,9 @@ class Missions:
         if m.step > 0 and hallway == m.steps[m.step - 1].hallway:
             return  # the localisation filter still remembers the hallway just left
         odometry = r.odometry
+        if m.step == 0 and hallway == self.map.directed[m.steps[0].hallway].reverse_id and \
+                (odometry is None or m.agree_odom is None):
+            return  # a route that begins by turning back: the robot turns round in place first
         remaining = [s.hallway for s in m.steps[m.step:]]
         if hallway in remaining:
             index = m.step + remaining.index(hallway)
@@ -393,21 +356,37 @@ class Missions:
             self.replan(r, m, hallway, f"off route: in hallway {hallway}", now)
 
     def replan(self, r: RobotState, m: Mission, start: int, why: str, now: Now, reply_to: Request | None = None,
-               count: bool = True) -> None:
-        """Plan ``m`` again from ``start`` to its destination and dispatch it (same mission id)."""
+               count: bool = True, show_reason: bool = False, fail_reason: str | None = None) -> None:
+        """Plan ``m`` again from ``start`` to its destination and dispatch it (same mission id).
+
+        From where in ``start`` the robot is if ``position`` knows it; from the reverse (turning round there)
+        if ``start`` is a direction found blocked. ``show_reason``: ``why`` becomes the mission's reason;
+        ``fail_reason``: the reason if no route is left (else "replan failed: ...")."""
+        self._expire_blocks(now)
+        start_at, round_first = self.position(r, start), self.closed.blocked_way(start)
+        if round_first:
+            start = self.map.directed[start].reverse_id
+            start_at = None if start_at is None else 1.0 - start_at
         try:
-            plan = planner.plan_route(self.map, start, m.dest, self.closed)
+            plan = planner.plan_route(self.map, start, m.dest, self.closed, start_at=start_at)
         except planner.PlanError as exc:
             on_the_edge = m.state in ("dispatched", "underway", "paused")
-            self.set_state(r, "failed", f"replan failed: {exc}")
+            self.set_state(r, "failed", fail_reason or f"replan failed: {exc}")
             if reply_to is not None:
                 self.reply(reply_to, r.name, exc.code, str(exc), m)
             if on_the_edge and r.alive:   # the edge still drives the old route: it must stop, and know why
                 self.send(r.name, "cancel", self._edge_cancelled(r.name, m.id), now)
             return
-        log.info("%s: replanning mission %s (%s): %s", r.name, m.id, why, " ".join(map(str, plan.hallways)))
+        log.info("%s: replanning mission %s (%s): %s%s", r.name, m.id, why,
+                 "turn back, " if plan.turns_back or round_first else "", " ".join(map(str, plan.hallways)))
         m.steps, m.step, m.off_count, m.last_replan = plan.steps, 0, 0, now.mono
+        m.dest_hallway, m.stop_at = plan.dest, plan.stop_at   # a place may now be reached the other way
         m.agree_odom = r.odometry  # planned from where it is
+        if plan.start_at is not None and r.odometry is not None:   # where it is in step 0, turned round or not
+            first = plan.steps[0].hallway
+            r.entered = (first, r.odometry - plan.start_at * self.map.directed[first].length)
+        if show_reason:
+            m.reason = clip(why)
         if count:
             m.replans += 1
         r.dirty.add("mission")
@@ -498,6 +477,7 @@ class Missions:
                     now.mono - p.started > self.cfg.dispatch_timeout_s + 2.0:
                 del self.pending[token]
                 p.on_ack(None, f"no Ack within {self.cfg.dispatch_timeout_s:g} s", now)
+        self._expire_blocks(now)
         period = 1.0 / self.cfg.telemetry_hz
         for r in self.robots.values():
             link_up = r.status_mono is not None and now.mono - r.status_mono <= self.cfg.link_timeout_s
@@ -506,6 +486,11 @@ class Missions:
                 r.link_changes += 1
                 r.dirty.add("health")
             m = r.mission
+            if m is not None and m.blocked_pending is not None and not m.inflight:
+                hid, detail = m.blocked_pending
+                m.blocked_pending = None
+                if m.state in ("dispatched", "underway"):
+                    blocked.go_round(self, r, m, hid, detail, now)
             if m is not None:
                 # Wait for a status since it came back: only a status says whether the edge still runs the
                 # mission (a prediction comes first, and mid-turn its hallway is not where the route goes).
@@ -532,7 +517,8 @@ class Missions:
             self._forget_silent(now)
             self._next_fleet = now.mono + 1.0 / self.cfg.fleet_hz
             self._out.append(PublishFleet(fleet_telemetry(self.robots.values(), self.map_hash,
-                                                          self.unattributed_errors, now.wall, self.robots_refused)))
+                                                          self.unattributed_errors, now.wall, self.robots_refused,
+                                                          self.closed.closures, self.closed.telemetry(now.mono))))
         return self.take()
 
     def _carry_on(self, r: RobotState, m: Mission, st: EdgeStatus, now: Now) -> None:

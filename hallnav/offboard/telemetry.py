@@ -6,7 +6,8 @@ Each class is one key's schema (docs/telemetry.md has the same table):
     hallnav/<r>/telemetry/mission  MissionTelemetry
     hallnav/<r>/telemetry/safety   SafetyTelemetry
     hallnav/<r>/telemetry/health   HealthTelemetry
-    hallnav/fleet/telemetry        FleetTelemetry (one FleetEntry per robot)
+    hallnav/fleet/telemetry        FleetTelemetry (one FleetEntry per robot, the closed and
+                                   blocked hallways: a BlockedHallway each)
 
 They use the shared message machinery, so a dashboard written in Python can
 decode them strictly with ``PoseTelemetry.from_json(payload)``; any other
@@ -14,7 +15,7 @@ client just reads the JSON (encoding ``application/json``). Times ``t`` are
 Unix seconds (float) of the moment the service produced the value.
 
 ``robot_telemetry`` and ``fleet_telemetry`` build the values from the mission
-service's per-robot state (``mission.RobotState``), with the clock passed in.
+service's per-robot state (``state.RobotState``), with the clock passed in.
 """
 
 from __future__ import annotations
@@ -45,7 +46,7 @@ from hallnav.shared.messages import (
 )
 
 if TYPE_CHECKING:
-    from hallnav.offboard.mission import RobotState
+    from hallnav.offboard.state import RobotState
 
 MISSION_STATES = ("idle", "planned", "dispatched", "underway", "paused", "arrived", "canceled", "failed")
 ACTIVE_STATES = ("planned", "dispatched", "underway", "paused")
@@ -93,7 +94,7 @@ class MissionTelemetry(Message):
     steps: tuple[RouteStep, ...] = checked(ListOf(Nested(RouteStep), 64))
     step: int | None = checked(Optional(Int(0, 1024)))  # index into steps
     replans: int = checked(Int())
-    reason: str = checked(Str(TEXT_MAX))  # why it is paused / failed / canceled
+    reason: str = checked(Str(TEXT_MAX))  # why it is paused / failed / canceled, or re-planned around a block
 
 
 @dataclass(frozen=True)
@@ -160,6 +161,18 @@ class FleetEntry(Message):
 
 
 @dataclass(frozen=True)
+class BlockedHallway(Message):
+    """A hallway an edge found no path through: planning avoids both directions until the mark expires."""
+
+    HAS_ROBOT: ClassVar[bool] = False
+    hallway: int = checked(Int(1, 63))  # the directed ID the robot was driving
+    reverse: int = checked(Int(1, 63))  # its other direction, avoided as well
+    robot: str = checked(Robot())  # who reported it (the latest report, if several did)
+    detail: str = checked(Str(TEXT_MAX))  # the edge's reason
+    left_s: float = checked(Float(0.0))  # seconds until the mark expires
+
+
+@dataclass(frozen=True)
 class FleetTelemetry(Message):
     """Every robot the service knows, one entry each (``hallnav/fleet/telemetry``)."""
 
@@ -169,6 +182,8 @@ class FleetTelemetry(Message):
     robots: tuple[FleetEntry, ...] = checked(ListOf(Nested(FleetEntry), 4096))
     decode_errors: int = checked(Int(), default=0)  # bad payloads on keys of robots it does not know or forgot
     robots_refused: int = checked(Int(), default=0)  # inputs from robots beyond max_robots, ignored
+    closed: tuple[int, ...] = checked(ListOf(Int(1, 63), 64), default=())  # directed IDs an operator closed
+    blocked: tuple[BlockedHallway, ...] = checked(ListOf(Nested(BlockedHallway), 64), default=())
     v: int = checked(Int(SCHEMA_VERSION, SCHEMA_VERSION), default=SCHEMA_VERSION)
 
 
@@ -248,8 +263,10 @@ def robot_telemetry(r: RobotState, kind: str, map_hash: str, wall: float, mono: 
 
 
 def fleet_telemetry(robots: Iterable[RobotState], map_hash: str, decode_errors: int, wall: float,
-                    robots_refused: int = 0) -> FleetTelemetry:
-    """The fleet line at Unix time ``wall``; ``decode_errors``: bad payloads of no known robot."""
+                    robots_refused: int = 0, closed: Iterable[int] = (),
+                    blocked: Iterable[BlockedHallway] = ()) -> FleetTelemetry:
+    """The fleet line at Unix time ``wall``; ``decode_errors``: bad payloads of no known robot;
+    ``closed``: the directed IDs of closed hallways; ``blocked``: the hallways marked blocked now."""
     entries = []
     for r in robots:
         st, m = r.status, r.mission
@@ -259,4 +276,4 @@ def fleet_telemetry(robots: Iterable[RobotState], map_hash: str, decode_errors: 
                                   state=m.state if m else "idle", dest=m.dest if m else None,
                                   step=m.step if m else None))
     return FleetTelemetry(t=wall, map=map_hash, robots=tuple(entries), decode_errors=decode_errors,
-                          robots_refused=robots_refused)
+                          robots_refused=robots_refused, closed=tuple(sorted(closed)), blocked=tuple(blocked))

@@ -30,4 +30,5 @@ def test_doc_tables_match_the_schemas():
                telemetry.HealthTelemetry, telemetry.FleetTelemetry, telemetry.FleetEntry]
     expected = [{f.name for f in dataclasses.fields(c)} - {"robot", "v"} for c in classes[:5]]
     expected.append({f.name for f in dataclasses.fields(telemetry.FleetEntry)})
+    expected.append({f.name for f in dataclasses.fields(telemetry.BlockedHallway)})
     assert documented_tables() == expected
