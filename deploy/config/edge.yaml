@@ -61,19 +61,11 @@ edge:
     stale_frames: 3                    # no new prediction for 3 frame periods -> stop
     teleop_timeout_s: 0.5              # teleop without a fresh deadman -> stop
 
-  control:
+  control:                             # the route executor (paper A section 5)
     cruise_mps: 0.8
     turn_rate_radps: 0.6               # in-place turns at intersections
     max_turn_rate_radps: 1.0
-    candidates: 21                     # candidate headings within +-max_heading_deg
-    max_heading_deg: 60.0
-    max_goal_deviation_deg: 80.0       # never head further than this from the goal point
-    heading_gain: 1.5                  # rad/s of turn per rad of heading error
-    comfort_m: 3.0                     # headings free for less than this cost more (swerve early)
     goal_weight: 0.5                   # after a turn: goal point vs the map's hallway heading (odometry)
-    centring_gain: 0.0                 # >0: steer toward the middle of the free space either side
-    clearance_ref_m: 0.5
-    clearance_weight: 0.6
     approach_m: null                   # after an intersection detection; null: marker-to-centre from the map
     approach_offset_m: 0.3             # the front crosses the marker half a robot ahead of the centre
     approach_decel_mps2: 0.6           # brake to stop at the intersection centre
@@ -83,11 +75,29 @@ edge:
     overdue_m: 1.0                     # ...and take the end as reached 1 m past where the map puts it
     turn_confirm_frames: 3
     turn_confirm_window_deg: 10.0      # a confirmed turn ends within this of the map's angle
+    straight_within_deg: 15.0          # exits nearer straight on than this: no turn in place
     turn_by_odometry: true
-    blocked_recover_s: 6.0             # blocked this long: look for a way around (turn in place)
-    blocked_progress_m: 0.3            # ...where creeping less than this between stops is still blocked
-    recover_sweep_deg: 70.0            # ...at most this far either side
-    recover_hold_m: 2.0                # once a way is found: steer for the hallway, not the goal point, this far
+
+  planner:                             # local planning: rolling costmap, paper B's A*, pure pursuit
+    costmap_size_m: 10.0               # the window follows the robot (odometry frame)
+    resolution_m: 0.05
+    lethal_margin_m: 0.0               # lethal: within the safety corridor's half width + this of an obstacle
+    inflation_m: 0.5                   # ...then the cost falls off over this much more
+    inflation_cost: 3.0
+    unknown_cost: null                 # unseen floor: null = not planned through; a number = extra cost
+    path_bias: 0.2                     # the last path is cheaper: no flip-flopping round an obstacle
+    alpha: 0.9                         # paper B Eq. 9 (1: standard A*; 0: passability only)
+    heuristic: octile                  # octile | paper (Eq. 12 as printed; inadmissible)
+    goal_distance_m: 3.0               # the local goal, along the goal point's bearing
+    escape_m: 0.5
+    min_lookahead_m: 0.6               # pure pursuit's carrot: speed x lookahead_time_s within these
+    max_lookahead_m: 1.5
+    lookahead_time_s: 1.2
+    rotate_to_heading_deg: 60.0        # a path starting further off: turn in place first
+    min_turn_radius_m: 0.9             # slower on tighter arcs
+    wait_s: 4.0                        # no path: wait for a passer-by this long...
+    look_deg: 40.0                     # ...then turn in place this far either side to look
+    blocked_report_s: 20.0             # ...and report the hallway blocked after this long
 
   drive:
     type: sim                          # sim | zenoh (CmdVel on hallnav/<robot>/drive/cmd_vel)

@@ -242,20 +242,12 @@ class SafetyConfig:
 
 @dataclass
 class ControlConfig:
-    """The local planner and the intersection manoeuvre (paper A §5)."""
+    """The route executor: paper A §5's follow -> approach -> turn -> follow manoeuvre."""
 
     cruise_mps: float = 0.8
-    turn_rate_radps: float = 0.6  # in-place turn rate at intersections
+    turn_rate_radps: float = 0.6  # in-place turns at intersections
     max_turn_rate_radps: float = 1.0  # while following
-    candidates: int = 21  # candidate headings (odd: straight ahead is one of them)
-    max_heading_deg: float = 60.0  # candidates span +- this
-    max_goal_deviation_deg: float = 80.0  # ...and stay within this of the goal: around a chair, not away
-    heading_gain: float = 1.5  # turn rate (rad/s) per rad of heading error
-    comfort_m: float = 3.0  # a heading free for less than this costs more: swerve early
     goal_weight: float = 0.5  # after a turn: goal bearing vs the map's hallway heading from odometry
-    centring_gain: float = 0.0  # steer toward the middle of the free space either side (0: off)
-    clearance_ref_m: float = 0.5  # clearance beyond the corridor that costs nothing
-    clearance_weight: float = 0.6
     approach_m: float | None = None  # drive this far after an intersection detection; None: from the map
     # Added to the map-derived distance (marker -> intersection centre): the
     # robot's front crosses the marker half a robot ahead of its centre, minus
@@ -264,7 +256,7 @@ class ControlConfig:
     approach_decel_mps2: float = 0.6  # brakes to stop at the end of the approach
     min_leg_m: float = 1.5  # an intersection is not detected closer than this after a turn
     # off_route needs this much driving since the localisation last agreed with the step: a robot
-    # that stopped or turned in place (a recovery sweep before a chair) cannot have changed hallway.
+    # that stopped or turned in place cannot have changed hallway.
     off_route_travel_m: float = 1.0
     # After a turn the odometry says how far along the hallway the robot is: a detection before this
     # fraction of the way to the end marker is ignored, and none by this far past it is taken as one.
@@ -272,38 +264,76 @@ class ControlConfig:
     overdue_m: float | None = 1.0
     turn_confirm_frames: int = 3  # confident frames of the next hallway that end a turn
     turn_confirm_window_deg: float = 10.0  # ...once the turn is within this of the map's angle
-    blocked_recover_s: float = 6.0  # blocked this long (a chair, not a passer-by): look for a way around
-    # The wait ends only with this much driving: a robot that creeps and stops again before a chair
-    # (its free distance flickering round the stopping distance) is still blocked.
-    blocked_progress_m: float = 0.3
-    # ...turning in place at most this far either side of where it stopped. 70 with an 80 deg deviation:
-    # a chair 0.8 m ahead with a 1.2 m gap beside it is passed by heading 60-70 deg off the hallway.
-    recover_sweep_deg: float = 70.0
-    # Once the sweep has found a way, steer for the hallway's direction (the goal bearing where the robot
-    # stopped) rather than the goal point, for this much driving. Turned up to recover_sweep_deg away
-    # from the hallway the camera sees mostly wall, and a goal point predicted there can lead the robot
-    # round and back the way it came.
-    recover_hold_m: float = 2.0
+    # An exit less than this off straight on is driven into without turning in place first; any
+    # other is turned to by its own heading from the map (two exits of one class are told apart).
+    straight_within_deg: float = 15.0
     # Also end a turn once odometry says the map's turn angle is done; the
     # filtered localisation then confirms the hallway on the way out.
     turn_by_odometry: bool = True
 
     def __post_init__(self) -> None:
-        for name in ("cruise_mps", "turn_rate_radps", "max_turn_rate_radps", "max_heading_deg", "heading_gain",
-                     "comfort_m", "clearance_ref_m"):
+        for name in ("cruise_mps", "turn_rate_radps", "max_turn_rate_radps"):
             _positive(name, getattr(self, name))
         if not 0.0 <= self.goal_weight <= 1.0:
             raise ValueError(f"goal_weight must be in 0..1, got {self.goal_weight}")
-        if self.candidates < 3:
-            raise ValueError(f"candidates must be >= 3, got {self.candidates}")
         if self.approach_m is not None:
             _non_negative("approach_m", self.approach_m)
         _non_negative("min_leg_m", self.min_leg_m)
         _non_negative("off_route_travel_m", self.off_route_travel_m)
-        _non_negative("blocked_progress_m", self.blocked_progress_m)
-        _non_negative("recover_hold_m", self.recover_hold_m)
+        _non_negative("straight_within_deg", self.straight_within_deg)
         if self.turn_confirm_frames < 1:
             raise ValueError(f"turn_confirm_frames must be >= 1, got {self.turn_confirm_frames}")
+
+
+HEURISTICS = ("octile", "paper")
+
+
+@dataclass
+class PlannerConfig:
+    """Local planning (hallnav.edge.costmap, hallnav.edge.pursuit): costmap, paper B's A*, pure pursuit."""
+
+    costmap_size_m: float = 10.0  # the rolling window's side, centred on the robot
+    resolution_m: float = 0.05
+    lethal_margin_m: float = 0.0  # lethal within the safety corridor's half width plus this of an obstacle
+    inflation_m: float = 0.5  # ...then the cost falls to nothing over this much more
+    inflation_cost: float = 3.0  # extra cost per metre right at the lethal edge
+    # Floor the camera has not seen: None (null) is not planned through; a number costs that much more per metre.
+    unknown_cost: float | None = None
+    path_bias: float = 0.2  # cheaper along the last path: no flip-flopping between two ways round
+    alpha: float = 0.9  # paper B Eq. 9: g' = 1 + alpha (g - 1); 1: standard A*, 0: passability only
+    heuristic: str = "octile"  # octile (admissible) | paper (Eq. 12 as printed: Manhattan + 1.414 diagonal)
+    goal_distance_m: float = 3.0  # the local goal: this far along the executor's bearing
+    escape_m: float = 0.5  # a robot inside lethal space plans from the nearest free cell this near
+    min_lookahead_m: float = 0.6  # pure pursuit's carrot: speed x lookahead_time_s, within these
+    max_lookahead_m: float = 1.5
+    lookahead_time_s: float = 1.2
+    rotate_to_heading_deg: float = 60.0  # the path starts further off than this: turn in place first
+    min_turn_radius_m: float = 0.9  # regulated: on a tighter arc the speed scales down with the radius
+    wait_s: float = 4.0  # no path: wait this long for a passer-by before the first recovery
+    look_deg: float = 40.0  # recovery: turn in place this far either side of the hallway (0: none)
+    blocked_report_s: float = 20.0  # no path this long: report the hallway blocked (a "blocked" event)
+
+    def __post_init__(self) -> None:
+        for name in ("costmap_size_m", "resolution_m", "inflation_m", "goal_distance_m", "min_lookahead_m",
+                     "max_lookahead_m", "lookahead_time_s", "rotate_to_heading_deg", "min_turn_radius_m",
+                     "blocked_report_s"):
+            _positive(name, getattr(self, name))
+        for name in ("lethal_margin_m", "inflation_cost", "path_bias", "escape_m", "wait_s", "look_deg"):
+            _non_negative(name, getattr(self, name))
+        if self.unknown_cost is not None:
+            _non_negative("unknown_cost", self.unknown_cost)
+        if not 0.0 <= self.alpha <= 1.0:
+            raise ValueError(f"alpha must be in 0..1 (paper B Eq. 9), got {self.alpha}")
+        if self.heuristic not in HEURISTICS:
+            raise ValueError(f"heuristic is {self.heuristic!r}, expected one of {', '.join(HEURISTICS)}")
+        if self.goal_distance_m >= self.costmap_size_m / 2:
+            raise ValueError(f"goal_distance_m {self.goal_distance_m} must lie inside the costmap "
+                             f"(< costmap_size_m / 2 = {self.costmap_size_m / 2})")
+        if self.min_lookahead_m > self.max_lookahead_m:
+            raise ValueError(f"min_lookahead_m {self.min_lookahead_m} is above max_lookahead_m {self.max_lookahead_m}")
+        if not 20 <= self.costmap_size_m / self.resolution_m <= 1000:
+            raise ValueError(f"costmap_size_m / resolution_m must give 20..1000 cells a side, got "
+                             f"{self.costmap_size_m / self.resolution_m:.0f}")
 
 
 @dataclass
@@ -413,6 +443,7 @@ class EdgeConfig:
     perception: PerceptionConfig = field(default_factory=NetworkPerceptionConfig)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     control: ControlConfig = field(default_factory=ControlConfig)
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
     drive: DriveConfig = field(default_factory=SimDriveConfig)
     sim: SimConfig = field(default_factory=SimConfig)
     loop: LoopConfig = field(default_factory=LoopConfig)

@@ -1,21 +1,19 @@
-"""Local control: follow the goal point with clearance, and execute a route step by step.
+"""Route execution and the obstacle memory behind the local costmap.
 
 Pure: no I/O, no clock; the loop passes odometry and the filtered perception.
 
-``LocalPlanner`` -- a small vector-field planner. Candidate headings are
-checked against the virtual laser scan: each heading's free length along the
-robot's corridor, its clearance to the scan, and its angle to the goal
-bearing. The robot turns toward the best; if even the best heading is blocked
-within a stopping distance, the robot stops and waits for the way to clear
-(paper A §5: "the robot will stop to avoid a collision and wait until the
-path becomes clear").
+``ObstacleMemory`` -- obstacle points that left the camera's view, kept in the
+odometry frame for the rolling costmap (hallnav.edge.costmap).
 
 ``RouteExecutor`` -- paper A §5's manoeuvre along a route of
-``RouteStep(hallway, turn, stop_at)``: follow the hallway; on a filtered
-intersection detection drive toward the goal a fixed distance (to the
-intersection centre; a U-turn at a dead end turns where the end was seen),
-turn in place in the step's direction until the filtered localisation shows
-the next hallway, then follow it. A step with
+``RouteStep(hallway, turn, stop_at)``: follow the hallway (local planning:
+hallnav.edge.pursuit); on a filtered intersection detection drive toward the
+goal a fixed distance (to the intersection centre; a U-turn at a dead end
+turns where the end was seen), turn in place by the exit's own heading from
+the map (so two exits of one turn class are told apart) until the filtered
+localisation shows the next hallway, then follow it. A route whose first step
+is the reverse of the hallway the robot is localised in starts with a turn in
+place (turning back is shorter than driving to the end). A step with
 ``stop_at`` stops after ``stop_at × length`` of odometry since the hallway was
 entered (entered at the start intersection's centre after a turn; the first
 step's entry point is a caller's estimate, 0 by default); a last step with
@@ -30,131 +28,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hallnav.edge.config import ControlConfig, SafetyConfig
-from hallnav.edge.safety import free_distances, max_safe_speed, stopping_distance
+from hallnav.edge.config import ControlConfig
 from hallnav.shared.mapfile import Map
 
-# --- local planner -----------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class Plan:
-    v: float
-    w: float
-    blocked: bool
-    free_m: float  # along the chosen heading
-    heading: float  # chosen heading, rad, + = left
-
-
-class LocalPlanner:
-    """Pick a (v, w) toward the goal bearing that keeps clear of the scan.
-
-    Candidates are straight headings within +-``max_heading_deg`` (a
-    follow-the-gap / vector-field planner rather than constant-curvature arcs:
-    in a hallway a constant arc always ends in a wall, a heading does not).
-    Each heading's corridor (the robot's width + margins) is checked against
-    the scan; the cost is the angle to the goal, a free distance short of
-    ``comfort_m``, and a clearance to the scan short of ``clearance_ref_m``.
-    The robot turns toward the best heading; if even the best one is blocked
-    within a creep-speed stopping distance, it stops and waits.
-    """
-
-    def __init__(self, control: ControlConfig, safety: SafetyConfig, front_m: float | None = None,
-                 max_range_m: float = 8.0) -> None:
-        self.cfg = control
-        self.safety = safety
-        self.max_range_m = max_range_m
-        self.comfort_m = control.comfort_m
-        self.clearance_ref_m = control.clearance_ref_m
-        self.clearance_m = 1.5  # clearance counts over the near part of a heading
-        self.half_width = safety.corridor_half_width_m
-        self.front_m = safety.robot_width_m / 2.0 if front_m is None else front_m
-        t = np.linspace(-1.0, 1.0, control.candidates | 1)
-        self.headings = math.radians(control.max_heading_deg) * np.sign(t) * t * t  # denser near straight ahead
-        self._lowest, self._highest = float(self.headings[0]), float(self.headings[-1])  # symmetric
-        self._band_m = self.half_width + max(self.clearance_ref_m, 0.0) + 0.01
-        self.gain = control.heading_gain
-        self._max_w = control.max_turn_rate_radps
-        # Blocked: the best heading cannot even fit a creep-speed stop.
-        self.min_free_m = stopping_distance(safety.creep_mps, safety) + 0.1
-
-    def plan(self, goal_bearing: float, obstacles: np.ndarray, v_des: float | None = None,
-             spread: float | None = None) -> Plan:
-        """``spread``: only consider headings within this of the goal bearing (rad)."""
-        v_des = self.cfg.cruise_mps if v_des is None else v_des
-        pts = np.asarray(obstacles, dtype=float).reshape(-1, 2)
-        goal_bearing = float(min(max(goal_bearing, self._lowest), self._highest))
-        candidates = np.append(self.headings, goal_bearing)
-        if spread is not None:
-            candidates = candidates[np.abs(candidates - goal_bearing) <= spread]
-        hw, front, cap = self.half_width, self.front_m, self.max_range_m
-        ray_pts = pts
-        if pts.size:
-            r = np.hypot(pts[:, 0], pts[:, 1])
-            # A point counts for a heading only ahead of it (along >= 0) and less than hw + clearance_ref_m
-            # to its side: within the fan of headings widened by that band's angle at the point's range.
-            # The others change no free length and no clearance, so the (K, N) work below skips them.
-            widen = np.arcsin(np.minimum(1.0, np.divide(self._band_m, r, out=np.full_like(r, np.inf), where=r > 0)))
-            ray_pts = pts[np.abs(np.arctan2(pts[:, 1], pts[:, 0])) <= self._highest + widen + 0.01]
-        # Every candidate heading at once: the scan in each heading's frame, (K, N).
-        cos, sin = np.cos(candidates)[:, None], np.sin(candidates)[:, None]
-        x, y = np.ascontiguousarray(ray_pts[:, 0])[None, :], np.ascontiguousarray(ray_pts[:, 1])[None, :]
-        along = x * cos + y * sin
-        lateral = np.abs(y * cos - x * sin)
-        in_lane = (lateral <= hw) & (along > 0.0)
-        free_ray = np.clip(np.where(in_lane, along, np.inf).min(axis=1, initial=np.inf) - front, 0.0, cap)
-        headings = candidates.tolist()
-        commands = [self._command(th, v_des) for th in headings]  # (w, v) per heading
-        # The robot drives the arc (v, w), not the ray, and the safety rule checks that arc: a
-        # heading whose first stopping distance of arc is blocked is blocked (further on, w changes).
-        arc_limit = [stopping_distance(v, self.safety) + 0.3 for _, v in commands]
-        near = pts
-        if pts.size:
-            # Only an arc free for less than its limit counts, and a point that ends an arc that short
-            # lies within limit + front + half width of the robot (an arc is no shorter than its
-            # chord): the points beyond cannot change a free distance that counts.
-            reach_m = min(2.5, max(arc_limit, default=0.0) + front + hw + 0.01)
-            near = pts[r < reach_m]
-        free_arc = free_distances(near, hw, [path_curvature(v, w, self.safety) for w, v in commands], front,
-                                  max_range=cap).tolist()
-        free = free_ray.tolist()
-        for k, limit in enumerate(arc_limit):
-            if free_arc[k] < limit:
-                free[k] = min(free[k], free_arc[k])
-        # Clearance to the scan over each heading's near part (up to clearance_m, or its free length).
-        reach = np.minimum(free, self.clearance_m) + front
-        span = (along >= 0.0) & (along <= reach[:, None])
-        clear = np.clip(np.where(span, lateral, np.inf).min(axis=1, initial=np.inf) - hw, 0.0,
-                        self.clearance_ref_m).tolist()
-        best: tuple[float, float, float, float, float] | None = None  # cost, heading, free, v, w
-        for th, (w, v), f, c in zip(headings, commands, free, clear):
-            cost = (abs(th - goal_bearing) / (math.pi / 2)
-                    + max(0.0, 1.0 - f / self.comfort_m)
-                    + self.cfg.clearance_weight * (1.0 - c / self.clearance_ref_m))
-            if f * math.cos(th) < self.min_free_m:
-                cost += 100.0  # blocked: only if every heading is
-            if best is None or cost < best[0]:
-                best = (cost, th, f, v, w)
-        if best is None:  # only a spread that leaves out even the goal bearing (negative, or a NaN bearing)
-            raise ValueError(f"no candidate heading within {spread} rad of the goal bearing {goal_bearing}")
-        _, th, free, v, w = best
-        if free * math.cos(th) < self.min_free_m:  # no heading makes progress: stop and wait
-            return Plan(0.0, 0.0, True, free, th)
-        v_safe = min(v, max(self.safety.creep_mps, max_safe_speed(free, self.safety, self.safety.slow_zone_m)))
-        if v_safe < v:  # slower on the same arc (the one checked above): scale the turn rate too
-            w *= v_safe / v
-            v = v_safe
-        return Plan(v, w, False, free, th)
-
-    def _command(self, heading: float, v_des: float) -> tuple[float, float]:
-        w = min(max(self.gain * heading, -self._max_w), self._max_w)
-        v = v_des * max(0.25, math.cos(min(abs(heading) * 1.5, math.pi / 2)))  # slow while swinging round
-        return w, v
-
-
-def path_curvature(v: float, w: float, safety: SafetyConfig) -> float:
-    """Curvature of the path a (v, w) command sweeps; below creep speed it counts as creeping."""
-    return w / max(v, safety.creep_mps)
+# --- obstacle memory ---------------------------------------------------------------
 
 
 class ObstacleMemory:
@@ -170,12 +47,16 @@ class ObstacleMemory:
     bridges a detection the network drops for a few frames and still forgets
     a pedestrian who walked off. Nearer than ``near_unseen_m``, in the
     image's bottom rows, the network misses the near part of a chair for
-    longer than that, so a point there is kept for ``near_unseen_s``.
+    longer than that, so a point there is kept for ``near_unseen_s``. With
+    ``cell_m`` one point per cell is kept (the newest), so a memory as wide as
+    the costmap stays a few hundred points.
     """
 
     def __init__(self, camera, memory_s: float = 30.0, radius_m: float = 2.5, max_points: int = 4000,
-                 persist_s: float = 0.0, near_unseen_m: float = 0.0, near_unseen_s: float = 10.0) -> None:
+                 persist_s: float = 0.0, near_unseen_m: float = 0.0, near_unseen_s: float = 10.0,
+                 cell_m: float = 0.0) -> None:
         self.camera = camera
+        self.cell_m = cell_m
         self.persist_s = persist_s
         self.near_unseen_m = near_unseen_m
         self.near_unseen_s = near_unseen_s
@@ -225,34 +106,27 @@ class ObstacleMemory:
             world = np.empty_like(hits)
             world[:, 0] = x + hits[:, 0] * c - hits[:, 1] * s
             world[:, 1] = y + hits[:, 0] * s + hits[:, 1] * c
-            self.points = np.concatenate([self.points, world])[-self.max_points:]
-            self.stamps = np.concatenate([self.stamps, np.full(len(world), now)])[-self.max_points:]
+            points = np.concatenate([self.points, world])
+            stamps = np.concatenate([self.stamps, np.full(len(world), now)])
+            if self.cell_m > 0.0:  # one point per cell, the newest: a wall seen for 10 frames is not 10 walls
+                cell = np.floor(points[::-1] / self.cell_m).astype(np.int64)
+                _, first = np.unique(cell[:, 0] * 1_000_003 + cell[:, 1], return_index=True)
+                keep_idx = np.sort(len(points) - 1 - first)
+                points, stamps = points[keep_idx], stamps[keep_idx]
+            self.points, self.stamps = points[-self.max_points:], stamps[-self.max_points:]
         return np.concatenate([hits, kept]) if kept.size else hits
 
     def clear(self) -> None:
         self.points, self.stamps = np.zeros((0, 2)), np.zeros(0)
 
 
-def centring_offset(obstacles: np.ndarray, near_m: float = 0.5, far_m: float = 3.5, max_side_m: float = 3.0) -> float:
-    """How far (m, + = left) the middle of the free space beside the robot is from it; 0 if a side is open."""
-    pts = np.asarray(obstacles, dtype=float).reshape(-1, 2)
-    band = pts[(pts[:, 0] > near_m) & (pts[:, 0] < far_m) & (np.abs(pts[:, 1]) < max_side_m)] if pts.size else pts
-    left, right = band[band[:, 1] > 0, 1], band[band[:, 1] < 0, 1]
-    if left.size == 0 or right.size == 0:
-        return 0.0
-    return float((left.min() + right.max()) / 2.0)
-
-
-def recovery_turn(scan) -> float:
-    """+1 (left) or -1 (right): the side of the scan with more free range, to turn away from a wall."""
-    left = scan.range[scan.bearing > 0].mean() if np.any(scan.bearing > 0) else 0.0
-    right = scan.range[scan.bearing < 0].mean() if np.any(scan.bearing < 0) else 0.0
-    return 1.0 if left >= right else -1.0
-
-
 # --- route executor --------------------------------------------------------------------
 
-IDLE, FOLLOW, APPROACH, TURN, HOLD = "idle", "follow", "approach", "turn", "hold"
+# The approach ends this near the intersection centre: braking to a standstill on the exact spot
+# would take the last centimetres at a crawl, and a planner that sees the far wall there may stop short.
+APPROACH_TOLERANCE_M = 0.2
+
+IDLE, FOLLOW, APPROACH, TURN, HOLD, TURN_BACK = "idle", "follow", "approach", "turn", "hold", "turn_back"
 
 
 @dataclass
@@ -277,7 +151,7 @@ class Intent:
     events: list[tuple[str, str]] = field(default_factory=list)
     hold_yaw: float | None = None  # for "follow": steer to this odometry heading instead of the goal point
     v_limit: float | None = None  # for "follow": at most this speed
-    spread: float | None = None  # for "follow": stay within this of the bearing (rad)
+    goal_m: float | None = None  # for "follow": the local goal is no further than this (the intersection centre)
     prior_yaw: float | None = None  # for "follow": the map's heading of the hallway here (odometry frame)
 
 
@@ -310,6 +184,7 @@ class RouteExecutor:
         self._off_route_sent = False
         self._agree_odom = 0.0  # odometry when the localisation last said the step's hallway
         self._first_leg = False
+        self._may_turn_back = False
         self._hold_yaw: float | None = None
         self._hold_then: str | None = None  # what follows a finish-hallway hold
         self._axis_yaw: float | None = None  # set by _enter_step for each step
@@ -348,6 +223,7 @@ class RouteExecutor:
         self.finish_hallway = False
         self._enter_step(odometry_m - entry_s_m)
         self._first_leg = True  # armed by the first frame without an intersection (may start in a square)
+        self._may_turn_back = True  # until the localisation first says where the robot is
         return [("mission_started", f"{len(self.steps)} steps from hallway {self.steps[0].hallway}")]
 
     def pause(self) -> bool:
@@ -395,6 +271,11 @@ class RouteExecutor:
         if self.phase == HOLD:
             return Intent("stop", mode="stopped", reason=self.hold_reason, events=events)
 
+        if self.phase == FOLLOW and self._may_turn_back and self.index == 0:
+            self._check_turn_back(inp, step, events)
+        if self.phase == TURN_BACK:
+            return self._turning_back(inp, step, events)
+
         if self.phase == FOLLOW:
             # The hallway's axis in odometry terms: the robot's heading, smoothed, while it follows the hallway.
             self._axis_yaw = inp.yaw_rad if self._axis_yaw is None else 0.9 * self._axis_yaw + 0.1 * inp.yaw_rad
@@ -429,22 +310,24 @@ class RouteExecutor:
 
         if self.phase == APPROACH:
             left = self._approach_m - (inp.odometry_m - self._approach_from)
-            if left <= 0.0:
+            if left <= APPROACH_TOLERANCE_M:
                 nxt = self.steps[self.index + 1]
                 turn = self.map.turn_between(step.hallway, nxt.hallway)
-                events.append(("turn_start", f"{turn} from hallway {step.hallway} to {nxt.hallway}"))
-                if turn == "straight":
+                angle = self._turn_angle(step.hallway, nxt.hallway)  # signed, + = left
+                events.append(("turn_start", f"{turn} ({math.degrees(angle):+.0f} deg) from hallway {step.hallway} "
+                                             f"to {nxt.hallway}"))
+                if abs(angle) < math.radians(self.cfg.straight_within_deg):
                     events.append(("turn_done", f"straight into hallway {nxt.hallway}"))
                     self._next_step(inp)
                     return self._follow(inp, events)
                 self.phase = TURN
                 self._turn_from_yaw = self._axis_yaw if self._axis_yaw is not None else inp.yaw_rad
-                self._turn_sign = -1.0 if turn == "right" else 1.0
-                self._turn_expected = self._turn_angle(step.hallway, nxt.hallway)
+                self._turn_sign = 1.0 if angle > 0 else -1.0
+                self._turn_expected = abs(angle)
                 return Intent("turn", w=self._turn_sign * self.cfg.turn_rate_radps, mode="turning", events=events)
             # Straight on along the hallway's axis, braking to stop at the intersection centre.
             return Intent("follow", mode="following", events=events, hold_yaw=self._axis_yaw,
-                          v_limit=math.sqrt(2.0 * self.cfg.approach_decel_mps2 * left), spread=math.radians(25.0))
+                          v_limit=math.sqrt(2.0 * self.cfg.approach_decel_mps2 * left), goal_m=left)
 
         if self.phase == TURN:
             nxt = self.steps[self.index + 1]
@@ -471,6 +354,31 @@ class RouteExecutor:
         return Intent("stop", mode="stopped", events=events)
 
     # -- helpers -------------------------------------------------------------------------
+
+    def _check_turn_back(self, inp: ControlInputs, step: Step, events: list[tuple[str, str]]) -> None:
+        """A route that starts in the reverse of the hallway the robot is in: turn round first."""
+        if inp.hallway_filtered is None:
+            if self._travelled(inp) > self.cfg.min_leg_m:
+                self._may_turn_back = False  # it has driven off: the start was right
+            return
+        self._may_turn_back = False
+        if inp.hallway_filtered != self.map.directed[step.hallway].reverse_id:
+            return
+        self.phase = TURN_BACK
+        self._turn_from_yaw, self._turn_sign, self._turn_expected = inp.yaw_rad, 1.0, math.pi
+        events.append(("turn_start", f"back: localised in hallway {inp.hallway_filtered}, the route starts "
+                                     f"the other way in {step.hallway}"))
+
+    def _turning_back(self, inp: ControlInputs, step: Step, events: list[tuple[str, str]]) -> Intent:
+        remaining = (self._turn_target() - inp.yaw_rad) * self._turn_sign
+        recent = inp.recent_confident[-self.cfg.turn_confirm_frames:]
+        confirmed = len(recent) == self.cfg.turn_confirm_frames and all(h == step.hallway for h in recent)
+        if (confirmed and remaining <= math.radians(self.cfg.turn_confirm_window_deg)) or remaining <= 0.0:
+            events.append(("turn_done", f"back into hallway {step.hallway}"))
+            self.phase = FOLLOW  # on the goal point: where along the hallway it is, odometry cannot say
+            self._axis_yaw = None
+            return self._follow(inp, events)
+        return Intent("turn", w=self._turn_sign * self.cfg.turn_rate_radps, mode="turning", events=events)
 
     def _enter_step(self, entry_odom: float) -> None:
         self.phase = FOLLOW
@@ -579,10 +487,16 @@ class RouteExecutor:
         return nominal, 0.0
 
     def _turn_angle(self, from_id: int, to_id: int) -> float:
+        """The signed turn (rad, + = left) from one hallway's end heading to the next one's start heading.
+
+        The exit's own heading, not its class: two exits both "straight" (or both "left") of one
+        junction are different angles, and the robot turns to the one the route names. A U-turn
+        turns left, a full half turn."""
+        if self.map.turn_between(from_id, to_id) == "back":
+            return math.pi
         a = self.map.directed[from_id].end_heading
         b = self.map.directed[to_id].start_heading
-        delta = abs(math.atan2(math.sin(b - a), math.cos(b - a)))
-        return math.pi if self.map.turn_between(from_id, to_id) == "back" else delta
+        return math.atan2(math.sin(b - a), math.cos(b - a))
 
     def _check_off_route(self, inp: ControlInputs, step: Step, events: list[tuple[str, str]]) -> None:
         if inp.recent_confident and inp.recent_confident[-1] == step.hallway:

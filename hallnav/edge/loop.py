@@ -1,7 +1,7 @@
 """The edge loop: one thread, one iteration per frame, no network code.
 
     frame = camera.read(timeout) -> perception -> filters + projection
-          -> commands -> route executor -> local planner -> safety -> limits -> drive
+          -> costmap -> commands -> route executor -> A* + pure pursuit -> safety -> limits -> drive
           -> publish (prediction, status, events)
 
 ``EdgeLoop.step()`` runs one iteration; the node (hallnav.edge.node) wraps it
@@ -30,17 +30,10 @@ from typing import Protocol
 import numpy as np
 
 from hallnav.edge.config import EdgeConfig
-from hallnav.edge.control import (
-    ControlInputs,
-    Intent,
-    LocalPlanner,
-    ObstacleMemory,
-    RouteExecutor,
-    centring_offset,
-    recovery_turn,
-)
+from hallnav.edge.control import ControlInputs, Intent, ObstacleMemory, RouteExecutor
 from hallnav.edge.drive import Drive, VelocityLimiter
 from hallnav.edge.perception import InferenceWorker, Perceived, PerceptionPipeline
+from hallnav.edge.pursuit import LocalController
 from hallnav.edge.safety import ESTOP, STOP, Safety
 from hallnav.edge.timing import LoopTimer
 from hallnav.shared import messages as M
@@ -121,12 +114,13 @@ class EdgeLoop:
         self.pipeline = PerceptionPipeline(cfg.geometry.model(), pc.confidence, pc.window,
                                            pc.intersection_threshold, pc.intersection_frames)
         self.safety = Safety(cfg.safety, self.period_s, cfg.drive.max_speed_mps, cfg.offboard_link_policy)
-        self.planner = LocalPlanner(cfg.control, cfg.safety)
+        self.local = LocalController(cfg.planner, cfg.control, cfg.safety)
         self.executor = RouteExecutor(map_, cfg.control)
         self.limiter = VelocityLimiter(cfg.drive)
         self.memory = ObstacleMemory(cfg.geometry.model(), persist_s=cfg.perception.persist_frames * self.period_s,
                                      near_unseen_m=cfg.perception.near_unseen_m,
-                                     near_unseen_s=cfg.perception.near_unseen_s)
+                                     near_unseen_s=cfg.perception.near_unseen_s,
+                                     radius_m=cfg.planner.costmap_size_m / 2.0, cell_m=cfg.planner.resolution_m)
         self.obstacles = np.zeros((0, 2))
         # Inline: inference on the loop thread (lockstep, benchmark). Otherwise a
         # worker thread, so a hung model is a stale-perception stop, not a hung loop.
@@ -152,11 +146,6 @@ class EdgeLoop:
         self._last_intent: Intent = Intent("stop")
         self.collisions = 0
         self.iterations = 0
-        self._blocked_since: float | None = None
-        self._blocked_odom = 0.0
-        self._recover_sign = 0.0
-        self._recover_from = 0.0
-        self._pass_until: float | None = None  # after a sweep: hold _recover_from until this odometry
         self._touching = False
         self.perception_errors = 0
 
@@ -191,6 +180,7 @@ class EdgeLoop:
                 self.last = perceived
                 self.last_prediction_at = perceived.at
                 self.obstacles = self.memory.update(perceived.at, self.drive.pose, perceived.scan.obstacles)
+                self.local.observe(self.drive.pose, self.obstacles, perceived.scan.xy)
                 timer.add("convert", pframe.convert_ms)
         if perceived is not None:
             with timer.stage("publish"):  # first, so subscribers see it before control has run
@@ -357,96 +347,50 @@ class EdgeLoop:
             yaw_rad=self.drive.yaw_rad,
         )
         teleop = self.safety.teleop.current(now)
-        obstacles = self.obstacles
         reason = ""
+        events: list[tuple[str, str]] = []
         if teleop is not None:
             intent = Intent("teleop", mode="teleop")
             v, w = teleop
         else:
             intent = self.executor.update(inp)
-            if intent.action == "follow":
-                if p is None:
-                    v, w = 0.0, 0.0
-                else:
-                    bearing = p.goal_bearing
-                    if intent.hold_yaw is not None:
-                        bearing = math.remainder(intent.hold_yaw - self.drive.yaw_rad, 2 * math.pi)
-                    elif self._passing():
-                        bearing = math.remainder(self._recover_from - self.drive.yaw_rad, 2 * math.pi)
-                    elif intent.prior_yaw is not None:
-                        prior = math.remainder(intent.prior_yaw - self.drive.yaw_rad, 2 * math.pi)
-                        g = self.cfg.control.goal_weight
-                        bearing = g * p.goal_bearing + (1.0 - g) * prior
-                    if intent.hold_yaw is None and self.cfg.control.centring_gain:
-                        bearing += self.cfg.control.centring_gain * math.atan2(centring_offset(obstacles), 3.0)
-                    plan = self.planner.plan(bearing, obstacles, v_des=min(self.cfg.control.cruise_mps,
-                                                                           intent.v_limit or math.inf),
-                                             spread=intent.spread or math.radians(
-                                                 self.cfg.control.max_goal_deviation_deg))
-                    v, w = plan.v, plan.w
-                    if plan.blocked:
-                        reason = f"blocked: free {plan.free_m:.2f} m, waiting for the way to clear"
-            elif intent.action == "turn":
-                v, w = 0.0, intent.w
+            if intent.action == "follow" and p is not None:
+                bearing = p.goal_bearing
+                if intent.hold_yaw is not None:
+                    bearing = math.remainder(intent.hold_yaw - self.drive.yaw_rad, 2 * math.pi)
+                elif intent.prior_yaw is not None:
+                    prior = math.remainder(intent.prior_yaw - self.drive.yaw_rad, 2 * math.pi)
+                    g = self.cfg.control.goal_weight
+                    bearing = g * p.goal_bearing + (1.0 - g) * prior
+                motion = self.local.follow(now, self.drive.pose, bearing,
+                                           min(self.cfg.control.cruise_mps, intent.v_limit or math.inf),
+                                           self.limiter.v, intent.goal_m)
+                v, w, reason = motion.v, motion.w, motion.reason
+                events += motion.events
+                self.timer.add("plan", motion.plan_ms)
             else:
-                v, w = 0.0, 0.0
-            if intent.action != "follow":
-                self._pass_until = None
+                v, w = (0.0, intent.w) if intent.action == "turn" else (0.0, 0.0)
+                self.local.reset()
             reason = reason or intent.reason
-        free = self.safety.free_ahead(obstacles, v, w)
+        if teleop is not None:
+            self.local.reset()
+        # The last gate: every command -- path tracking, recovery turns, intersection turns, teleop --
+        # passes the safety rules here, then the velocity limiter in _drive; nothing is computed after.
+        free = self.safety.free_ahead(self.obstacles, v, w)
         decision, safety_events = self.safety.evaluate(now, free, self.limiter.v, self.last_prediction_at,
                                                        moving=self._moving())
         v, w = decision.apply(v, w)
-        if intent.action == "follow" and teleop is None:
-            v, w, reason = self._unstick(now, v, w, reason, p)
         self._last_intent = intent
         mode = intent.mode
         if self.safety.estop.active:
             mode = "estop"
         elif decision.state == STOP and intent.action != "stop" and v == 0.0 and w == 0.0:
             mode = "stopped"
-        elif reason.startswith("blocked"):
+        elif reason.startswith("blocked") and v == 0.0 and w == 0.0:
             mode = "stopped"
         self.mode = mode
         self._reason = decision.reason if decision.state in (STOP, ESTOP) else (reason or decision.reason)
-        return v, w, intent, decision, intent.events + safety_events
-
-    def _unstick(self, now: float, v: float, w: float, reason: str, p):
-        """Waiting is right for a passer-by, wrong for a chair: after ``blocked_recover_s`` without
-        forward progress, turn in place toward the freer side until a way opens. Progress is
-        ``blocked_progress_m`` of odometry: creeping a few centimetres between stops does not count."""
-        odometry, blocked = self.drive.odometry_m, self._blocked_since is not None
-        if (p is None or self.safety.stopping_rules not in ([], ["obstacle"])
-                or (blocked and odometry - self._blocked_odom > self.cfg.control.blocked_progress_m)):
-            self._blocked_since, self._recover_sign = None, 0.0
-            return v, w, reason
-        if v > 0.0:
-            if self._recover_sign and self._pass_until is None:   # the sweep has found a way
-                self._pass_until = odometry + self.cfg.control.recover_hold_m
-            return v, w, reason  # driving, or creeping while blocked (the wait goes on)
-        if self._blocked_since is None:
-            self._blocked_since, self._blocked_odom = now, odometry
-        waited = now - self._blocked_since
-        if waited < self.cfg.control.blocked_recover_s:
-            return v, w, reason
-        yaw = self.drive.yaw_rad
-        if not self._recover_sign:
-            # Sweep either side of the hallway's direction, not of wherever the robot happens to point:
-            # the goal direction, or the heading the last sweep's hold still steers for.
-            if not self._passing():
-                self._recover_from = yaw + p.goal_bearing
-            self._recover_sign, self._pass_until = recovery_turn(p.scan), None
-        elif (yaw - self._recover_from) * self._recover_sign > math.radians(self.cfg.control.recover_sweep_deg):
-            self._recover_sign = -self._recover_sign  # sweep back: never turn away from the hallway
-        return 0.0, self._recover_sign * self.cfg.control.turn_rate_radps * 0.5, \
-            f"no way forward for {waited:.0f} s: looking for a way around"
-
-    def _passing(self) -> bool:
-        """Within ``recover_hold_m`` of where a sweep found a way round an obstacle: steer for the
-        heading it turned about (``_recover_from``)."""
-        if self._pass_until is not None and self.drive.odometry_m >= self._pass_until:
-            self._pass_until = None
-        return self._pass_until is not None
+        return v, w, intent, decision, intent.events + events + safety_events
 
     def _fresh(self, now: float) -> bool:
         return (self.last_prediction_at is not None

@@ -391,7 +391,7 @@ MODES = ("idle", "following", "turning", "stopped", "estop", "teleop")
 SAFETY_STATES = ("ok", "slow", "stop", "estop")
 EVENT_KINDS = ("safety_stop", "safety_clear", "estop", "intersection", "turn_start", "turn_done",
                "arrived", "off_route", "fault", "link_lost", "link_restored",
-               "mission_started", "paused", "resumed", "canceled", "collision", "blocked")
+               "mission_started", "paused", "resumed", "canceled", "collision", "blocked", "recovery")
 STEP_TURNS = ("straight", "left", "right", "back", "none")
 COMMAND_KINDS = ("route", "pause", "resume", "cancel", "stop", "estop", "reset", "teleop")
 MISSION_OPS = ("goto", "cancel", "pause", "resume", "stop", "estop", "reset",

@@ -1,4 +1,4 @@
-"""Local planner and route executor (hallnav/edge/control.py), driven by scripted inputs."""
+"""Route executor and obstacle memory (hallnav/edge/control.py), driven by scripted inputs."""
 
 from __future__ import annotations
 
@@ -7,99 +7,12 @@ import math
 import numpy as np
 import pytest
 
-from hallnav.edge.config import ControlConfig, SafetyConfig
-from hallnav.edge.control import ControlInputs, LocalPlanner, Plan, RouteExecutor, path_curvature
-from hallnav.edge.safety import free_distance, max_safe_speed, stopping_distance
+from hallnav.edge.config import ControlConfig
+from hallnav.edge.control import APPROACH_TOLERANCE_M, ControlInputs, RouteExecutor
 from hallnav.shared.mapfile import load_map
 from hallnav.shared.messages import RouteStep
 
-SAFETY = SafetyConfig()
 CONTROL = ControlConfig()
-
-
-def walls(half_width: float = 1.5, length: float = 8.0, step: float = 0.25) -> np.ndarray:
-    xs = np.arange(0.5, length, step)
-    return np.concatenate([np.stack([xs, np.full_like(xs, half_width)], 1),
-                           np.stack([xs, np.full_like(xs, -half_width)], 1)])
-
-
-def test_planner_heads_for_the_goal_in_a_clear_hallway():
-    p = LocalPlanner(CONTROL, SAFETY)
-    straight = p.plan(0.0, walls())
-    assert not straight.blocked and straight.v == pytest.approx(CONTROL.cruise_mps) and abs(straight.w) < 0.05
-    left = p.plan(math.radians(20), walls())
-    right = p.plan(math.radians(-20), walls())
-    assert left.w > 0.05 and right.w < -0.05
-
-
-def test_planner_goes_around_a_person_when_there_is_room():
-    p = LocalPlanner(CONTROL, SAFETY)
-    person = np.array([[2.5, y] for y in np.linspace(-0.25, 0.25, 5)])
-    plan = p.plan(0.0, np.concatenate([walls(2.0), person]))
-    assert not plan.blocked and abs(plan.w) > 0.05 and plan.free_m > 2.5
-
-
-def test_planner_stops_and_waits_when_the_way_is_blocked():
-    p = LocalPlanner(CONTROL, SAFETY)
-    ys = np.linspace(-3, 3, 60)
-    wall_ahead = np.stack([np.full_like(ys, 0.7), ys], 1)
-    plan = p.plan(0.0, wall_ahead)
-    assert plan.blocked and plan.v == 0.0 and plan.w == 0.0
-
-
-def _plan_every_point(p: LocalPlanner, goal_bearing, pts, v_des, spread):
-    """The planner's rule heading by heading over every point, without the planner's shortcuts
-    (points that cannot matter skipped, all headings at once): its plans must be the same, bit for bit."""
-    goal_bearing = float(np.clip(goal_bearing, p.headings[0], p.headings[-1]))
-    candidates = np.append(p.headings, goal_bearing)
-    if spread is not None:
-        candidates = candidates[np.abs(candidates - goal_bearing) <= spread]
-    near = pts[np.hypot(pts[:, 0], pts[:, 1]) < 2.5]
-    best = None
-    for th, cos, sin in zip(candidates.tolist(), np.cos(candidates), np.sin(candidates)):
-        along = pts[:, 0] * cos + pts[:, 1] * sin
-        lateral = np.abs(pts[:, 1] * cos - pts[:, 0] * sin)
-        free = float(np.clip(along[(lateral <= p.half_width) & (along > 0.0)].min(initial=np.inf) - p.front_m,
-                             0.0, p.max_range_m))
-        w, v = p._command(th, v_des)
-        free_arc = free_distance(near, p.half_width, path_curvature(v, w, SAFETY), p.front_m, max_range=p.max_range_m)
-        if free_arc < stopping_distance(v, SAFETY) + 0.3:
-            free = min(free, free_arc)
-        span = (along >= 0.0) & (along <= min(free, p.clearance_m) + p.front_m)
-        clear = float(np.clip(lateral[span].min(initial=np.inf) - p.half_width, 0.0, p.clearance_ref_m))
-        cost = (abs(th - goal_bearing) / (math.pi / 2) + max(0.0, 1.0 - free / p.comfort_m)
-                + CONTROL.clearance_weight * (1.0 - clear / p.clearance_ref_m))
-        if free * math.cos(th) < p.min_free_m:
-            cost += 100.0
-        if best is None or cost < best[0]:
-            best = (cost, th, free, v, w)
-    _, th, free, v, w = best
-    if free * math.cos(th) < p.min_free_m:
-        return Plan(0.0, 0.0, True, free, th)
-    v_safe = min(v, max(SAFETY.creep_mps, max_safe_speed(free, SAFETY, SAFETY.slow_zone_m)))
-    if v_safe < v:
-        w *= v_safe / v
-        v = v_safe
-    return Plan(v, w, False, free, th)
-
-
-def test_planner_shortcuts_change_no_plan():
-    p = LocalPlanner(CONTROL, SAFETY)
-    rng = np.random.default_rng(11)
-    for i in range(150):
-        n = int(rng.integers(1, 300))
-        if i % 3 == 0:   # a hallway with clutter, and remembered points beside and behind the robot
-            pts = np.concatenate([walls(float(rng.uniform(0.6, 1.5))), rng.uniform(-2.5, 3.0, (n, 2))])
-        elif i % 3 == 1:  # on the edge of the fan of headings the planner looks along
-            r = rng.uniform(0.3, 3.0, n)
-            a = (math.radians(CONTROL.max_heading_deg) + np.arcsin(np.minimum(1.0, 0.96 / r))
-                 * rng.uniform(0.97, 1.03, n)) * rng.choice([-1.0, 1.0], n)
-            pts = np.stack([r * np.cos(a), r * np.sin(a)], 1)
-        else:
-            pts = rng.normal(size=(n, 2)) * rng.uniform(0.5, 3.0)
-        bearing, v_des = float(rng.normal() * 0.7), float(rng.choice([CONTROL.cruise_mps, 0.3, 0.05]))
-        spread = [None, math.radians(80), math.radians(25)][i % 3]
-        assert p.plan(bearing, pts, v_des=v_des, spread=spread) == _plan_every_point(p, bearing, pts, v_des, spread)
 
 
 @pytest.fixture
@@ -150,7 +63,7 @@ def test_executor_runs_follow_approach_turn_follow_arrive(m):
     start = s.odom
     while ex.phase == "approach":
         s.tick(1, intersection=True)
-    assert s.odom - start == pytest.approx(approach, abs=0.09)
+    assert s.odom - start == pytest.approx(approach - APPROACH_TOLERANCE_M, abs=0.09)
     assert ex.phase == "turn" and "turn_start" in s.kinds()
     turning = s.tick(1, intersection=True)
     assert turning.action == "turn" and turning.w > 0  # left = counter-clockwise
@@ -252,6 +165,44 @@ def test_straight_through_needs_no_turn(m, tmp_path):
     while ex.index == 0:
         assert s.tick(1, intersection=True).action == "follow"
     assert s.kinds()[-2:] == ["turn_start", "turn_done"] and s.yaw == 0.0
+
+
+def test_two_straight_exits_are_told_apart_by_their_heading(tmp_path):
+    """A fork: both exits within 45 deg of straight on are "straight"; the robot turns to the one named."""
+    text = ("map: fork\nintersections:\n  - {id: 1, xy: [0, 0]}\n  - {id: 2, xy: [12, 0]}\n"
+            "  - {id: 3, xy: [22, 7]}\n  - {id: 4, xy: [22, -7]}\nhallways:\n"
+            "  - {ids: [1, 2], from: 1, to: 2, width: 3.0}\n  - {ids: [3, 4], from: 2, to: 3, width: 3.0}\n"
+            "  - {ids: [5, 6], from: 2, to: 4, width: 3.0}\n")
+    path = tmp_path / "fork.yaml"
+    path.write_text(text)
+    fork = load_map(path)
+    assert fork.turn_between(1, 3) == fork.turn_between(1, 5) == "straight"
+    for exit_, sign in ((3, 1.0), (5, -1.0)):
+        ex = RouteExecutor(fork, ControlConfig(turn_by_odometry=True))
+        ex.start("m", route((1, "straight"), (exit_, "none")), 0.0)
+        s = Script(ex)
+        for _ in range(20):
+            s.tick(1)
+        s.tick(1, intersection=True)
+        while ex.index == 0:
+            s.tick(None, intersection=True)
+        assert math.copysign(1.0, s.yaw) == sign and abs(s.yaw) == pytest.approx(math.atan2(7, 10), abs=0.07)
+
+
+def test_a_route_that_starts_the_other_way_turns_round_first(m):
+    """The mission service may plan the way back: step 0 is the reverse of where the robot is."""
+    ex = RouteExecutor(m, ControlConfig(turn_by_odometry=True))
+    ex.start("m", route((2, "right"), (8, "none")), 0.0)
+    s = Script(ex)
+    first = s.tick(1)                                   # localised in 1, the route starts in 2
+    assert first.action == "turn" and ex.phase == "turn_back" and s.kinds() == ["turn_start"]
+    while ex.phase == "turn_back":
+        s.tick(None)
+    assert s.yaw == pytest.approx(math.pi, abs=0.07) and s.kinds()[-1] == "turn_done"
+    assert s.tick(2).action == "follow"
+    ex2 = RouteExecutor(m, CONTROL)                     # localised where the route starts: no turn
+    ex2.start("m", route((1, "left"), (3, "none")), 0.0)
+    assert Script(ex2).tick(1).action == "follow"
 
 
 def test_a_u_turn_at_a_dead_end_turns_where_the_end_was_seen(tmp_path):

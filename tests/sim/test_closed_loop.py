@@ -126,9 +126,7 @@ def test_network_localises_detects_and_turns_closed_loop(default_map, shipped_on
 def test_network_gets_round_a_chair_in_the_middle_of_the_hallway_as_in_the_demo(default_map, shipped_onnx):
     """The demo's first leg (hallway 1 to the library, its world: seed 0, 4 pedestrians, 6 furniture
     groups), the goto after 150 idle frames. A chair on the middle side of the table at x = 14 m leaves
-    1.2 m free; the network smooths that gap shut, so the robot stops before it and sweeps. With the sweep
-    at 50 deg and headings within 60 deg of the goal it stood there until the timeout (measured); it
-    has to look 60-70 deg round to see and take the gap."""
+    1.2 m free, which the network smooths narrower: the planner has to find the gap and take it."""
     from hallnav.shared.route import plan_route
 
     cfg = C.load_edge_config(REPO / "deploy" / "config" / "edge.yaml",
@@ -140,98 +138,71 @@ def test_network_gets_round_a_chair_in_the_middle_of_the_hallway_as_in_the_demo(
     assert_passed(result)
 
 
-def test_a_creep_of_a_few_centimetres_neither_restarts_the_wait_nor_the_sweep(default_map):
-    """Before a chair the network may show a false opening for a frame: the planner creeps a few
-    centimetres and stops again. Measured with a better-trained network in the demo's world: every creep
-    restarted the 6 s wait and the sweep from scratch, so it never reached the real gap 60-70 deg round.
-    Only blocked_progress_m of driving ends the wait. Real loop, real sim body; the calls are the loop's."""
+def _oracle_loop(default_map, start=(1, 0.3), **cfg_over):
     from hallnav.edge.build import make_parts
     from hallnav.edge.loop import EdgeLoop, ListOutbox
     from hallnav.sim.simulation import make_sim
 
-    cfg = C.load_edge_config(None, {"perception": {"type": "sim_oracle"}})
-    sim = make_sim(cfg, default_map, start=(1, 0.3), seed=0, pedestrians=0, furniture=0)
+    cfg = C.load_edge_config(None, {"perception": {"type": "sim_oracle"}, **cfg_over})
+    sim = make_sim(cfg, default_map, start=start, seed=0, pedestrians=0, furniture=0)
     parts = make_parts(cfg, default_map, sim=sim)
-    loop = EdgeLoop(cfg, default_map, parts.camera, parts.source, parts.drive, ListOutbox(), lockstep=True)
-    loop.step()
-    p, dt = loop.last, 0.1
-    t = 0.0
-    while t < cfg.control.blocked_recover_s + dt:            # stopped before the chair
-        v, w, reason = loop._unstick(t, 0.0, 0.0, "", p)
-        t += dt
-    assert v == 0.0 and w != 0.0 and "looking for a way around" in reason
-    sign = loop._recover_sign
-    for _ in range(3):                                         # a false opening: creep 0.1 m/s, really
-        assert loop._unstick(t, 0.1, 0.0, "", p)[0] == 0.1
-        parts.drive.send(0.1, 0.0, dt)
-        t += dt
-    assert 0.0 < parts.drive.odometry_m < cfg.control.blocked_progress_m
-    v, w, reason = loop._unstick(t, 0.0, 0.0, "", p)           # stopped again: the sweep goes on
-    assert v == 0.0 and w * sign > 0.0 and "looking for a way around" in reason
-    while parts.drive.odometry_m <= cfg.control.blocked_progress_m:   # a real way forward ends it
-        loop._unstick(t, 0.3, 0.0, "", p)
-        parts.drive.send(0.3, 0.0, dt)
-        t += dt
-    assert loop._unstick(t, 0.3, 0.0, "", p) == (0.3, 0.0, "")
-    assert loop._unstick(t + dt, 0.0, 0.0, "", p) == (0.0, 0.0, "")   # a new wait begins
+    outbox = ListOutbox()
+    return cfg, sim, EdgeLoop(cfg, default_map, parts.camera, parts.source, parts.drive, outbox, lockstep=True), outbox
 
 
-def test_after_a_sweep_finds_a_way_the_robot_steers_for_the_hallway_not_the_goal_point(default_map):
-    """Measured with a better-trained network on the demo's first leg: the sweep found the way past a
-    chair 57 deg off the hallway, where the camera sees mostly wall; the goal point predicted there led the
-    robot round to -150 deg, it localised in the hallway it came from and replanned back to the start.
-    For recover_hold_m after a sweep the planner steers for the hallway's heading where the robot stopped;
-    then the goal point again. Real loop, real sim body (oracle perception); the calls are the loop's."""
+def test_a_hallway_blocked_wall_to_wall_is_reported_not_waited_out(default_map):
+    """Tables across the whole width: no path, a wait, a look either side, then one ``blocked`` event."""
     import math
 
-    from hallnav.edge.build import make_parts
-    from hallnav.edge.loop import EdgeLoop, ListOutbox
     from hallnav.shared.messages import Command
-    from hallnav.sim.simulation import make_sim
 
-    cfg = C.load_edge_config(None, {"perception": {"type": "sim_oracle"}})
-    sim = make_sim(cfg, default_map, start=(1, 0.3), seed=0, pedestrians=0, furniture=0)
-    parts = make_parts(cfg, default_map, sim=sim)
-    loop = EdgeLoop(cfg, default_map, parts.camera, parts.source, parts.drive, ListOutbox(), lockstep=True)
+    cfg, sim, loop, outbox = _oracle_loop(default_map, planner={"blocked_report_s": 12.0})
+    d = default_map.directed[1]
+    s = 0.3 * d.length + 3.0
+    h = d.heading_at(s)
+    normal = (-math.sin(h), math.cos(h))
+    for lat in [k * 0.5 - d.width / 2 + 0.25 for k in range(int(d.width / 0.5) + 1)]:
+        p = d.point_at(s)
+        sim.crowd.add_static((p[0] + lat * normal[0], p[1] + lat * normal[1]), "table", radius=0.3)
     loop.submit_command(Command(robot=cfg.robot, kind="route", id="r", mission="m", map=default_map.hash,
-                                steps=tuple(route_steps(default_map, 1, 3, None))))
-    loop.step()
-    bearings = []
-    plan = loop.planner.plan
-    loop.planner.plan = lambda bearing, *a, **k: bearings.append(bearing) or plan(bearing, *a, **k)
-    p, dt, t = loop.last, 0.1, 0.0
-    while t < cfg.control.blocked_recover_s + dt:              # blocked: the wait, then the sweep starts
-        v, w, reason = loop._unstick(t, 0.0, 0.0, "", p)
-        t += dt
-    assert "looking for a way around" in reason and not loop._passing()
-    for _ in range(10):                                        # the sweep turns ~0.5 rad
-        parts.drive.send(0.0, w, dt)
-    stopped_facing = loop._recover_from = loop._recover_from + 0.3   # the goal pointed 0.3 rad off there
-    loop._unstick(t, 0.3, 0.0, "", p)                           # a way: the planner drives
+                                steps=tuple(route_steps(default_map, 1, 17, None))))
+    kinds = []
+    while loop.sim_time < 40.0 and "blocked" not in kinds:
+        kinds += [k for k, _ in loop.step().events]
+    assert "blocked" in kinds and "collision" not in kinds, kinds
+    assert kinds.index("recovery") < kinds.index("blocked")
+    blocked = next(e for e in outbox.events if e.kind == "blocked")
+    assert blocked.hallway == 1 and blocked.mission == "m" and "no path" in blocked.detail
+    assert loop.mode == "stopped" and loop.sim_time < 12.0 + 10.0
 
-    def drive_holding(until_m):
-        while parts.drive.odometry_m < until_m:
-            bearings.clear()
-            yaw = parts.drive.yaw_rad                            # the heading this step plans from
-            loop.step()
-            assert bearings == [pytest.approx(math.remainder(stopped_facing - yaw, 2 * math.pi), abs=1e-9)]
-            assert abs(loop.last.goal_bearing - bearings[0]) > 0.05   # not the goal point's
 
-    drive_holding(1.0)
-    p = loop.last                                              # blocked again within the hold: the new
-    t0 = t = loop.sim_time                                     # sweep turns about the held heading
-    while t < t0 + cfg.control.blocked_recover_s + dt:
-        loop._unstick(t, 0.0, 0.0, "", p)
-        t += dt
-    assert loop._recover_sign and loop._recover_from == stopped_facing and not loop._passing()
-    start = parts.drive.odometry_m
-    loop.step()                                                # a way again: a new hold
-    drive_holding(start + cfg.control.recover_hold_m - 0.2)
-    while parts.drive.odometry_m < start + cfg.control.recover_hold_m + 0.1:
+def test_every_command_passes_safety_then_the_limiter_last(default_map):
+    """Whatever makes the command -- the path tracker, a recovery look, an intersection turn, teleop --
+    the e-stop latch zeroes what reaches the drive: safety is the last gate, the limiter after it."""
+    from hallnav.shared.messages import Command
+
+    cfg, sim, loop, _ = _oracle_loop(default_map)
+    sent = []
+    send = loop.drive.send
+    loop.drive.send = lambda v, w, dt: sent.append((v, w)) or send(v, w, dt)
+    loop.submit_command(Command(robot=cfg.robot, kind="route", id="r", mission="m", map=default_map.hash,
+                                steps=tuple(route_steps(default_map, 1, 17, None))))
+    for _ in range(30):
         loop.step()
-    bearings.clear()
-    loop.step()
-    assert not loop._passing() and bearings == [pytest.approx(loop.last.goal_bearing, abs=1e-9)]
+    assert max(v for v, _ in sent) > 0.3                        # it was driving
+    makers = {"follow": lambda: None,
+              "look": lambda: setattr(loop.local, "_no_path_since", loop.sim_time - cfg.planner.wait_s - 1),
+              "turn": lambda: setattr(loop.executor, "phase", "turn"),
+              "teleop": lambda: loop.safety.teleop.update(0.5, 0.8, True, loop.now())}
+    for name, make in makers.items():
+        loop.safety.estop.trigger("test")
+        make()
+        sent.clear()
+        for _ in range(3):
+            loop.step()
+        assert sent and all(v == 0.0 and w == 0.0 for v, w in sent), (name, sent)
+        loop.safety.estop.reset()
+        loop.safety.teleop.clear()
 
 
 @pytest.mark.slow

@@ -1,0 +1,153 @@
+"""Local planning (hallnav/edge/costmap.py, hallnav/edge/pursuit.py): costmap layers, A* + pure pursuit, recoveries."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from hallnav.edge.config import ControlConfig, PlannerConfig, SafetyConfig
+from hallnav.edge.costmap import RollingCostmap
+from hallnav.edge.pursuit import BLOCKED, LOOKING, ROTATING, TRACKING, WAITING, LocalController
+
+SAFETY = SafetyConfig()
+CONTROL = ControlConfig()
+PLANNER = PlannerConfig()
+POSE = (0.0, 0.0, 0.0)
+
+
+def walls(half_width: float = 1.5, start: float = -4.5, length: float = 9.0, step: float = 0.05) -> np.ndarray:
+    xs = np.arange(start, length, step)
+    return np.concatenate([np.stack([xs, np.full_like(xs, half_width)], 1),
+                           np.stack([xs, np.full_like(xs, -half_width)], 1)])
+
+
+def fan(max_range: float = 8.0, hfov_deg: float = 130.0) -> np.ndarray:
+    a = np.radians(np.linspace(-hfov_deg / 2, hfov_deg / 2, 64))
+    return np.stack([max_range * np.cos(a), max_range * np.sin(a)], 1)
+
+
+def disc(x: float, y: float, r: float = 0.25, n: int = 24) -> np.ndarray:
+    a = np.linspace(0, 2 * math.pi, n, endpoint=False)
+    return np.stack([x + r * np.cos(a), y + r * np.sin(a)], 1)
+
+
+def controller(**planner) -> LocalController:
+    return LocalController(PlannerConfig(**planner), CONTROL, SAFETY)
+
+
+def test_costmap_layers_lethal_inflation_unknown():
+    cm = RollingCostmap(PLANNER, lethal_m=SAFETY.corridor_half_width_m + PLANNER.lethal_margin_m)
+    cm.update(POSE, disc(2.0, 0.0, 0.01, 1), fan())
+    at = lambda x, y: float(cm.cost[cm.to_cell((x, y))])  # noqa: E731
+    assert math.isinf(at(2.0, 0.0)) and math.isinf(at(2.0, 0.4))           # inside the corridor's half width
+    near, far = at(2.0, 0.55), at(2.0, 1.2)
+    assert 1.0 < far < near < math.inf                                      # inflation falls off
+    assert far == pytest.approx(1.0 + PLANNER.path_bias)                    # beyond it: seen floor
+    assert math.isinf(at(-2.0, 0.0)) and cm.lethal[cm.to_cell((-2.0, 0.0))]  # behind: unseen, not planned
+    assert np.all(cm.cost >= 1.0)                                           # octile stays admissible
+    priced = RollingCostmap(PlannerConfig(unknown_cost=1.0), lethal_m=0.47)  # or priced
+    priced.update(POSE, np.zeros((0, 2)), fan())
+    assert priced.cost[priced.to_cell((-2.0, 0.0))] == pytest.approx(2.0 + PLANNER.path_bias)
+
+
+def test_costmap_follows_the_robot_and_keeps_what_it_saw():
+    cm = RollingCostmap(PLANNER, lethal_m=0.47)
+    cm.update(POSE, np.zeros((0, 2)), fan(4.0))
+    seen_at = (3.0, 0.0)
+    assert cm.seen[cm.to_cell(seen_at)]
+    origin = cm.origin.copy()
+    cm.update((3.0, 0.0, 0.0), np.zeros((0, 2)), None)                      # moved: the window shifted
+    assert not np.allclose(cm.origin, origin)
+    assert cm.seen[cm.to_cell(seen_at)]                                     # ...and still knows that floor
+    assert cm.to_cell((3.0, 0.0)) in [(r, c) for r in range(cm.n // 2 - 1, cm.n // 2 + 2)
+                                     for c in range(cm.n // 2 - 1, cm.n // 2 + 2)]
+
+
+def test_heads_for_the_goal_in_a_clear_hallway():
+    lc = controller()
+    lc.observe(POSE, walls(), fan())
+    m = lc.follow(0.0, POSE, 0.0, CONTROL.cruise_mps, CONTROL.cruise_mps)
+    assert m.state == TRACKING and m.v == pytest.approx(CONTROL.cruise_mps) and abs(m.w) < 0.05
+    assert m.path is not None and np.hypot(*(m.path[-1] - m.path[0])) > 2.5
+    left = controller()
+    left.observe(POSE, walls(), fan())
+    assert left.follow(0.0, POSE, math.radians(25), 0.8, 0.8).w > 0.05
+
+
+def test_goes_around_a_person_when_there_is_room_and_keeps_the_corridor_clear():
+    lc = controller()
+    person = disc(2.0, 0.1)
+    lc.observe(POSE, np.concatenate([walls(2.0), person]), fan())
+    m = lc.follow(0.0, POSE, 0.0, 0.8, 0.8)
+    assert m.state == TRACKING and abs(m.w) > 0.05
+    gap = np.min(np.hypot(m.path[:, None, 0] - person[None, :, 0], m.path[:, None, 1] - person[None, :, 1]))
+    assert gap > SAFETY.corridor_half_width_m                               # the path passes outside the corridor
+
+
+def test_a_path_behind_the_robot_turns_in_place_first():
+    lc = controller()
+    lc.observe(POSE, walls(), fan(hfov_deg=359.0))                          # it has looked round
+    m = lc.follow(0.0, POSE, math.radians(150), 0.8, 0.0)
+    assert m.state == ROTATING and m.v == 0.0 and m.w > 0.0
+
+
+def test_tight_arcs_are_driven_slower():
+    lc = controller(rotate_to_heading_deg=80.0)
+    lc.observe(POSE, np.zeros((0, 2)), fan())
+    straight = lc.follow(0.0, POSE, 0.0, 0.8, 0.8)
+    lc.reset()
+    bend = lc.follow(0.0, POSE, math.radians(55), 0.8, 0.8)
+    assert bend.state == TRACKING and bend.v < straight.v and bend.w > 0.0
+
+
+def test_no_path_waits_then_looks_then_reports_blocked_once():
+    lc = controller(wait_s=2.0, blocked_report_s=6.0, look_deg=30.0)
+    ys = np.arange(-1.5, 1.5, 0.05)
+    across = np.stack([np.full_like(ys, 1.2), ys], 1)                       # furniture across the hallway
+    lc.observe(POSE, np.concatenate([walls(1.5), across]), fan())
+    states, events, yaw = [], [], 0.0
+    for k in range(60):
+        t = k * 0.15
+        m = lc.follow(t, (0.0, 0.0, yaw), -yaw, 0.8, 0.0)   # the goal point stays down the hallway
+        yaw += m.w * 0.15
+        states.append(m.state)
+        events += m.events
+    assert states[0] == WAITING and all(m == WAITING for m in states[:13])
+    assert LOOKING in states and states[-1] == BLOCKED
+    assert [k for k, _ in events] == ["recovery", "blocked"]
+    assert abs(math.degrees(yaw)) <= 30.0 + 10.0                           # the look stays about the hallway
+
+
+def test_a_way_that_opens_ends_the_wait():
+    lc = controller(wait_s=2.0)
+    ys = np.arange(-1.5, 1.5, 0.05)
+    across = np.stack([np.full_like(ys, 1.2), ys], 1)
+    lc.observe(POSE, np.concatenate([walls(1.5), across]), fan())
+    assert lc.follow(0.0, POSE, 0.0, 0.8, 0.0).state == WAITING
+    lc.observe(POSE, walls(1.5), fan())                                     # the person walked on
+    assert lc.follow(0.15, POSE, 0.0, 0.8, 0.0).state == TRACKING
+    assert lc._no_path_since is not None                                    # ...the wait ends once it holds
+    assert lc.follow(0.15 + 1.5, POSE, 0.0, 0.8, 0.0).state == TRACKING and lc._no_path_since is None
+
+
+def test_a_robot_inside_inflated_space_still_finds_its_way_out():
+    lc = controller()
+    lc.observe(POSE, np.concatenate([walls(1.5), disc(0.0, 0.35, 0.05, 8)]), fan())   # a chair beside it
+    m = lc.follow(0.0, POSE, 0.0, 0.8, 0.0)
+    assert m.state in (TRACKING, ROTATING) and m.path is not None
+
+
+def test_the_paper_heuristic_plans_too():
+    lc = controller(heuristic="paper", alpha=0.5)
+    lc.observe(POSE, np.concatenate([walls(2.0), disc(2.0, 0.0)]), fan())
+    assert lc.follow(0.0, POSE, 0.0, 0.8, 0.8).state == TRACKING
+
+
+@pytest.mark.parametrize("bad", [{"alpha": 1.5}, {"heuristic": "manhattan"}, {"goal_distance_m": 6.0},
+                                 {"min_lookahead_m": 2.0}])
+def test_planner_config_names_the_bad_value(bad):
+    key = next(iter(bad))
+    with pytest.raises(ValueError, match=key):
+        PlannerConfig(**bad)
