@@ -46,7 +46,7 @@ def build_parser() -> argparse.ArgumentParser:
                             description="Benchmarks; each prints its figures and the machine it ran on.")
     dataset = root.add_parser("dataset", help="datasets: generate, check, show, import, select",
                               description="Labelled datasets in hallnav's format (see README).")
-    map_ = root.add_parser("map", help="map files: check, render",
+    map_ = root.add_parser("map", help="map files: check, render, generate",
                            description="Topological map files (YAML, see README).")
     groups = {
         "root": root,

@@ -1,8 +1,9 @@
-"""`hallnav map check` and `hallnav map render`: validate and draw map files.
+"""`hallnav map check`, `render` and `generate`: validate, draw and make map files.
 
 Usage:
     hallnav map check deploy/maps/default.yaml
     hallnav map render deploy/maps/default.yaml -o map.png
+    hallnav map generate --seed 7 -o campus7.yaml
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from hallnav.shared.errors import CommandError
 
 
 def _check(args: argparse.Namespace) -> int:
-    from hallnav.shared.mapfile import MapError, load_map
+    from hallnav.shared.mapfile import MapError, load_map, turn_collisions
 
     try:
         m = load_map(args.file)
@@ -27,6 +28,8 @@ def _check(args: argparse.Namespace) -> int:
           f"{total:.1f} m of hallway, {loops} independent loop(s), {curved} curved")
     places = ", ".join(f"{p.name} (hallway {p.hallway} at {p.at:.2f})" for p in m.places.values())
     print(f"  places: {places or 'none'}")
+    for warning in turn_collisions(m):
+        print(f"  warning: {warning}")
     return 0
 
 
@@ -49,11 +52,40 @@ def _render(args: argparse.Namespace) -> int:
     return 0
 
 
+def _generate(args: argparse.Namespace) -> int:
+    import sys
+
+    from hallnav.shared.atomic import write_text
+    from hallnav.shared.mapgen import MapGenError, generate_map, map_yaml
+
+    try:
+        data = generate_map(args.seed, args.hallways)
+    except MapGenError as exc:
+        raise CommandError(str(exc), 2) from None
+    option = f" --hallways {args.hallways}" if args.hallways is not None else ""
+    text = map_yaml(data, f"A random campus: hallnav map generate --seed {args.seed}{option}")
+    if args.output in (None, "-"):
+        sys.stdout.write(text)
+        return 0
+    try:
+        write_text(args.output, text)
+    except OSError as exc:
+        raise CommandError(f"{args.output}: cannot write ({exc.strerror})", 1) from None
+    print(f"wrote {args.output}: map {data['map']!r}, {len(data['intersections'])} intersections, "
+          f"{len(data['hallways'])} hallways")
+    return 0
+
+
 def register(groups: dict) -> None:
+    from hallnav.shared import mapgen  # light: the standard library only
+
     check = groups["map"].add_parser(
         "check", help="validate a map file",
         description="Validate a map file: unknown intersections, duplicate or out-of-range IDs, "
-                    "bad widths, unreachable hallways. Prints a summary; exit 1 with the line at fault.")
+                    "bad widths, unreachable hallways. Prints a summary; exit 1 with the line at fault. "
+                    "Warns (exit still 0) where two exits from one incoming hallway get the same turn "
+                    "class (two 'straight', two 'left', ...): routes still drive, as the edge steers by "
+                    "the exit's heading, but the turn name alone does not tell those exits apart.")
     check.add_argument("file", help="map YAML file, e.g. deploy/maps/default.yaml")
     check.set_defaults(func=_check)
     render = groups["map"].add_parser(
@@ -64,3 +96,12 @@ def register(groups: dict) -> None:
     render.add_argument("-o", "--output", required=True, help="output image to write (.png or .jpg)")
     render.add_argument("--scale", type=float, default=14.0, help="pixels per metre (default 14)")
     render.set_defaults(func=_render)
+    gen = groups["map"].add_parser(
+        "generate", help="write a random campus map (for the simulator)",
+        description=mapgen.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    gen.add_argument("--seed", type=int, required=True, help="random seed (>= 0); the same seed gives the same file")
+    gen.add_argument("-o", "--output", metavar="FILE", help="map file to write (default: standard output)")
+    gen.add_argument("--hallways", type=int, metavar="N",
+                     help=f"physical hallways, {mapgen.MIN_HALLWAYS}..{mapgen.MAX_HALLWAYS} "
+                          "(default: 10..20, drawn from the seed)")
+    gen.set_defaults(func=_generate)

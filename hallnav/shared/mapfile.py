@@ -232,6 +232,38 @@ class Map:
         }
 
 
+def turn_angle_deg(m: Map, from_id: int, to_id: int) -> float:
+    """Signed turn (degrees, + = left) from the end of one directed hallway onto the start of the next."""
+    a, b = m.directed[from_id].end_heading, m.directed[to_id].start_heading
+    return math.degrees(math.atan2(math.sin(b - a), math.cos(b - a)))
+
+
+def turn_collisions(m: Map) -> list[str]:
+    """Junctions where two exits from one incoming hallway get the same turn class, one line each.
+
+    The route says "left" or "straight" at an intersection; where two exits share
+    that class the word alone does not say which one is meant. Not an error: the
+    edge turns toward the next hallway's own heading, so such a route still
+    drives, but a person (or a log) reading the turn names cannot tell those
+    exits apart.
+    """
+    out = []
+    for here in sorted(m.directed):
+        by_turn: dict[str, list[int]] = {}
+        for nxt, turn in m.successors(here):
+            by_turn.setdefault(turn, []).append(nxt)
+        for turn in TURNS:
+            exits = by_turn.get(turn, [])
+            if len(exits) < 2:
+                continue
+            listed = " and ".join(f"{nxt} ({turn_angle_deg(m, here, nxt):+.0f} deg)" for nxt in exits)
+            both = "both" if len(exits) == 2 else "all"
+            out.append(f"intersection {m.directed[here].end}: from hallway {here}, exits {listed} are {both} "
+                       f"'{turn}'; the edge steers by each exit's heading, so routes still work, but the turn "
+                       "name alone does not tell them apart")
+    return out
+
+
 def _fail(source: str, line: int | None, message: str) -> MapError:
     where = f"{source}:{line}" if line else source
     return MapError(f"{where}: {message}")

@@ -8,6 +8,13 @@ cut the driveable boundary exactly where they stand.
 Walkers follow hallway centrelines at a lateral offset and pick a random
 onward hallway at each intersection; they stop (and wait) when something is in
 their way within a short look-ahead, so they never walk through the robot.
+
+Furniture always leaves a way through: a table group is placed only where
+every hallway cross-section near it keeps a free gap of ``min_passage_m``
+between the walkway edges and all furniture already there (tables several
+groups apart may form a slalom, as long as each cross-section has its gap).
+``block_hallway`` is the deliberate exception: a row of tables across the
+whole width, for scenarios where a hallway must be found impassable.
 """
 
 from __future__ import annotations
@@ -76,17 +83,66 @@ def random_pedestrian(rng: np.random.Generator, xy, heading: float, walking: boo
                       pick(_SHIRTS), pick(_TROUSERS), pick(_SKIN), pick(_HAIR), walking)
 
 
+def _gaps(d, samples: np.ndarray, xy: np.ndarray, radius: np.ndarray) -> np.ndarray:
+    """The widest free gap (m) across directed hallway ``d`` at each arclength of ``samples``: the cross-section
+    is the segment of half-width ``d.width / 2`` along the normal, and each disc (``xy``, ``radius``) that the
+    segment's line cuts blocks its chord."""
+    half = d.width / 2
+    out = np.empty(len(samples))
+    for k, s in enumerate(samples):
+        p, h = d.point_at(float(s)), d.heading_at(float(s))
+        u = np.array([math.cos(h), math.sin(h)])
+        rel = xy - p
+        along, lat = rel @ u, rel @ np.array([-u[1], u[0]])
+        cut = np.abs(along) < radius
+        chord = np.sqrt(radius[cut] ** 2 - along[cut] ** 2)
+        edge, best = -half, 0.0
+        for a, b in sorted(zip((lat[cut] - chord).tolist(), (lat[cut] + chord).tolist())):
+            if a > edge:
+                best = max(best, min(a, half) - edge)
+            edge = max(edge, b)
+            if edge >= half:
+                break
+        out[k] = max(best, half - edge)
+    return out
+
+
+def _cut_events(d, xy: np.ndarray, radius: np.ndarray) -> np.ndarray:
+    """Arclengths of directed hallway ``d`` where the cross-section line begins to cut, is at the centre of, and
+    stops cutting each disc that lies within the hallway's width (segment by segment, so bends count)."""
+    out = []
+    if len(xy) == 0:
+        return np.zeros(0)
+    for i in range(len(d.polyline) - 1):
+        a, b = d.polyline[i], d.polyline[i + 1]
+        seg = float(np.hypot(*(b - a)))
+        u = (b - a) / seg
+        rel = xy - a
+        along, lat = rel @ u, rel @ np.array([-u[1], u[0]])
+        inside = np.abs(lat) <= d.width / 2 + radius
+        for t in (along - radius + 1e-3, along, along + radius - 1e-3):
+            keep = inside & (t >= 0.0) & (t <= seg)
+            out.append(d.cumulative[i] + t[keep])
+    return np.concatenate(out)
+
+
 class Crowd:
     """All pedestrians and furniture of a simulation, stepped in lockstep with the robot."""
 
     def __init__(self, world: World, rng: np.random.Generator | None = None, n: int = 8, standing_fraction: float = 0.3,
-                 furniture: int = 6):
+                 furniture: int = 6, min_passage_m: float = 1.2):
+        """``min_passage_m``: the free gap furniture must leave across a hallway (default 1.2 m: the
+        robot's 0.6 m body in its 0.9 m safety corridor, plus room to steer)."""
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
             raise ValueError(f"pedestrian count must be a non-negative integer, got {n!r}")
         if isinstance(furniture, bool) or not isinstance(furniture, (int, np.integer)) or furniture < 0:
             raise ValueError(f"furniture count must be a non-negative integer, got {furniture!r}")
         if not 0.0 <= standing_fraction <= 1.0:
             raise ValueError(f"standing_fraction must be in 0..1, got {standing_fraction!r}")
+        if isinstance(min_passage_m, bool) or not isinstance(min_passage_m, (int, float)) \
+                or not math.isfinite(min_passage_m) or min_passage_m < 0:
+            raise ValueError(f"min_passage_m must be a non-negative number of metres, got {min_passage_m!r}")
+        self.min_passage_m = float(min_passage_m)
         self.world = world
         self.rng = rng if rng is not None else np.random.default_rng(0)
         self.pedestrians: list[Pedestrian] = []
@@ -111,8 +167,9 @@ class Crowd:
                 return hid, s, lat, p
         return None
 
-    def _clear(self, p, radius: float, ignore=None) -> bool:
-        if not self.world.is_free(p, radius):
+    def _clear(self, p, radius: float, ignore=None, wall_radius: float | None = None) -> bool:
+        """Nothing within ``radius`` (+5 cm to other actors); ``wall_radius``: the distance the walls need."""
+        if not self.world.is_free(p, radius if wall_radius is None else wall_radius):
             return False
         for ob in self.obstacles():
             if ob is ignore:
@@ -169,11 +226,20 @@ class Crowd:
         return ob
 
     def _place_furniture_group(self) -> None:
-        """A table with two or three chairs near a hallway edge, leaving most of the width free."""
+        """A table with two or three chairs near a hallway edge, leaving a passage of ``min_passage_m``."""
         m = self.world.map
         wide = [hid for hid in self._ids if m.directed[hid].width >= 3.0]
         if not wide:
             return
+        # First with the walls' full margin (the placements every existing world was drawn with), then, if
+        # 20 tries found nothing, with 5 cm of slack: along a slanted hallway the raster's staircase
+        # under-reports the clearance by up to a cell, so the full margin fails everywhere there.
+        for wall_slack in (0.0, 0.05):
+            if self._try_furniture_group(wide, wall_slack):
+                return
+
+    def _try_furniture_group(self, wide: list[int], wall_slack: float) -> bool:
+        m = self.world.map
         for _ in range(20):
             hid = wide[int(self.rng.integers(len(wide)))]
             d = m.directed[hid]
@@ -183,19 +249,90 @@ class Crowd:
             h = d.heading_at(s)
             n = np.array([-math.sin(h), math.cos(h)])
             c = d.point_at(s) + lat * n
-            if not self._clear(c, r + 0.35):
+            if not self._clear(c, r + 0.35, wall_radius=r + 0.35 - wall_slack):
                 continue
             colour = tuple(int(v) for v in self.rng.integers(60, 230, 3))
-            self.add_static(c, "table", r, float(self.rng.uniform(0.72, 0.78)), colour)
+            height = float(self.rng.uniform(0.72, 0.78))
             chair_colour = tuple(int(v) for v in self.rng.integers(30, 230, 3))
             # Chairs on the wall side, then along the hallway, then (a third) on the side toward the
             # hallway's middle, which leaves about 1.2 m of a 3 m hallway free (the demo's chair test).
+            chairs = []
             for k in range(int(self.rng.integers(2, 4))):
                 a = h + (k - 1) * math.pi / 2 + math.pi
                 p = c + (r + 0.22) * np.array([math.cos(a), math.sin(a)])
                 if self.world.is_free(p, 0.2):
-                    self.add_static(p, "chair", 0.22, 0.88, chair_colour, heading=a + math.pi)
-            return
+                    chairs.append((p, a + math.pi))
+            if not self._keeps_passage([(c, r), *((p, 0.22) for p, _ in chairs)]):
+                continue
+            self.add_static(c, "table", r, height, colour)
+            for p, facing in chairs:
+                self.add_static(p, "chair", 0.22, 0.88, chair_colour, heading=facing)
+            return True
+        return False
+
+    def block_hallway(self, hallway_id: int, s_m: float) -> list[StaticObstacle]:
+        """A row of tables across the full width of a hallway at arclength ``s_m``: nothing gets past.
+
+        For scenarios that need an impassable hallway (the edge should report it
+        blocked). The row must lie between the hallway's intersection squares,
+        which are wider than the hallway; pedestrians standing in it are removed.
+        Draws nothing from the crowd's random stream.
+        """
+        m = self.world.map
+        if hallway_id not in m.directed:
+            raise ValueError(f"unknown hallway {hallway_id} (map {m.name!r} has {min(m.directed)}..{max(m.directed)})")
+        d = m.directed[hallway_id]
+        lo = m.intersection_radius(d.start) + 0.5
+        hi = d.length - m.intersection_radius(d.end) - 0.5
+        if isinstance(s_m, bool) or not isinstance(s_m, (int, float)) or not lo <= s_m <= hi:
+            raise ValueError(f"s_m must be {lo:.1f}..{hi:.1f} m along hallway {hallway_id} (outside its "
+                             f"intersection squares), got {s_m!r}")
+        count = max(2, math.ceil(d.width / 0.8))
+        step = d.width / count
+        radius = step / 2 + 0.05  # neighbours overlap, and the outer ones reach into the walls
+        h = d.heading_at(s_m)
+        n = np.array([-math.sin(h), math.cos(h)])
+        base = d.point_at(s_m)
+        row = [self.add_static(base + (-d.width / 2 + (k + 0.5) * step) * n, "table", radius, 0.76,
+                               (200, 60, 40), heading=h) for k in range(count)]
+        self.pedestrians = [p for p in self.pedestrians
+                            if all(math.hypot(*(p.xy - ob.xy)) >= p.radius + ob.radius for ob in row)]
+        return row
+
+    def passage_width(self, hallway_id: int, s_m: float) -> float:
+        """The widest free gap (m) across a directed hallway at arclength ``s_m``, between its walkway
+        edges and the furniture (pedestrians do not count)."""
+        d = self.world.map.directed[hallway_id]
+        xy, radius = self._static_arrays([])
+        return float(_gaps(d, np.array([float(s_m)]), xy, radius)[0])
+
+    def _static_arrays(self, extra) -> tuple[np.ndarray, np.ndarray]:
+        discs = [(ob.xy, ob.radius) for ob in self.static] + list(extra)
+        if not discs:
+            return np.zeros((0, 2)), np.zeros(0)
+        return np.array([p for p, _ in discs], float), np.array([r for _, r in discs], float)
+
+    def _keeps_passage(self, group) -> bool:
+        """Whether every cross-section, of every hallway, near the discs of ``group`` ((xy, radius) pairs)
+        keeps a gap of ``min_passage_m`` with the group and all furniture already placed."""
+        m = self.world.map
+        xy, radius = self._static_arrays(group)
+        gxy, grad = xy[len(self.static):], radius[len(self.static):]
+        for hall in m.hallways:
+            d = m.directed[hall.ids[0]]
+            mine = _cut_events(d, gxy, grad)
+            if len(mine) == 0:
+                continue
+            lo, hi = max(0.0, float(mine.min()) - 0.3), min(d.length, float(mine.max()) + 0.3)
+            # Every 0.1 m, plus where any disc's cut begins, ends or is widest, plus the midpoints: a window
+            # where two discs narrow the passage together can be shorter than the step, and between two
+            # such events the narrowest point lies inside (the gap is convex there).
+            events = _cut_events(d, xy, radius)
+            samples = np.unique(np.concatenate([np.arange(lo, hi, 0.1), [hi], events[(events >= lo) & (events <= hi)]]))
+            samples = np.concatenate([samples, (samples[1:] + samples[:-1]) / 2])
+            if float(np.min(_gaps(d, samples, xy, radius))) < self.min_passage_m - 1e-9:
+                return False
+        return True
 
     # -- simulation ------------------------------------------------------------
 

@@ -99,3 +99,61 @@ def test_cli_check_and_render(tmp_path, default_map_path):
     import cv2
     image = cv2.imread(str(out))
     assert image is not None and image.shape[0] > 300 and image.shape[1] > 600
+
+
+FORK = """\
+map: fork
+intersections:
+  - {id: 1, xy: [0, 0]}
+  - {id: 2, xy: [10, 0]}
+  - {id: 3, xy: [20, 5]}
+  - {id: 4, xy: [20, -5]}
+  - {id: 5, xy: [10, 10]}
+hallways:
+  - {ids: [1, 2], from: 1, to: 2, width: 3}
+  - {ids: [3, 4], from: 2, to: 3, width: 3}
+  - {ids: [5, 6], from: 2, to: 4, width: 3}
+  - {ids: [7, 8], from: 2, to: 5, width: 3}
+"""
+
+
+def test_turn_collisions_name_the_junction_and_exits(tmp_path, default_map_path):
+    from hallnav.shared.mapfile import turn_collisions
+
+    fork = tmp_path / "fork.yaml"
+    fork.write_text(FORK)
+    warnings = turn_collisions(load_map(fork))
+    # From 1 (heading east) both arms of the fork are within 45 degrees of straight on. Coming back
+    # down the lower arm (6), exit 3 is 127 and exit 7 63 degrees to the right; coming south from 5 (8),
+    # both arms are left turns. From 4 (the upper arm) every exit has its own class.
+    assert warnings[0] == ("intersection 2: from hallway 1, exits 3 (+27 deg) and 5 (-27 deg) are both 'straight'; "
+                           "the edge steers by each exit's heading, so routes still work, but the turn name "
+                           "alone does not tell them apart")
+    assert [w.split(" are ")[0] for w in warnings[1:]] == [
+        "intersection 2: from hallway 6, exits 3 (-127 deg) and 7 (-63 deg)",
+        "intersection 2: from hallway 8, exits 3 (+117 deg) and 5 (+63 deg)"]
+    assert turn_collisions(load_map(write(tmp_path, GOOD))) == []
+    assert turn_collisions(load_map(default_map_path)) == []  # the shipped map's turn names are unambiguous
+    out = subprocess.run([sys.executable, "-m", "hallnav.cli", "map", "check", str(fork)],
+                         capture_output=True, text=True)
+    assert out.returncode == 0 and ": ok: map 'fork'" in out.stdout
+    assert [line for line in out.stdout.splitlines() if "warning" in line] == [f"  warning: {w}" for w in warnings]
+
+
+def test_turn_collisions_on_a_generated_fork(tmp_path):
+    from hallnav.shared.mapfile import turn_angle_deg, turn_collisions
+    from hallnav.shared.mapgen import generate_yaml
+
+    for seed in range(20):
+        m = load_map(write(tmp_path, generate_yaml(seed)))
+        forks = [w for w in turn_collisions(m) if "'straight'" in w]
+        if forks:
+            break
+    else:
+        pytest.fail("no generated map in 20 seeds has two exits within 45 degrees of straight")
+    # Read the junction back from the warning and check it against the geometry.
+    here = int(forks[0].split("from hallway ")[1].split(",")[0])
+    exits = [int(part.split(" (")[0]) for part in forks[0].split("exits ")[1].split(" are ")[0].split(" and ")]
+    assert len(exits) >= 2 and all(m.turn_between(here, e) == "straight" for e in exits)
+    assert all(abs(turn_angle_deg(m, here, e)) < 45.0 for e in exits)
+    assert f"intersection {m.directed[here].end}:" in forks[0]
