@@ -118,8 +118,12 @@ def _cmd_route(args: argparse.Namespace) -> int:
         m = load_map(args.map)
     except MapError as exc:
         raise CommandError(str(exc), 2) from None
+    if args.at is not None and not 0.0 <= args.at <= 1.0:
+        raise CommandError(f"--at must be a fraction 0..1 of hallway {args.start}, got {args.at}", 2)
+    if not args.robot_radius >= 0.0:
+        raise CommandError(f"--robot-radius must be >= 0 m, got {args.robot_radius}", 2)
     try:
-        plan = planner.plan_route(m, args.start, args.dest, args.closed or ())
+        plan = planner.plan_route(m, args.start, args.dest, args.closed or (), start_at=args.at)
     except planner.UnknownDestination as exc:
         raise CommandError(str(exc), 3) from None
     except planner.UnknownStart as exc:
@@ -127,6 +131,50 @@ def _cmd_route(args: argparse.Namespace) -> int:
     except planner.NoRoute as exc:
         raise CommandError(str(exc), 5) from None
     print(planner.format_plan(m, plan))
+    place = m.places.get(str(args.dest).strip())
+    if place is not None:
+        last = m.directed[plan.dest]
+        side = "its own direction" if plan.dest == place.hallway else f"the reverse of hallway {place.hallway}"
+        print(f"place {place.name!r} reached along hallway {plan.dest} (from intersection {last.start}, "
+              f"{side})")
+    if m.occupancy_path is None:
+        if args.path_out:
+            raise CommandError(f"--path-out: map {args.map} has no occupancy grid (no 'occupancy' key)", 2)
+        return 0
+    return _metric_path(m, plan, args)
+
+
+def _metric_path(m, plan, args: argparse.Namespace) -> int:
+    """The metric path across the map's occupancy grid from the robot's point to the destination's."""
+    from hallnav.shared.atomic import write_json
+    from hallnav.shared.mapfile import MapError
+    from hallnav.shared.occupancy import path_length, plan_path
+
+    first = m.directed[args.start]
+    start_xy = first.point_at((args.at or 0.0) * first.length)
+    last = m.directed[plan.dest]
+    goal_xy = last.point_at((1.0 if plan.stop_at is None else plan.stop_at) * last.length)
+    try:
+        grid = m.occupancy
+        path = plan_path(grid, start_xy, goal_xy, args.robot_radius)
+    except (MapError, ValueError) as exc:
+        raise CommandError(f"metric path: {exc}", 2) from None
+    ends = f"({start_xy[0]:.2f}, {start_xy[1]:.2f}) -> ({goal_xy[0]:.2f}, {goal_xy[1]:.2f}) m"
+    if path is None:
+        raise CommandError(f"no metric path {ends} on {m.occupancy_path} with robot radius "
+                           f"{args.robot_radius} m: the goal is unreachable or inside an obstacle's inflation", 5)
+    length = path_length(path)
+    straight = float(((goal_xy - start_xy) ** 2).sum() ** 0.5)
+    print(f"metric path {ends} on {m.occupancy_path.name}: {length:.1f} m ({straight:.1f} m straight), "
+          f"{len(path)} waypoints, robot radius {args.robot_radius} m")
+    if args.path_out:
+        try:
+            write_json(args.path_out, {"map": m.name, "hash": m.hash, "occupancy": str(m.occupancy_path),
+                                       "robot_radius_m": args.robot_radius, "length_m": round(length, 3),
+                                       "waypoints": [[round(float(x), 3), round(float(y), 3)] for x, y in path]})
+        except OSError as exc:
+            raise CommandError(f"--path-out {args.path_out}: cannot write ({exc.strerror})", 1) from None
+        print(f"wrote {args.path_out}")
     return 0
 
 
@@ -240,14 +288,32 @@ def register(groups: dict) -> None:
     p = root.add_parser(
         "route", help="print the shortest route between two hallways of a map",
         description=("Plan a route offline and print it: one line per step with the turn at its end, and the "
-                     "total length (the current hallway counts in full).\n\n"
-                     "example: hallnav route deploy/maps/default.yaml 1 library --closed 25\n\n"
-                     "exit status: 0 ok, 2 bad map or start hallway, 3 unknown destination, 5 no route"),
+                     "total length (the current hallway counts in full; with --at, from that fraction of it, "
+                     "and the plan may start by turning back in place). A place is reached from whichever "
+                     "direction is shorter; the line after the plan says which.\n\n"
+                     "Where the map has an occupancy grid (its 'occupancy' key), the metric path from the "
+                     "robot's point (hallway FROM at --at, else its start) to the destination's point (the "
+                     "place, else the destination hallway's end) is planned across it with paper B's A* "
+                     "and printed: its length and number of waypoints; --path-out writes the waypoints.\n\n"
+                     "examples:\n"
+                     "  hallnav route deploy/maps/default.yaml 1 library --closed 25\n"
+                     "  hallnav route deploy/maps/default.yaml 1 library --at 0.8\n"
+                     "  hallnav route deploy/maps/plaza.yaml 1 cafe --path-out path.json\n\n"
+                     "exit status: 0 ok, 2 bad map, start hallway or option, 3 unknown destination, "
+                     "5 no route (or no metric path)"),
         formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("map", metavar="MAP", help="map YAML file")
     p.add_argument("start", metavar="FROM", type=_hallway_id, help="directed hallway ID the robot is in")
     p.add_argument("dest", metavar="TO", help="directed hallway ID or place name")
     p.add_argument("--closed", type=_hallway_id, nargs="*", metavar="ID", help="closed hallways (either ID)")
+    p.add_argument("--at", type=float, metavar="F", default=None,
+                   help="fraction 0..1 of hallway FROM the robot is at (default: not known; the hallway counts "
+                        "in full and the plan never turns back)")
+    p.add_argument("--robot-radius", type=float, metavar="M", default=0.45,
+                   help="metres kept clear of obstacles on the occupancy grid (default 0.45: the 0.6 m robot's "
+                        "half-width and the 0.15 m side margin)")
+    p.add_argument("--path-out", metavar="FILE.json", default=None,
+                   help="write the metric path's waypoints (metres) as JSON (maps with an occupancy grid)")
     p.set_defaults(func=_cmd_route)
 
     dest_arg = (("dest", {"metavar": "DEST", "help": "directed hallway ID or place name of the map"}),)

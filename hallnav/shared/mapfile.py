@@ -10,10 +10,18 @@ A map file is YAML (see README, "Map format")::
       - {ids: [3, 4], from: 2, to: 3, width: 2.5, via: [[45, 10]]}
     places:
       - {name: library, hallway: 3, at: 0.6}
+    occupancy: plaza_occupancy.yaml   # optional: a ROS map_server grid, relative to this file
 
 ``load_map`` validates everything and raises ``MapError`` whose message names
 the file and line at fault. The result is pure data plus geometry helpers; the
 planner, the simulator, the edge and the renderer all read the same ``Map``.
+
+``occupancy`` names an occupancy grid in ROS ``map_server``'s format (see
+``hallnav.shared.occupancy``) for the open areas and floors the hallways
+cross: the metric paths there are planned on it. Its YAML is validated at
+load; its image is decoded on first use of ``Map.occupancy``. It is not part
+of ``Map.hash`` or ``to_dict``: the hash names the topology a model was
+trained on, and a map served to a robot carries no file paths.
 """
 
 from __future__ import annotations
@@ -29,6 +37,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from hallnav.shared import occupancy as occupancy_grid
 from hallnav.shared import paths
 from hallnav.shared.contract import MAX_HALLWAY_ID
 
@@ -48,11 +57,13 @@ class _LineLoader(yaml.SafeLoader):
 
 class _LineDict(dict):
     line: int = 0
+    key_lines: dict[Any, int]
 
 
 def _construct_mapping(loader: _LineLoader, node: yaml.MappingNode) -> _LineDict:
     mapping = _LineDict(loader.construct_mapping(node, deep=True))
     mapping.line = node.start_mark.line + 1
+    mapping.key_lines = {k.value: k.start_mark.line + 1 for k, _ in node.value if isinstance(k, yaml.ScalarNode)}
     return mapping
 
 
@@ -168,6 +179,17 @@ class Map:
     directed: dict[int, DirectedHallway]
     places: dict[str, Place]
     source: str = ""
+    occupancy_path: Path | None = None  # the map_server YAML, resolved against the map file's folder
+
+    @cached_property
+    def occupancy(self) -> occupancy_grid.OccupancyGrid | None:
+        """The occupancy grid (decoded once, on first use), or None for a map without one."""
+        if self.occupancy_path is None:
+            return None
+        try:
+            return occupancy_grid.load_occupancy(self.occupancy_path)
+        except occupancy_grid.OccupancyError as exc:
+            raise MapError(f"{self.source}: occupancy: {exc}") from None
 
     @cached_property
     def hash(self) -> str:
@@ -305,8 +327,8 @@ def parse_map(data: Any, source: str = "<map>") -> Map:
     """Validate parsed YAML (``_LineDict`` for line numbers, or plain dicts) into a ``Map``."""
     if not isinstance(data, dict):
         raise _fail(source, None, "a map file must be a mapping with keys map, intersections, hallways, places")
-    _check_keys(data, {"map", "intersections", "hallways", "places"}, {"map", "intersections", "hallways"},
-                "map", source)
+    _check_keys(data, {"map", "intersections", "hallways", "places", "occupancy"},
+                {"map", "intersections", "hallways"}, "map", source)
     name = data["map"]
     if not isinstance(name, str) or not name:
         raise _fail(source, getattr(data, "line", 1), f"'map' must be a non-empty name, got {name!r}")
@@ -375,9 +397,30 @@ def parse_map(data: Any, source: str = "<map>") -> Map:
             raise _fail(source, line, f"place {pname!r}: 'at' must be a fraction 0..1, got {at}")
         places[pname] = Place(pname, hid, at)
 
-    result = Map(name, intersections, hallways, directed, places, source)
+    result = Map(name, intersections, hallways, directed, places, source, _occupancy(data, source))
     _check_connected(result, data, source)
     return result
+
+
+def _occupancy(data: Any, source: str) -> Path | None:
+    """The ``occupancy`` key's map_server YAML, checked to exist and parse (its image is read later)."""
+    if "occupancy" not in data:
+        return None
+    value = data["occupancy"]
+    line = _key_line(data, "occupancy")
+    if not isinstance(value, str) or not value:
+        raise _fail(source, line, f"'occupancy' must be a map_server YAML file name, got {value!r}")
+    path = Path(source).parent / value
+    try:
+        occupancy_grid.read_spec(path)
+    except occupancy_grid.OccupancyError as exc:
+        raise _fail(source, line, f"occupancy: {exc}") from None
+    return path
+
+
+def _key_line(data: Any, key: str) -> int:
+    """The line of a top-level key (the mapping's own line where it is not known)."""
+    return getattr(data, "key_lines", {}).get(key, getattr(data, "line", 0))
 
 
 def _check_connected(m: Map, data: Any, source: str) -> None:
