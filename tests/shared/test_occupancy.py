@@ -300,3 +300,28 @@ def test_route_on_the_plaza_prints_the_metric_path(tmp_path):
     assert walled.returncode == 5 and "no metric path" in walled.stderr
     plain = run_cli("route", str(ROOT / "deploy/maps/default.yaml"), "1", "library", "--path-out", str(out))
     assert plain.returncode == 2 and "has no occupancy grid" in plain.stderr
+
+
+def test_map_render_path_writes_a_figure_and_the_grid_background(tmp_path):
+    figure = tmp_path / "path.png"
+    done = run_cli("map", "render", str(PLAZA), "-o", str(figure), "--path", "0,10", "26,10", "--scale", "10")
+    assert done.returncode == 0, done.stderr
+    assert figure.stat().st_size > 0
+    image = cv2.imread(str(figure))
+    assert image is not None and image.shape[1] == 32 * 10 + 2 * 20
+    for colour in ((45, 45, 45), (170, 200, 250), (200, 80, 20)):  # obstacles, inflated area, the path
+        assert (image == colour).all(axis=2).any(), colour
+
+    background = tmp_path / "map.png"
+    assert run_cli("map", "render", str(PLAZA), "-o", str(background)).returncode == 0
+    drawn = cv2.imread(str(background))
+    assert drawn is not None and (drawn == (45, 45, 45)).all(axis=2).sum() > 1000  # the grid's obstacles
+
+    nowhere = run_cli("map", "render", str(PLAZA), "-o", str(tmp_path / "none.png"), "--path", "0,10", "8,10")
+    assert nowhere.returncode == 5 and "no path" in nowhere.stderr and (tmp_path / "none.png").stat().st_size > 0
+    bad = run_cli("map", "render", str(PLAZA), "-o", str(figure), "--path", "0,10", "east")
+    assert bad.returncode == 2 and "expected a point x,y in metres" in bad.stderr
+    plain = run_cli("map", "render", str(ROOT / "deploy/maps/default.yaml"), "-o", str(figure), "--path", "0,0", "1,1")
+    assert plain.returncode == 2 and "has no occupancy grid" in plain.stderr
+    helped = run_cli("map", "render", "--help")
+    assert "--path START GOAL" in helped.stdout and "Fig. 8" in helped.stdout
