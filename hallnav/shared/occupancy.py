@@ -43,12 +43,11 @@ from typing import Any
 import numpy as np
 import yaml
 
-from hallnav.shared import gridplan
-
 FREE = 0
 OCCUPIED = 100
 UNKNOWN = -1
 
+LETHAL = np.inf  # gridplan.LETHAL; gridplan (numba) is imported only to plan, as every map loader imports this
 KEYS = ("image", "resolution", "origin", "negate", "occupied_thresh", "free_thresh", "mode")
 DEFAULTS: dict[str, Any] = {"negate": 0, "occupied_thresh": 0.65, "free_thresh": 0.196, "mode": "trinary"}
 
@@ -157,8 +156,8 @@ class OccupancyGrid:
         cost = 1.0 + falloff_cost * (1.0 - over) ** 2
         if unknown_cost is not None:
             cost += np.where(self.cells == UNKNOWN, unknown_cost, 0.0)
-        cost[clear < radius_m] = gridplan.LETHAL
-        cost[self.cells == OCCUPIED] = gridplan.LETHAL
+        cost[clear < radius_m] = LETHAL
+        cost[self.cells == OCCUPIED] = LETHAL
         return cost
 
 
@@ -278,6 +277,8 @@ def plan_path(grid: OccupancyGrid, start_xy: Any, goal_xy: Any, robot_radius_m: 
     The waypoints are the path's corners, first the start and last the goal exactly. None where the goal
     is unreachable or lethal; ValueError where either point lies off the grid.
     """
+    from hallnav.shared import gridplan
+
     for name, xy in (("start", start_xy), ("goal", goal_xy)):
         if not grid.contains(xy):
             x0, y0, x1, y1 = grid.extent

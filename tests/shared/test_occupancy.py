@@ -13,9 +13,11 @@ import cv2
 import numpy as np
 import pytest
 
+from hallnav.shared import gridplan
 from hallnav.shared.mapfile import MapError, load_map
 from hallnav.shared.occupancy import (
     FREE,
+    LETHAL,
     OCCUPIED,
     UNKNOWN,
     OccupancyError,
@@ -161,6 +163,7 @@ def test_inflate_lethal_radius_falloff_and_unknown(tmp_path):
     pixels[0, 0] = 205
     grid = load_occupancy(write_grid(tmp_path, pixels, resolution=0.1))
     cost = grid.inflate(0.5, falloff_m=1.0, falloff_cost=3.0)
+    assert LETHAL == gridplan.LETHAL
     assert cost[20, 20] == np.inf
     assert cost[20, 25] == np.inf           # clearance 0.45 m < 0.5
     assert np.isfinite(cost[20, 26])        # clearance 0.55 m
