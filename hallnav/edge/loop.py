@@ -364,7 +364,7 @@ class EdgeLoop:
                     bearing = g * p.goal_bearing + (1.0 - g) * prior
                 motion = self.local.follow(now, self.drive.pose, bearing,
                                            min(self.cfg.control.cruise_mps, intent.v_limit or math.inf),
-                                           self.limiter.v, intent.goal_m)
+                                           self.limiter.v, intent.goal_m, self.obstacles)
                 v, w, reason = motion.v, motion.w, motion.reason
                 events += motion.events
                 self.timer.add("plan", motion.plan_ms)

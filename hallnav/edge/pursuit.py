@@ -37,6 +37,7 @@ import numpy as np
 
 from hallnav.edge.config import ControlConfig, PlannerConfig, SafetyConfig
 from hallnav.edge.costmap import RollingCostmap
+from hallnav.edge.safety import free_distance, stopping_distance
 from hallnav.shared import gridplan
 
 EPISODE_CLEAR_S, EPISODE_CLEAR_M = 1.5, 0.5
@@ -126,20 +127,36 @@ class LocalController:
     # -- one frame --------------------------------------------------------------------------
 
     def follow(self, now: float, pose: tuple[float, float, float], bearing: float, v_des: float,
-               v_now: float = 0.0, goal_m: float | None = None) -> Motion:
+               v_now: float = 0.0, goal_m: float | None = None, obstacles: np.ndarray | None = None) -> Motion:
         """Plan toward ``bearing`` (rad, robot frame) and track the path; see the module docstring.
-        ``goal_m``: the local goal is no further than this (the approach to an intersection centre)."""
+        ``goal_m``: the local goal is no further than this (the approach to an intersection centre).
+        ``obstacles`` (robot frame): an arc the protective stop would refuse is not asked for -- the robot
+        turns toward the path in place instead, or, with the path straight ahead, it has none."""
         reach = self.cfg.goal_distance_m if goal_m is None else min(self.cfg.goal_distance_m, max(goal_m, 0.3))
         path, plan_ms = self._plan(pose, bearing, reach)
+        v = w = error = 0.0
+        state = WAITING
+        if path is not None:
+            v, w, state, error = self._track(_rotate(self._shortcut(path), pose), v_des, v_now)
+            if v > 0.0 and obstacles is not None and self._refused(obstacles, v, w, v_now):
+                if abs(error) > math.radians(10.0):
+                    v, w, state = 0.0, math.copysign(self.control.turn_rate_radps, error), ROTATING
+                else:
+                    path = None
         if path is None:
             motion = self._no_path(now, pose, bearing)
             self.last = Motion(motion.v, motion.w, motion.state, motion.reason, motion.events, None, plan_ms)
             return self.last
         self._end_episode(now, pose)
         self.costmap.remember_path(path)
-        v, w, state = self._track(_rotate(self._shortcut(path), pose), v_des, v_now)
         self.last = Motion(v, w, state, "", [], path, plan_ms)
         return self.last
+
+    def _refused(self, obstacles: np.ndarray, v: float, w: float, v_now: float) -> bool:
+        """Whether the protective stop (hallnav.edge.safety's obstacle rule) would stop this arc."""
+        curvature = w / max(v, self.safety.creep_mps)
+        free = free_distance(obstacles, self.safety.corridor_half_width_m, curvature, self.safety.robot_width_m / 2)
+        return free < stopping_distance(max(v_now, min(v, self.safety.creep_mps)), self.safety) + 0.1
 
     def _end_episode(self, now: float, pose) -> None:
         """A path again: the no-path episode (its wait, look and report) ends once the path has held for
@@ -215,7 +232,7 @@ class LocalController:
         cfg = self.cfg
         return min(max(abs(v_now) * cfg.lookahead_time_s, cfg.min_lookahead_m), cfg.max_lookahead_m)
 
-    def _track(self, path_robot: np.ndarray, v_des: float, v_now: float) -> tuple[float, float, str]:
+    def _track(self, path_robot: np.ndarray, v_des: float, v_now: float) -> tuple[float, float, str, float]:
         """Regulated pure pursuit on a robot-frame path."""
         cfg = self.cfg
         look = self._lookahead(v_now)
@@ -223,10 +240,10 @@ class LocalController:
         d = float(math.hypot(carrot[0], carrot[1]))
         max_w = self.control.max_turn_rate_radps
         if d < 1e-6:
-            return 0.0, 0.0, TRACKING
+            return 0.0, 0.0, TRACKING, 0.0
         error = math.atan2(carrot[1], carrot[0])
         if abs(error) > math.radians(cfg.rotate_to_heading_deg):
-            return 0.0, math.copysign(self.control.turn_rate_radps, error), ROTATING
+            return 0.0, math.copysign(self.control.turn_rate_radps, error), ROTATING, error
         curvature = 2.0 * carrot[1] / (d * d)
         v = v_des
         if abs(curvature) > 1e-9:
@@ -238,7 +255,7 @@ class LocalController:
         if abs(w) > max_w:
             w = math.copysign(max_w, w)
             v = abs(w / curvature)
-        return float(v), float(w), TRACKING
+        return float(v), float(w), TRACKING, error
 
     def _no_path(self, now: float, pose, bearing: float) -> Motion:
         cfg = self.cfg

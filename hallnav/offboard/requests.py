@@ -109,8 +109,11 @@ def _op_goto(core: Missions, ctx: Request, r: RobotState, req: MissionRequest, n
     if r.hallway is None:
         core.reply(ctx, r.name, "refused", f"robot {r.name}'s hallway is not known yet (no filtered localisation)")
         return
+    start, start_at = r.hallway, core.position(r, r.hallway)
+    if core.closed.blocked_way(start):  # it stands before the block: the way is back, as a replan's
+        start, start_at = core.map.directed[start].reverse_id, None if start_at is None else 1.0 - start_at
     try:
-        plan = planner.plan_route(core.map, r.hallway, req.dest, core.closed)
+        plan = planner.plan_route(core.map, start, req.dest, core.closed, start_at=start_at)
     except planner.PlanError as exc:
         core.reply(ctx, r.name, exc.code, str(exc))
         return

@@ -13,6 +13,7 @@ Furniture always leaves a way through: a table group is placed only where
 every hallway cross-section near it keeps a free gap of ``min_passage_m``
 between the walkway edges and all furniture already there (tables several
 groups apart may form a slalom, as long as each cross-section has its gap).
+A pedestrian who stands for good obeys the same rule (a walker moves on).
 ``block_hallway`` is the deliberate exception: a row of tables across the
 whole width, for scenarios where a hallway must be found impassable.
 """
@@ -184,6 +185,16 @@ class Crowd:
         if spot is None:
             return None
         hid, s, lat, p = spot
+        if not walking:  # someone who stands for good is furniture to the passage rule
+            for _ in range(20):
+                if self._keeps_passage([(p, 0.3)]):
+                    break
+                spot = self._random_spot(0.3)
+                if spot is None:
+                    return None
+                hid, s, lat, p = spot
+            else:
+                return None
         d = self.world.map.directed[hid]
         heading = d.heading_at(s) if walking else float(self.rng.uniform(-math.pi, math.pi))
         ped = random_pedestrian(self.rng, p, heading, walking)
@@ -301,13 +312,17 @@ class Crowd:
 
     def passage_width(self, hallway_id: int, s_m: float) -> float:
         """The widest free gap (m) across a directed hallway at arclength ``s_m``, between its walkway
-        edges and the furniture (pedestrians do not count)."""
+        edges and what never moves (furniture, standing pedestrians; walkers do not count)."""
         d = self.world.map.directed[hallway_id]
         xy, radius = self._static_arrays([])
         return float(_gaps(d, np.array([float(s_m)]), xy, radius)[0])
 
+    def _standing(self) -> list:
+        """Everything that never moves: the furniture, and pedestrians who stand for good."""
+        return [*self.static, *(p for p in self.pedestrians if not p.walking)]
+
     def _static_arrays(self, extra) -> tuple[np.ndarray, np.ndarray]:
-        discs = [(ob.xy, ob.radius) for ob in self.static] + list(extra)
+        discs = [(ob.xy, ob.radius) for ob in self._standing()] + list(extra)
         if not discs:
             return np.zeros((0, 2)), np.zeros(0)
         return np.array([p for p, _ in discs], float), np.array([r for _, r in discs], float)
@@ -317,7 +332,8 @@ class Crowd:
         keeps a gap of ``min_passage_m`` with the group and all furniture already placed."""
         m = self.world.map
         xy, radius = self._static_arrays(group)
-        gxy, grad = xy[len(self.static):], radius[len(self.static):]
+        fixed = len(xy) - len(group)
+        gxy, grad = xy[fixed:], radius[fixed:]
         for hall in m.hallways:
             d = m.directed[hall.ids[0]]
             mine = _cut_events(d, gxy, grad)

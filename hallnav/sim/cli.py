@@ -49,9 +49,30 @@ def cmd_eval_routes(args) -> int:
         check_route_numbers(args.only or [], args.n)
     except ValueError as exc:
         raise CommandError(str(exc), 2) from None
-    summary = eval_routes(cfg, map_, n=args.n, seed=args.seed, max_steps=args.max_steps, min_steps=args.min_steps,
-                          pedestrians=args.pedestrians, verbose=args.verbose, workers=args.workers,
-                          only=args.only)
+    options = dict(max_steps=args.max_steps, min_steps=args.min_steps, pedestrians=args.pedestrians,
+                   verbose=args.verbose, workers=args.workers, only=args.only, blocked_share=args.blocked_share)
+    if args.buildings:
+        from hallnav.sim.evaluate import eval_buildings
+
+        per = eval_buildings(cfg, args.buildings, args.building_seed, args.n, args.seed, **options)
+        summaries = [s for _, s in per]
+        for name, s in per:
+            print(f"{name}: {s.line()}")
+        routes = sum(s.routes for s in summaries)
+        good = sum(s.succeeded for s in summaries)
+        collisions = sum(s.collisions for s in summaries)
+        intrusions, handled = sum(s.intrusions for s in summaries), sum(s.intrusions_handled for s in summaries)
+        blocked = sum(s.blocked_scenarios for s in summaries)
+        print(f"{len(per)} buildings: {sum(s.arrived_right_hallway for s in summaries)}/{routes} arrived in the "
+              f"right hallway, {sum(s.reported_blocked for s in summaries)}/{blocked} blocked hallways reported, "
+              f"{collisions} collisions, {handled}/{intrusions} path intrusions handled")
+        if args.json:
+            from hallnav.shared.atomic import write_text
+
+            write_text(args.json, "[" + ",\n".join(summary_json(s) for s in summaries) + "]")
+        ok = good >= routes - args.allow_failures and collisions == 0 and handled == intrusions
+        return 0 if ok else 1
+    summary = eval_routes(cfg, map_, n=args.n, seed=args.seed, **options)
     for r in summary.results:
         mark = "PASS" if r.passed else "FAIL"
         extra = "" if r.passed else f"  [{r.failure or ''}{'; ' + r.collisions[0] if r.collisions else ''}" \
@@ -66,7 +87,7 @@ def cmd_eval_routes(args) -> int:
 
         write_text(args.json, summary_json(summary))
     need = summary.routes - args.allow_failures
-    ok = summary.arrived_right_hallway >= need and summary.collisions == 0 and \
+    ok = summary.succeeded >= need and summary.collisions == 0 and \
         summary.intrusions_handled == summary.intrusions
     return 0 if ok else 1
 
@@ -125,6 +146,13 @@ def _register_edge(groups) -> None:
     e.add_argument("--threads", type=int, default=0, help="inference threads per process (default: runtime's)")
     e.add_argument("--only", type=_route_numbers, metavar="K,K,...",
                    help="run only these of the N routes (numbers as the report prints them), e.g. --only 3,13")
+    e.add_argument("--buildings", type=int, default=0, metavar="K",
+                   help="run --n routes on each of K generated campuses (hallnav map generate) instead of --map")
+    e.add_argument("--building-seed", type=int, default=1000, metavar="S",
+                   help="the first generated campus's seed (default 1000); the others follow: S+1, S+2, ...")
+    e.add_argument("--blocked-share", type=float, default=0.0, metavar="F",
+                   help="in this share of routes block one hallway of the route wall to wall (default 0); "
+                        "a route that reports it and goes round it, or finds no way left, counts as handled")
     e.add_argument("--json", metavar="FILE", help="write the full results as JSON")
     e.add_argument("--verbose", action="store_true", help="print every event")
     e.set_defaults(func=cmd_eval_routes)

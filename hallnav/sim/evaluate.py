@@ -51,10 +51,13 @@ class RouteSpec:
     stop_at: float | None
     steps: list[RouteStep]
     seed: int
+    blocked: int | None = None  # a hallway of the route the scenario blocks wall to wall (half-way along)
 
     def describe(self) -> str:
         at = "end" if self.stop_at is None else f"{self.stop_at:.2f}"
-        return f"{self.start}@{self.start_fraction:.2f} -> {self.dest}@{at} via {[s.hallway for s in self.steps]}"
+        block = "" if self.blocked is None else f", hallway {self.blocked} blocked"
+        via = [s.hallway for s in self.steps]
+        return f"{self.start}@{self.start_fraction:.2f} -> {self.dest}@{at} via {via}{block}"
 
 
 @dataclass
@@ -80,17 +83,27 @@ class RouteResult:
     replans: int = 0
     events: list[str] = field(default_factory=list)
     failure: str = ""
+    blocked: list[int] = field(default_factory=list)  # hallways the edge reported blocked
+
+    scenario_blocked: int | None = None
 
     @property
     def passed(self) -> bool:
         return self.arrived and self.correct_hallway and not self.collisions
 
+    @property
+    def reported_blocked(self) -> bool:
+        """The scenario's blocked hallway was reported, and the robot went round it or was told no way is left."""
+        if self.scenario_blocked is None or self.collisions:
+            return False
+        return self.scenario_blocked in self.blocked and (self.passed or self.failure.startswith("blocked:"))
 
-def route_steps(map_: Map, start: int, dest: int, stop_at: float | None) -> list[RouteStep]:
+
+def route_steps(map_: Map, start: int, dest: int, stop_at: float | None, closed=()) -> list[RouteStep]:
     """The mission service's plan from hallway ``start`` to hallway ``dest``, stopping at ``stop_at``."""
     from hallnav.shared.route import plan_route
 
-    plan = plan_route(map_, start, str(dest))
+    plan = plan_route(map_, start, str(dest), closed)
     return list(plan.steps[:-1]) + [RouteStep(dest, "none", stop_at)]
 
 
@@ -119,6 +132,8 @@ def run_route(cfg: C.EdgeConfig, map_: Map, spec: RouteSpec, source=None, pedest
     robot stands idle before the route arrives (the crowd walks on), as in the demo."""
     sim = make_sim(cfg, map_, start=(spec.start, spec.start_fraction), seed=spec.seed, pedestrians=pedestrians,
                    furniture=furniture)
+    if spec.blocked is not None:
+        sim.crowd.block_hallway(spec.blocked, 0.5 * map_.directed[spec.blocked].length)
     parts = make_parts(cfg, map_, sim=sim, source=source)
     outbox = ListOutbox()
     loop = EdgeLoop(cfg, map_, parts.camera, parts.source, parts.drive, outbox, lockstep=True,
@@ -144,6 +159,8 @@ def run_route(cfg: C.EdgeConfig, map_: Map, spec: RouteSpec, source=None, pedest
     frames = 0
     failure = ""
     replans = 0
+    blocked: set[int] = set()  # hallways the edge reported blocked (both directions avoided)
+    reported: list[int] = []
     while loop.sim_time < limit:
         result = loop.step()
         frames += 1
@@ -158,8 +175,20 @@ def run_route(cfg: C.EdgeConfig, map_: Map, spec: RouteSpec, source=None, pedest
                 arrived = True
             if kind == "fault":
                 failure = detail
-            if kind == "off_route" and _replan(loop, map_, spec, cfg.robot, replans + 1):
+            new_m = 0.0
+            if kind == "off_route":
+                new_m = _replan(loop, map_, spec, cfg.robot, replans + 1, blocked)
+            step = loop.executor.current
+            if kind == "blocked" and step is not None:  # as the mission service: mark it, go round it
+                blocked.add(step.hallway)
+                reported += [step.hallway, map_.directed[step.hallway].reverse_id]
+                new_m = _replan(loop, map_, spec, cfg.robot, replans + 1, blocked,
+                                start=map_.directed[step.hallway].reverse_id)   # turning back first
+                if not new_m:
+                    failure = f"blocked: hallway {step.hallway}, no other way"
+            if new_m:
                 replans += 1
+                limit = max(limit, loop.sim_time + new_m / 0.4 + 40.0)   # the same allowance, from here
         if not blocker_placed and loop.executor.index == blocker_at[0] and \
                 loop.drive.odometry_m - loop.executor._entry_odom >= blocker_at[1]:
             _place_blocker(sim)
@@ -179,24 +208,27 @@ def run_route(cfg: C.EdgeConfig, map_: Map, spec: RouteSpec, source=None, pedest
     events = [f"{e.kind}: {e.detail}" for e in outbox.events]
     loop.close()
     return RouteResult(spec.describe(), arrived, correct, final, collisions, done, loop.sim_time, frames,
-                       time.perf_counter() - t0, stop_error, replans, events, failure)
+                       time.perf_counter() - t0, stop_error, replans, events, failure, reported, spec.blocked)
 
 
-def _replan(loop: EdgeLoop, map_: Map, spec: RouteSpec, robot: str, n: int) -> bool:
-    """What the mission service does on ``off_route``: plan again from where the robot says it is."""
+def _replan(loop: EdgeLoop, map_: Map, spec: RouteSpec, robot: str, n: int, closed=(),
+            start: int | None = None) -> float:
+    """What the mission service does on ``off_route``: plan again from where the robot says it is
+    (``start``: from there instead -- the way back from a blocked hallway), avoiding ``closed``.
+    Returns the new route's length in metres, 0 if there is none."""
     from hallnav.shared.messages import Command
     from hallnav.shared.route import PlanError
 
-    here = loop.pipeline.localisation.filtered
+    here = loop.pipeline.localisation.filtered if start is None else start
     if here is None:
-        return False
+        return 0.0
     try:
-        steps = route_steps(map_, here, spec.dest, spec.stop_at)
+        steps = route_steps(map_, here, spec.dest, spec.stop_at, closed)
     except PlanError:
-        return False
+        return 0.0
     loop.submit_command(Command(robot=robot, kind="route", id=f"eval-replan-{n}", mission="eval",
                                 steps=tuple(steps), map=map_.hash))
-    return True
+    return sum(map_.directed[s.hallway].length for s in steps)
 
 
 def _fmt_pose(pose) -> str:
@@ -278,8 +310,23 @@ class EvalSummary:
     perception: str
     results: list[RouteResult]
 
+    @property
+    def blocked_scenarios(self) -> int:
+        return sum(r.scenario_blocked is not None for r in self.results)
+
+    @property
+    def reported_blocked(self) -> int:
+        return sum(r.reported_blocked for r in self.results)
+
+    @property
+    def succeeded(self) -> int:
+        """Arrived in the right hallway, or correctly reported a blocked hallway with no other way round."""
+        return sum((r.arrived and r.correct_hallway) or (r.reported_blocked and not r.passed) for r in self.results)
+
     def line(self) -> str:
-        return (f"{self.arrived_right_hallway}/{self.routes} arrived in the right hallway, "
+        block = "" if not self.blocked_scenarios else \
+            f"{self.reported_blocked}/{self.blocked_scenarios} blocked hallways reported, "
+        return (f"{self.arrived_right_hallway}/{self.routes} arrived in the right hallway, {block}"
                 f"{self.collisions} collisions, "
                 f"{self.intrusions_handled}/{self.intrusions} path intrusions handled (stop or way around); "
                 f"{self.sim_seconds:.0f} s simulated in {self.wall_seconds:.0f} s ({self.perception})")
@@ -325,13 +372,20 @@ def check_route_numbers(only: list[int], n: int) -> None:
 
 def eval_routes(cfg: C.EdgeConfig, map_: Map, n: int, seed: int, max_steps: int = 4, min_steps: int = 2,
                 pedestrians: int | None = None, verbose: bool = False, progress: bool = True,
-                workers: int = 1, only: list[int] | None = None) -> EvalSummary:
+                workers: int = 1, only: list[int] | None = None, blocked_share: float = 0.0) -> EvalSummary:
     """``n`` random routes from ``seed``; ``workers`` > 1 runs routes in parallel processes (same results).
-    ``only``: run just these of the ``n`` (1-based, as the report numbers them), e.g. to rerun failures."""
+    ``only``: run just these of the ``n`` (1-based, as the report numbers them), e.g. to rerun failures.
+    ``blocked_share``: in this share of the routes one hallway of the route is blocked wall to wall."""
     from hallnav.edge.build import make_source
 
     rng = np.random.default_rng(seed)
     specs = [random_route(map_, rng, max_steps, min_steps) for _ in range(n)]
+    if blocked_share > 0.0:  # drawn apart from the routes: the same seed gives the same routes
+        draw = np.random.default_rng([seed, 0xB10C])
+        for spec in specs:
+            inner = [st.hallway for st in spec.steps[1:-1]]  # not where it starts, not where it stops
+            if inner and draw.random() < blocked_share:
+                spec.blocked = int(inner[int(draw.integers(len(inner)))])
     if only:
         check_route_numbers(only, n)
         specs = [specs[k - 1] for k in only]
@@ -367,3 +421,28 @@ def eval_routes(cfg: C.EdgeConfig, map_: Map, n: int, seed: int, max_steps: int 
 def summary_json(summary: EvalSummary) -> str:
     data = asdict(summary)
     return json.dumps(data, indent=2, default=str)
+
+
+def eval_buildings(cfg: C.EdgeConfig, buildings: int, building_seed: int, n: int, seed: int,
+                   **kwargs) -> list[tuple[str, EvalSummary]]:
+    """``eval_routes`` on ``buildings`` generated campuses (``hallnav map generate`` seeds
+    ``building_seed``, ``building_seed + 1``, ...), ``n`` routes each; (map file, summary) per building."""
+    import tempfile
+    from pathlib import Path
+
+    from hallnav.shared.mapfile import load_map
+    from hallnav.shared.mapgen import generate_yaml
+
+    out = []
+    with tempfile.TemporaryDirectory(prefix="hallnav-buildings-") as tmp:
+        for k in range(buildings):
+            b = building_seed + k
+            path = Path(tmp) / f"campus-{b}.yaml"
+            path.write_text(generate_yaml(b))
+            map_ = load_map(path)
+            print(f"building {k + 1}/{buildings}: campus-{b} ({len(map_.directed) // 2} hallways), {n} routes",
+                  file=sys.stderr, flush=True)
+            summary = eval_routes(cfg, map_, n=n, seed=seed + k, **kwargs)
+            print(f"building campus-{b}: {summary.line()}", file=sys.stderr, flush=True)
+            out.append((f"campus-{b}", summary))
+    return out
