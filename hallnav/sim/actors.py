@@ -13,7 +13,9 @@ Furniture always leaves a way through: a table group is placed only where
 every hallway cross-section near it keeps a free gap of ``min_passage_m``
 between the walkway edges and all furniture already there (tables several
 groups apart may form a slalom, as long as each cross-section has its gap).
-A pedestrian who stands for good obeys the same rule (a walker moves on).
+Two groups also keep ``min_passage_m`` between each other, surface to surface:
+a slalom's diagonal gap is no cross-section. A pedestrian who stands for good
+obeys the same rules (a walker moves on).
 ``block_hallway`` is the deliberate exception: a row of tables across the
 whole width, for scenarios where a hallway must be found impassable.
 """
@@ -334,6 +336,10 @@ class Crowd:
         xy, radius = self._static_arrays(group)
         fixed = len(xy) - len(group)
         gxy, grad = xy[fixed:], radius[fixed:]
+        if fixed:  # a way between two groups a little apart along the hallway is no cross-section: measure it
+            apart = np.hypot(gxy[:, None, 0] - xy[None, :fixed, 0], gxy[:, None, 1] - xy[None, :fixed, 1])
+            if np.any(apart - grad[:, None] - radius[None, :fixed] < self.min_passage_m):
+                return False
         for hall in m.hallways:
             d = m.directed[hall.ids[0]]
             mine = _cut_events(d, gxy, grad)

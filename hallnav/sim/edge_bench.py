@@ -10,6 +10,7 @@ the loop timer's (hallnav.edge.timing), the same numbers EdgeStatus reports.
 
 from __future__ import annotations
 
+import math
 import os
 import platform
 import subprocess
@@ -24,7 +25,8 @@ from hallnav.edge import config as C
 from hallnav.edge.camera import CameraFrame, CameraSource, uyvy_to_rgb
 from hallnav.shared.errors import CommandError
 
-TARGET_NON_INFERENCE_MS = 5.0
+TARGET_NON_INFERENCE_MS = 8.0   # with local planning (costmap, A*, pure pursuit) in the loop
+TARGET_ASTAR_P50_MS, TARGET_ASTAR_P95_MS = 3.0, 6.0
 TARGET_UYVY_MS = 3.0
 TARGET_LATENCY_OVER_INFER_MS = 5.0
 
@@ -94,6 +96,59 @@ def _sim_frames(cfg: C.EdgeConfig, map_, n: int = 6):
     return buffers, labels, poses
 
 
+def _astar_problems(cfg: C.EdgeConfig, map_, frames: int = 200) -> list[tuple]:
+    """The A* searches the loop makes on its own costmaps: a lockstep route with the simulator's
+    ground truth (pedestrians, furniture, a person stepping into the path), every call recorded."""
+    import copy
+
+    from hallnav.shared import gridplan
+    from hallnav.sim.evaluate import random_route, run_route
+
+    oracle = copy.deepcopy(cfg)
+    oracle.perception = C.SimOraclePerceptionConfig()
+    oracle.camera = C.SimCameraConfig()
+    problems: list[tuple] = []
+    real = gridplan.astar
+
+    def recording(cost, start, goal, alpha=0.9, heuristic="octile"):
+        if min(cost.shape) >= 20:  # not the planner's warm-up search
+            problems.append((cost.copy(), start, goal, alpha, heuristic))
+        return real(cost, start, goal, alpha, heuristic)
+
+    gridplan.astar = recording
+    try:
+        spec = random_route(map_, np.random.default_rng(7), max_steps=3)
+        run_route(oracle, map_, spec, pedestrians=4, max_sim_s=frames * oracle.sim.dt)
+    finally:
+        gridplan.astar = real
+    return problems
+
+
+def _time_astar(problems: list[tuple], python_every: int = 4) -> dict:
+    """Compiled A* on every recorded search (best of 3 each), pure Python on every ``python_every``-th."""
+    from hallnav.shared import gridplan
+
+    fast, slow, ratio = [], [], []
+    for k, (cost, start, goal, alpha, heuristic) in enumerate(problems):
+        best = math.inf
+        for _ in range(3):
+            t0 = time.perf_counter()
+            gridplan.astar(cost, start, goal, alpha, heuristic)
+            best = min(best, time.perf_counter() - t0)
+        fast.append(best * 1000.0)
+        if k % python_every == 0:
+            t0 = time.perf_counter()
+            gridplan.astar_python(cost, start, goal, alpha, heuristic)
+            slow.append((time.perf_counter() - t0) * 1000.0)
+            ratio.append(slow[-1] / max(fast[-1], 1e-6))
+    shape = problems[0][0].shape if problems else (0, 0)
+    return {"searches": len(problems), "grid": f"{shape[0]}x{shape[1]}",
+            "p50_ms": float(np.percentile(fast, 50)) if fast else 0.0,
+            "p95_ms": float(np.percentile(fast, 95)) if fast else 0.0,
+            "python_p50_ms": float(np.percentile(slow, 50)) if slow else 0.0,
+            "python_searches": len(slow), "ratio_p50": float(np.percentile(ratio, 50)) if ratio else 0.0}
+
+
 @dataclass
 class BenchReport:
     data: dict
@@ -112,6 +167,12 @@ class BenchReport:
         t = d["targets"]
         lines.append(f"  non-inference p50 {d['non_inference_p50_ms']:.2f} ms (target <= {TARGET_NON_INFERENCE_MS:g}): "
                      f"{'ok' if t['non_inference'] else 'MISSED'}")
+        a = d.get("astar")
+        if a:
+            lines.append(f"  A* (paper B, numba) on the loop's {a['grid']} costmaps: p50 {a['p50_ms']:.2f} ms, p95 "
+                         f"{a['p95_ms']:.2f} ms over {a['searches']} searches (target <= {TARGET_ASTAR_P50_MS:g} / "
+                         f"{TARGET_ASTAR_P95_MS:g}): {'ok' if t['astar'] else 'MISSED'}; pure Python p50 "
+                         f"{a['python_p50_ms']:.1f} ms on {a['python_searches']} of them: {a['ratio_p50']:.0f}x slower")
         lines.append(f"  UYVY 1080p -> 640x360 RGB p50 {d['uyvy_p50_ms']:.2f} ms (target <= {TARGET_UYVY_MS:g}): "
                      f"{'ok' if t['uyvy'] else 'MISSED'}")
         lat = d["latency"]
@@ -121,7 +182,8 @@ class BenchReport:
         return "\n".join(lines)
 
 
-def run_bench(cfg: C.EdgeConfig, map_, frames: int = 100, convert: str = "decimate", warmup: int = 10) -> BenchReport:
+def run_bench(cfg: C.EdgeConfig, map_, frames: int = 100, convert: str = "decimate", warmup: int = 10,
+              astar: bool = True) -> BenchReport:
     import socket
 
     from hallnav.edge.build import make_source
@@ -210,6 +272,9 @@ def run_bench(cfg: C.EdgeConfig, map_, frames: int = 100, convert: str = "decima
         "latency": {"n": int(lat.size), "p50_ms": float(np.percentile(lat, 50)),
                     "p95_ms": float(np.percentile(lat, 95)), "max_ms": float(lat.max())},
     }
+    data["astar"] = _time_astar(_astar_problems(cfg, map_)) if astar else None
     data["targets"] = {"non_inference": non_inference <= TARGET_NON_INFERENCE_MS, "uyvy": uyvy <= TARGET_UYVY_MS,
-                       "latency": data["latency"]["p50_ms"] <= infer_p50 + TARGET_LATENCY_OVER_INFER_MS}
+                       "latency": data["latency"]["p50_ms"] <= infer_p50 + TARGET_LATENCY_OVER_INFER_MS,
+                       "astar": not astar or (data["astar"]["p50_ms"] <= TARGET_ASTAR_P50_MS
+                                              and data["astar"]["p95_ms"] <= TARGET_ASTAR_P95_MS)}
     return BenchReport(data)

@@ -123,7 +123,8 @@ def test_a_slalom_is_fine_a_squeeze_is_not(world):
     assert d.width == 3.0 and crowd.passage_width(1, 6.0) == pytest.approx(3.0)
     crowd.add_static((6.0, 0.65), "table", 0.5)  # left side: leaves 1.65 m on the right
     assert crowd.passage_width(1, 6.0) == pytest.approx(1.65)
-    assert crowd._keeps_passage([(np.array([7.2, -0.65]), 0.5)])  # right side, 1.2 m on: alternate sides
+    assert crowd._keeps_passage([(np.array([8.0, -0.65]), 0.5)])  # right side, 2 m on: a slalom
+    assert not crowd._keeps_passage([(np.array([7.2, -0.65]), 0.5)])  # 1.2 m on: its diagonal gap is 0.77 m
     assert not crowd._keeps_passage([(np.array([6.4, -0.65]), 0.5)])  # overlapping the first: 0.6 m left
     assert not Crowd(world, n=0, furniture=0, min_passage_m=3.1)._keeps_passage([(np.array([6.0, 0.0]), 0.1)])
 
