@@ -262,6 +262,10 @@ class Crowd:
             h = d.heading_at(s)
             n = np.array([-math.sin(h), math.cos(h)])
             c = d.point_at(s) + lat * n
+            # Not in a junction's mouth: there another hallway's walls narrow the way, which the
+            # cross-sections of this one do not see.
+            if min(s - m.intersection_radius(d.start), d.length - m.intersection_radius(d.end) - s) < r + 1.5:
+                continue
             if not self._clear(c, r + 0.35, wall_radius=r + 0.35 - wall_slack):
                 continue
             colour = tuple(int(v) for v in self.rng.integers(60, 230, 3))
