@@ -10,7 +10,23 @@ from hallnav.offboard.config import OffboardConfig, ReplanConfig
 from hallnav.offboard.service import MissionService
 from hallnav.shared.session import SessionConfig, open_session
 
+from mission_rig import make_cfg
 from offboard_peer import ScriptedRobot
+
+
+@pytest.fixture
+def cfg(tmp_path, small_map_path):
+    """The pure mission machine's config on the small map (hallnav.offboard.mission, no Zenoh)."""
+    return make_cfg(tmp_path, small_map_path)
+
+
+@pytest.fixture
+def store(cfg):
+    from hallnav.offboard.store import Store
+
+    s = Store(cfg.db)
+    yield s
+    s.close()
 
 
 @pytest.fixture

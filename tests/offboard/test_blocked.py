@@ -25,18 +25,6 @@ TTL = 300.0
 
 
 @pytest.fixture
-def cfg(tmp_path, small_map_path):
-    return make_cfg(tmp_path, small_map_path)
-
-
-@pytest.fixture
-def store(cfg):
-    s = Store(cfg.db)
-    yield s
-    s.close()
-
-
-@pytest.fixture
 def rig(cfg, small_map, store):
     rig = Rig(cfg, small_map, store)
     rig.online(hallway=1)

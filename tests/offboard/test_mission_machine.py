@@ -13,22 +13,9 @@ import pytest
 
 from hallnav.offboard.effects import Publish, PublishFleet, Reply
 from hallnav.offboard.mission import RETRY_S, Missions
-from hallnav.offboard.store import Store
 from hallnav.shared.messages import Event
 
 from mission_rig import OFFLINE_FAIL_S, T0, Rig, hallways, make_cfg, off_route, replies, sends, stored
-
-
-@pytest.fixture
-def cfg(tmp_path, small_map_path):
-    return make_cfg(tmp_path, small_map_path)
-
-
-@pytest.fixture
-def store(cfg):
-    s = Store(cfg.db)
-    yield s
-    s.close()
 
 
 @pytest.fixture

@@ -72,17 +72,21 @@ def check_route(m, plan, start, goal, closed, successors=None, start_at=None, tu
     assert plan.length == pytest.approx(planner.route_length(m, steps, start_at) + turn_back_m)
 
 
+def random_case(rng: random.Random):
+    """A random map, half the time with some hallways closed: (map, ids, closed, Floyd-Warshall, successors)."""
+    m = parse_map(random_map(rng))
+    ids = sorted(m.directed)
+    closed: set[int] = set()
+    if rng.random() < 0.5:
+        closed = planner.closed_directed(m, rng.sample(ids, rng.randint(1, max(1, len(ids) // 4))))
+    return m, ids, closed, floyd_warshall(m, closed), {hid: dict(m.successors(hid)) for hid in ids}
+
+
 def test_against_floyd_warshall_on_random_maps():
     rng = random.Random(20261212)
     checked = unreachable = 0
     for _ in range(300):
-        m = parse_map(random_map(rng))
-        ids = sorted(m.directed)
-        closed: set[int] = set()
-        if rng.random() < 0.5:
-            closed = planner.closed_directed(m, rng.sample(ids, rng.randint(1, max(1, len(ids) // 4))))
-        d = floyd_warshall(m, closed)
-        successors = {hid: dict(m.successors(hid)) for hid in ids}
+        m, ids, closed, d, successors = random_case(rng)
         for start in ids:
             for goal in ids:
                 if goal == start:
@@ -173,13 +177,7 @@ def test_start_at_against_floyd_warshall_on_random_maps():
     rng = random.Random(20261216)
     checked = turned = 0
     for _ in range(120):
-        m = parse_map(random_map(rng))
-        ids = sorted(m.directed)
-        closed: set[int] = set()
-        if rng.random() < 0.5:
-            closed = planner.closed_directed(m, rng.sample(ids, rng.randint(1, max(1, len(ids) // 4))))
-        d = floyd_warshall(m, closed)
-        successors = {hid: dict(m.successors(hid)) for hid in ids}
+        m, ids, closed, d, successors = random_case(rng)
         spot = m.places["spot"]
         for start in ids:
             at = rng.choice([0.0, 1.0, round(rng.random(), 3)])
