@@ -76,6 +76,7 @@ edge:
     turn_confirm_frames: 3
     turn_confirm_window_deg: 10.0      # a confirmed turn ends within this of the map's angle
     straight_within_deg: 15.0          # exits nearer straight on than this: no turn in place
+    stop_tolerance_m: 0.6              # no path this near the stop point: arrived, that far short
     turn_by_odometry: true
 
   planner:                             # local planning: rolling costmap, paper B's A*, pure pursuit

@@ -267,6 +267,8 @@ class ControlConfig:
     # An exit less than this off straight on is driven into without turning in place first; any
     # other is turned to by its own heading from the map (two exits of one class are told apart).
     straight_within_deg: float = 15.0
+    # No path this near the stop point (a person or a chair on it): the robot has arrived, that far short.
+    stop_tolerance_m: float = 0.6
     # Also end a turn once odometry says the map's turn angle is done; the
     # filtered localisation then confirms the hallway on the way out.
     turn_by_odometry: bool = True
@@ -281,6 +283,7 @@ class ControlConfig:
         _non_negative("min_leg_m", self.min_leg_m)
         _non_negative("off_route_travel_m", self.off_route_travel_m)
         _non_negative("straight_within_deg", self.straight_within_deg)
+        _non_negative("stop_tolerance_m", self.stop_tolerance_m)
         if self.turn_confirm_frames < 1:
             raise ValueError(f"turn_confirm_frames must be >= 1, got {self.turn_confirm_frames}")
 

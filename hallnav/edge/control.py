@@ -434,6 +434,19 @@ class RouteExecutor:
         turn = math.remainder(d.heading_at(s) - d.start_heading, 2 * math.pi)
         return self._entry_yaw + turn
 
+    def short_of_stop(self, odometry_m: float) -> float | None:
+        """Metres still to go to the route's stop point while following its last step (None: no such stop)."""
+        if self.phase != FOLLOW or self.index != len(self.steps) - 1 or self.steps[-1].stop_at is None:
+            return None
+        step = self.steps[-1]
+        return step.stop_at * self._length(step) - (odometry_m - self._entry_odom)
+
+    def arrive_short(self, odometry_m: float, why: str) -> list[tuple[str, str]]:
+        """End the route this short of its stop point (within the stop tolerance, the way blocked)."""
+        step, left = self.steps[-1], self.short_of_stop(odometry_m) or 0.0
+        self._finish()
+        return [("arrived", f"hallway {step.hallway}, {left:.2f} m short of {step.stop_at:.2f}: {why}")]
+
     def _arrive(self, events: list[tuple[str, str]]) -> Intent:
         self._finish()
         return Intent("stop", mode="idle", reason="arrived", events=events)

@@ -367,6 +367,12 @@ class EdgeLoop:
                                            self.limiter.v, intent.goal_m, self.obstacles)
                 v, w, reason = motion.v, motion.w, motion.reason
                 events += motion.events
+                left = self.executor.short_of_stop(self.drive.odometry_m)
+                if motion.state != "tracking" and motion.state != "rotating" and left is not None \
+                        and left <= self.cfg.control.stop_tolerance_m:
+                    events += self.executor.arrive_short(self.drive.odometry_m, "no path to the stop point")
+                    v, w, reason = 0.0, 0.0, ""
+                    self.local.reset()
                 self.timer.add("plan", motion.plan_ms)
             else:
                 v, w = (0.0, intent.w) if intent.action == "turn" else (0.0, 0.0)

@@ -41,6 +41,7 @@ from hallnav.edge.safety import free_distance, stopping_distance
 from hallnav.shared import gridplan
 
 EPISODE_CLEAR_S, EPISODE_CLEAR_M = 1.5, 0.5
+CLEAR_TURN_DEG = 90.0
 
 TRACKING, ROTATING, WAITING, LOOKING, BLOCKED = "tracking", "rotating", "waiting", "looking", "blocked"
 
@@ -106,6 +107,7 @@ class LocalController:
         self._no_path_since: float | None = None
         self._path_since: float | None = None  # a path again, since (within a no-path episode)
         self._path_from = (0.0, 0.0)
+        self._clear_sign, self._clear_from = 0.0, 0.0  # turning in place until an arc is free: which way, from
         self._look_from: float | None = None
         self._look_sign = 1.0
         self._announced: set[str] = set()
@@ -121,6 +123,7 @@ class LocalController:
     def reset(self) -> None:
         """Not following any more (a turn, a stop, teleop): the wait and the recoveries start again."""
         self._no_path_since, self._look_from, self._path_since = None, None, None
+        self._clear_sign = 0.0
         self._announced.clear()
         self.costmap.remember_path(None)
 
@@ -139,10 +142,17 @@ class LocalController:
         if path is not None:
             v, w, state, error = self._track(_rotate(self._shortcut(path), pose), v_des, v_now)
             if v > 0.0 and obstacles is not None and self._refused(obstacles, v, w, v_now):
-                if abs(error) > math.radians(10.0):
-                    v, w, state = 0.0, math.copysign(self.control.turn_rate_radps, error), ROTATING
+                # Turn in place toward the path's side until an arc is free (an obstacle close ahead leaves the
+                # corridor only once the robot faces past it); up to CLEAR_TURN_DEG, then it has no path.
+                if self._clear_sign == 0.0:
+                    self._clear_sign, self._clear_from = (1.0 if error >= 0.0 else -1.0), pose[2]
+                turned = abs(math.remainder(pose[2] - self._clear_from, 2 * math.pi))
+                if turned < math.radians(CLEAR_TURN_DEG):
+                    v, w, state = 0.0, self._clear_sign * self.control.turn_rate_radps, ROTATING
                 else:
                     path = None
+            else:
+                self._clear_sign = 0.0
         if path is None:
             motion = self._no_path(now, pose, bearing)
             self.last = Motion(motion.v, motion.w, motion.state, motion.reason, motion.events, None, plan_ms)
@@ -222,7 +232,11 @@ class LocalController:
         lines = path[0] + t[None, :, None] * (path[idx] - path[0])[:, None, :]  # (J, T, 2)
         lc = np.floor((lines - cm.origin) / cm.res).astype(np.int64).clip(0, cm.n - 1)
         line_cost = cm.cost[lc[..., 1], lc[..., 0]].max(axis=1)
-        ok = np.flatnonzero(line_cost <= worst_so_far[idx] + 1e-3)
+        # Never through more than the first quarter of the inflation: in a narrow gap the grid path keeps
+        # to the middle, and a straight line to a point beyond it would take the robot to its edge.
+        base = 1.0 + self.cfg.path_bias
+        limit = np.maximum(np.minimum(worst_so_far[idx], base + 0.25 * self.cfg.inflation_cost), base)
+        ok = np.flatnonzero(line_cost <= limit + 1e-3)
         if ok.size == 0:
             return path
         j = int(idx[ok[-1]])
