@@ -167,6 +167,19 @@ def test_straight_through_needs_no_turn(m, tmp_path):
     assert s.kinds()[-2:] == ["turn_start", "turn_done"] and s.yaw == 0.0
 
 
+def test_a_stop_point_the_robot_cannot_reach_ends_the_route_that_far_short(m):
+    ex = RouteExecutor(m, CONTROL)
+    s = drive_into_hallway_3(ex, (3, "none", 0.5))
+    entered = s.odom
+    for _ in range(20):
+        s.tick(3)
+    left = ex.short_of_stop(s.odom)
+    assert left == pytest.approx(0.5 * m.directed[3].length - (s.odom - entered), abs=0.09)
+    events = ex.arrive_short(s.odom, "no path to the stop point")
+    assert [k for k, _ in events] == ["arrived"] and "short of 0.50" in events[0][1] and not ex.active
+    assert ex.short_of_stop(s.odom) is None
+
+
 def test_two_straight_exits_are_told_apart_by_their_heading(tmp_path):
     """A fork: both exits within 45 deg of straight on are "straight"; the robot turns to the one named."""
     text = ("map: fork\nintersections:\n  - {id: 1, xy: [0, 0]}\n  - {id: 2, xy: [12, 0]}\n"

@@ -151,3 +151,17 @@ def test_planner_config_names_the_bad_value(bad):
     key = next(iter(bad))
     with pytest.raises(ValueError, match=key):
         PlannerConfig(**bad)
+
+
+def test_an_arc_the_protective_stop_would_refuse_becomes_a_turn_toward_the_path():
+    """A chair close ahead, a little left: the path goes right of it, but any forward arc from here
+    sweeps it. The robot turns in place to the path's side (safety allows that) rather than asking
+    for an arc the stop rule would refuse."""
+    lc = controller()
+    chair = disc(0.75, 0.2, 0.2)
+    obstacles = np.concatenate([walls(2.0), chair])
+    lc.observe(POSE, obstacles, fan())
+    m = lc.follow(0.0, POSE, 0.0, 0.8, 0.0, obstacles=obstacles)
+    assert m.state == ROTATING and m.v == 0.0 and m.w < 0.0
+    free = lc.follow(0.0, POSE, 0.0, 0.8, 0.0, obstacles=walls(2.0))      # nothing close: it just drives
+    assert free.state == TRACKING and free.v > 0.0
