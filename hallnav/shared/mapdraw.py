@@ -172,5 +172,6 @@ def render_path(grid: OccupancyGrid, cost: np.ndarray, start_xy, goal_xy, path: 
     what = (f"path {path_length(path):.1f} m, {len(path)} waypoints" if path is not None
             else "no path: the goal is unreachable or inside the inflated area")
     caption = f"{title}  {what}" if title else what
-    cv2.putText(image, caption, (margin_px, height - 10), font, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
+    size = min(0.45, 0.45 * (width - 2 * margin_px) / max(cv2.getTextSize(caption, font, 0.45, 1)[0][0], 1))
+    cv2.putText(image, caption, (margin_px, height - 10), font, size, (0, 0, 0), 1, cv2.LINE_AA)
     return image
