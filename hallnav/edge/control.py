@@ -436,9 +436,9 @@ class RouteExecutor:
 
     def short_of_stop(self, odometry_m: float) -> float | None:
         """Metres still to go to the route's stop point while following its last step (None: no such stop)."""
-        if self.phase != FOLLOW or self.index != len(self.steps) - 1 or self.steps[-1].stop_at is None:
+        step = self.steps[-1] if self.steps else None
+        if self.phase != FOLLOW or step is None or self.index != len(self.steps) - 1 or step.stop_at is None:
             return None
-        step = self.steps[-1]
         return step.stop_at * self._length(step) - (odometry_m - self._entry_odom)
 
     def arrive_short(self, odometry_m: float, why: str) -> list[tuple[str, str]]:
