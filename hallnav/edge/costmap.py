@@ -126,10 +126,6 @@ class RollingCostmap:
         self.seen = shifted
         self.origin = new
 
-    def clear(self) -> None:
-        self.seen[:] = 0
-        self._previous = None
-
     # -- for the planner ------------------------------------------------------------------
 
     def free_goal(self, candidates_xy: np.ndarray) -> tuple[int, int] | None:
@@ -139,13 +135,3 @@ class RollingCostmap:
             if self.inside(cell) and not self.lethal[cell]:
                 return cell
         return None
-
-    def image(self) -> np.ndarray:
-        """A BGR picture of the layers (debugging, the benchmark's figure): black lethal, grey unknown."""
-        finite = np.where(np.isfinite(self.cost), self.cost, 0.0)
-        top = max(float(finite.max()), 1.0)
-        shade = (255 - 200 * (finite - 1.0) / max(top - 1.0, 1e-6)).clip(0, 255).astype(np.uint8)
-        shade[self.lethal] = 0
-        img = cv2.cvtColor(shade, cv2.COLOR_GRAY2BGR)
-        img[(self.seen == 0) & ~self.lethal] //= 2
-        return np.flipud(img)

@@ -58,10 +58,6 @@ class Motion:
     path: np.ndarray | None = None  # odometry (x, y), robot first
     plan_ms: float = 0.0
 
-    @property
-    def stopped(self) -> bool:
-        return self.state in (WAITING, BLOCKED)
-
 
 def _rotate(points: np.ndarray, pose: tuple[float, float, float]) -> np.ndarray:
     """Odometry points -> robot frame."""

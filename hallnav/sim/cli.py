@@ -49,6 +49,10 @@ def cmd_eval_routes(args) -> int:
         check_route_numbers(args.only or [], args.n)
     except ValueError as exc:
         raise CommandError(str(exc), 2) from None
+    if not 0.0 <= args.blocked_share <= 1.0:
+        raise CommandError(f"--blocked-share {args.blocked_share}: expected a share of the routes, 0..1", 2)
+    if args.buildings < 0:
+        raise CommandError(f"--buildings {args.buildings}: expected a number of campuses, >= 0", 2)
     options = dict(max_steps=args.max_steps, min_steps=args.min_steps, pedestrians=args.pedestrians,
                    verbose=args.verbose, workers=args.workers, only=args.only, blocked_share=args.blocked_share)
     if args.buildings:
