@@ -166,7 +166,8 @@ class Missions:
                 del self.robots[name]
 
     def telemetry(self, r: RobotState, kind: str, now: Now) -> Message:
-        return robot_telemetry(r, kind, self.map_hash, now.wall, now.mono)
+        fraction = self.position(r, r.hallway) if kind == "pose" and r.hallway is not None else None
+        return robot_telemetry(r, kind, self.map_hash, now.wall, now.mono, self.map, fraction)
 
     # inputs -----------------------------------------------------------------
     def on_bad(self, robot: str | None, what: str, problem: str) -> list[Effect]:

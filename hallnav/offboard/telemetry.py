@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import bisect
 import collections
+import math
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, ClassVar
@@ -47,10 +48,12 @@ from hallnav.shared.messages import (
 
 if TYPE_CHECKING:
     from hallnav.offboard.state import RobotState
+    from hallnav.shared.mapfile import Map
 
 MISSION_STATES = ("idle", "planned", "dispatched", "underway", "paused", "arrived", "canceled", "failed")
 ACTIVE_STATES = ("planned", "dispatched", "underway", "paused")
 LINK_STATES = ("up", "down")
+POSE_SOURCES = ("odometry", "none")
 UNKNOWN = "unknown"
 
 
@@ -68,7 +71,12 @@ def Counts(max_len: int = 64) -> Any:
 
 @dataclass(frozen=True)
 class PoseTelemetry(Message):
-    """Where the robot is, topologically: its hallway and what the network sees."""
+    """Where the robot is: its hallway, where along it, and what the network sees.
+
+    ``along_m`` / ``x`` / ``y`` / ``heading`` place the robot on the map: metres from the start of
+    ``hallway`` by the robot's odometry since it turned into it, the map point there and the hallway's
+    direction of travel (radians, counter-clockwise from +x). ``source`` says where they come from
+    (``odometry``; ``none`` with all four None where the service does not know)."""
 
     robot: str = checked(Robot())
     t: float = checked(Float(0.0))
@@ -79,6 +87,13 @@ class PoseTelemetry(Message):
     goal: tuple[float, float] | None = checked(Optional(Pair(Float(0.0, 1.0))))  # normalised image x, y
     seq: int = checked(Int())  # sequence number of the last prediction
     age_s: float | None = checked(Optional(Float(0.0)))  # seconds since that prediction was handled
+    along_m: float | None = checked(Optional(Float(0.0)), default=None)
+    x: float | None = checked(Optional(Float()), default=None)
+    y: float | None = checked(Optional(Float()), default=None)
+    heading: float | None = checked(Optional(Float(-math.pi - 1e-6, math.pi + 1e-6)), default=None)
+    source: str = checked(Str(16, POSE_SOURCES), default="none")
+    # the last prediction's driveable boundary: 64 columns, fraction of image height x 255 (paper A Fig. 3)
+    driveable: tuple[int, ...] | None = checked(Optional(ListOf(Int(0, 255), 64)), default=None)
 
 
 @dataclass(frozen=True)
@@ -230,15 +245,24 @@ class Window:
         return iter(self._arrived)
 
 
-def robot_telemetry(r: RobotState, kind: str, map_hash: str, wall: float, mono: float) -> Message:
+def robot_telemetry(r: RobotState, kind: str, map_hash: str, wall: float, mono: float,
+                    map_: Map | None = None, fraction: float | None = None) -> Message:
     """The value of ``hallnav/<r>/telemetry/<kind>`` at Unix time ``wall`` (``mono``: the monotonic
-    clock the robot state's times are on, for ages); ``map_hash``: the map the service plans on."""
+    clock the robot state's times are on, for ages); ``map_hash``: the map the service plans on;
+    ``fraction``: how far along ``r.hallway`` of ``map_`` the robot is (None: not known)."""
     st, p, m = r.status, r.last_pred, r.mission
     if kind == "pose":
+        where: dict[str, Any] = {}
+        if map_ is not None and fraction is not None and r.hallway in map_.directed:
+            d = map_.directed[r.hallway]
+            s = fraction * d.length
+            x, y = d.point_at(s)
+            where = {"along_m": s, "x": float(x), "y": float(y), "heading": d.heading_at(s), "source": "odometry"}
         return PoseTelemetry(robot=r.name, t=wall, hallway=r.hallway, hallway_raw=p.hallway if p else None,
                              hallway_conf=p.hallway_conf if p else 0.0, intersection=p.intersection if p else 0.0,
                              goal=p.goal if p else None, seq=p.seq if p else 0,
-                             age_s=max(0.0, mono - r.pred_mono) if r.pred_mono is not None else None)
+                             age_s=max(0.0, mono - r.pred_mono) if r.pred_mono is not None else None,
+                             driveable=tuple(p.driveable) if p else None, **where)
     if kind == "mission":
         return MissionTelemetry(robot=r.name, t=wall, id=m.id if m else None, state=m.state if m else "idle",
                                 dest=m.dest if m else None, dest_hallway=m.dest_hallway if m else None,

@@ -14,7 +14,7 @@ from hallnav.offboard.blocked import Avoided, Block
 from hallnav.offboard.config import load
 from hallnav.offboard.effects import PublishFleet
 from hallnav.offboard.store import Store
-from hallnav.offboard.telemetry import FleetTelemetry
+from hallnav.offboard.telemetry import FleetTelemetry, PoseTelemetry
 from hallnav.shared.config import ConfigError
 from hallnav.shared.messages import EdgeStatus, Event, Prediction
 
@@ -278,3 +278,18 @@ def test_a_replan_from_a_known_place_turns_back_when_that_is_shorter(rig, drove,
     rig.status(mode="following", step=0, drove=drove)
     [again] = sends(rig.event("off_route", hallway=1))
     assert hallways(again) == expected and rig.mission.reason == ""
+
+
+def test_pose_telemetry_places_the_robot_on_the_map(rig):
+    """Where the service knows how far along its hallway the robot is, the pose has the map point."""
+    before = PoseTelemetry.from_json(rig.core.telemetry(rig.robot, "pose", rig.now).to_json())
+    assert before.source == "none" and before.x is None and before.along_m is None
+    in_hallway_3(rig)
+    pose = PoseTelemetry.from_json(rig.core.telemetry(rig.robot, "pose", rig.now).to_json())
+    d = rig.map.directed[3]
+    assert pose.hallway == 3 and pose.source == "odometry"
+    assert pose.along_m == pytest.approx(0.4 * d.length)
+    assert (pose.x, pose.y) == pytest.approx(tuple(d.point_at(0.4 * d.length)))
+    assert pose.heading == pytest.approx(d.heading_at(0.4 * d.length))
+    rig.predict(3)
+    assert PoseTelemetry.from_json(rig.core.telemetry(rig.robot, "pose", rig.now).to_json()).driveable == (0,) * 64
