@@ -28,6 +28,7 @@ from hallnav.shared.errors import CommandError
 _PACKAGES = (
     "hallnav.deploy.cli",
     "hallnav.offboard.cli",
+    "hallnav.dashboard.cli",
     "hallnav.edge.cli",
     "hallnav.sim.cli",
     "hallnav.training.cli",
