@@ -11,6 +11,11 @@ A map file is YAML (see README, "Map format")::
     places:
       - {name: library, hallway: 3, at: 0.6}
     occupancy: plaza_occupancy.yaml   # optional: a ROS map_server grid, relative to this file
+    blocks:                           # optional: paper B's positioning regions
+      length: 1.1                     # every directed hallway cut into blocks of about this length (m)
+      cuts: [{hallway: 3, at: [2.0, 4.5]}]   # or explicit boundaries (m from the start) for some
+    access_points:                    # optional: WiFi access points for positioning
+      - {id: ap1, xy: [10.0, 4.0], tx_power_dbm: 20.0}
 
 ``load_map`` validates everything and raises ``MapError`` whose message names
 the file and line at fault. The result is pure data plus geometry helpers; the
@@ -22,6 +27,13 @@ cross: the metric paths there are planned on it. Its YAML is validated at
 load; its image is decoded on first use of ``Map.occupancy``. It is not part
 of ``Map.hash`` or ``to_dict``: the hash names the topology a model was
 trained on, and a map served to a robot carries no file paths.
+
+``blocks`` cut each directed hallway into paper B's positioning regions (its
+scene classifier names the block a frame was taken in); by default every
+directed hallway is cut into equal blocks of about 1.1 m, ``Map.block_bounds``.
+``access_points`` are WiFi transmitters at known points. Neither is part of
+``Map.hash`` (they do not change what the main network was trained on); both
+are in ``to_dict`` where the file gives them.
 """
 
 from __future__ import annotations
@@ -29,7 +41,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
 from typing import Any
@@ -81,6 +93,19 @@ class Place:
     name: str
     hallway: int  # directed ID
     at: float  # fraction along the directed hallway, 0..1
+
+
+@dataclass(frozen=True)
+class AccessPoint:
+    """A WiFi access point at a known point of the map."""
+
+    id: str
+    xy: tuple[float, float]
+    tx_power_dbm: float  # transmit power, dBm (a typical indoor access point: 15..20)
+
+
+DEFAULT_BLOCK_M = 1.1  # paper B: blocks 100-120 cm apart
+BLOCK_M_RANGE = (0.3, 10.0)
 
 
 @dataclass(frozen=True)
@@ -180,6 +205,10 @@ class Map:
     places: dict[str, Place]
     source: str = ""
     occupancy_path: Path | None = None  # the map_server YAML, resolved against the map file's folder
+    block_m: float = DEFAULT_BLOCK_M
+    block_cuts: dict[int, tuple[float, ...]] = field(default_factory=dict)  # explicit inner boundaries, metres
+    access_points: tuple[AccessPoint, ...] = ()
+    blocks_given: bool = False  # the file has a ``blocks`` key (then to_dict carries it)
 
     @cached_property
     def occupancy(self) -> occupancy_grid.OccupancyGrid | None:
@@ -193,9 +222,45 @@ class Map:
 
     @cached_property
     def hash(self) -> str:
-        """Short content hash; predictions and model checkpoints carry it."""
-        canon = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"))
+        """Short content hash of the topology; predictions and model checkpoints carry it."""
+        canon = json.dumps(self._topology(), sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(canon.encode()).hexdigest()[:8]
+
+    def block_bounds(self, directed_id: int) -> np.ndarray:
+        """Block boundaries of a directed hallway, metres from its start: [0, ..., length]."""
+        return self._block_bounds[directed_id]
+
+    @cached_property
+    def _block_bounds(self) -> dict[int, np.ndarray]:
+        out = {}
+        for hid, d in self.directed.items():
+            if hid in self.block_cuts:
+                inner = [c for c in self.block_cuts[hid] if 0.0 < c < d.length]
+                out[hid] = np.array([0.0, *inner, d.length])
+            else:
+                out[hid] = np.linspace(0.0, d.length, max(1, round(d.length / self.block_m)) + 1)
+        return out
+
+    @cached_property
+    def blocks(self) -> list[tuple[int, int]]:
+        """Every block of the map as (directed hallway, index along it); a block's class is its position here."""
+        return [(hid, k) for hid in sorted(self.directed) for k in range(len(self.block_bounds(hid)) - 1)]
+
+    @cached_property
+    def _block_index(self) -> dict[tuple[int, int], int]:
+        return {b: i for i, b in enumerate(self.blocks)}
+
+    def block_at(self, directed_id: int, s: float) -> int:
+        """The class (index into ``blocks``) of the block ``s`` metres along a directed hallway (clamped)."""
+        bounds = self.block_bounds(directed_id)
+        k = int(np.clip(np.searchsorted(bounds, s, side="right") - 1, 0, len(bounds) - 2))
+        return self._block_index[(directed_id, k)]
+
+    def block_centre(self, block: int) -> tuple[int, float]:
+        """(directed hallway, metres from its start) of a block's centre."""
+        hid, k = self.blocks[block]
+        bounds = self.block_bounds(hid)
+        return hid, float(bounds[k] + bounds[k + 1]) / 2.0
 
     def successors(self, directed_id: int) -> list[tuple[int, str]]:
         """Directed hallways leaving the end of ``directed_id``, each with its turn."""
@@ -242,6 +307,16 @@ class Map:
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-JSON form (also what the offboard serves on ``hallnav/map``)."""
+        out = self._topology()
+        if self.blocks_given:
+            out["blocks"] = {"length": self.block_m,
+                             "cuts": [{"hallway": h, "at": list(c)} for h, c in sorted(self.block_cuts.items())]}
+        if self.access_points:
+            out["access_points"] = [{"id": a.id, "xy": list(a.xy), "tx_power_dbm": a.tx_power_dbm}
+                                    for a in self.access_points]
+        return out
+
+    def _topology(self) -> dict[str, Any]:
         return {
             "map": self.name,
             "intersections": [{"id": i.id, "xy": list(i.xy)} for i in self.intersections.values()],
@@ -327,7 +402,7 @@ def parse_map(data: Any, source: str = "<map>") -> Map:
     """Validate parsed YAML (``_LineDict`` for line numbers, or plain dicts) into a ``Map``."""
     if not isinstance(data, dict):
         raise _fail(source, None, "a map file must be a mapping with keys map, intersections, hallways, places")
-    _check_keys(data, {"map", "intersections", "hallways", "places", "occupancy"},
+    _check_keys(data, {"map", "intersections", "hallways", "places", "occupancy", "blocks", "access_points"},
                 {"map", "intersections", "hallways"}, "map", source)
     name = data["map"]
     if not isinstance(name, str) or not name:
@@ -397,9 +472,65 @@ def parse_map(data: Any, source: str = "<map>") -> Map:
             raise _fail(source, line, f"place {pname!r}: 'at' must be a fraction 0..1, got {at}")
         places[pname] = Place(pname, hid, at)
 
-    result = Map(name, intersections, hallways, directed, places, source, _occupancy(data, source))
+    block_m, cuts = _blocks(data, directed, source)
+    result = Map(name, intersections, hallways, directed, places, source, _occupancy(data, source),
+                 block_m, cuts, _access_points(data, source), "blocks" in data)
     _check_connected(result, data, source)
     return result
+
+
+def _blocks(data: Any, directed: dict[int, DirectedHallway], source: str) -> tuple[float, dict[int, tuple]]:
+    """The ``blocks`` key: a default length and explicit boundaries per directed hallway."""
+    value = data.get("blocks")
+    if value is None:
+        return DEFAULT_BLOCK_M, {}
+    line = _check_keys(value, {"length", "cuts"}, set(), "blocks", source) or _key_line(data, "blocks")
+    length = _number(value.get("length", DEFAULT_BLOCK_M), "blocks length", source, line)
+    if not BLOCK_M_RANGE[0] <= length <= BLOCK_M_RANGE[1]:
+        raise _fail(source, line, f"blocks length {length} m out of range {BLOCK_M_RANGE[0]}..{BLOCK_M_RANGE[1]}")
+    cuts: dict[int, tuple[float, ...]] = {}
+    raw = value.get("cuts") or []
+    if not isinstance(raw, list):
+        raise _fail(source, line, f"blocks 'cuts' must be a list of {{hallway, at}}, got {raw!r}")
+    for entry in raw:
+        eline = _check_keys(entry, {"hallway", "at"}, {"hallway", "at"}, "blocks cut", source) or line
+        hid = _integer(entry["hallway"], "blocks cut hallway", source, eline)
+        if hid not in directed:
+            raise _fail(source, eline, f"blocks cut names unknown hallway {hid}")
+        if hid in cuts:
+            raise _fail(source, eline, f"blocks cuts for hallway {hid} are given twice")
+        at = entry["at"]
+        if not isinstance(at, list):
+            raise _fail(source, eline, f"blocks cut 'at' must be a list of metres, got {at!r}")
+        points = [_number(a, "blocks cut", source, eline) for a in at]
+        length_h = directed[hid].length
+        if any(not 0.0 < a < length_h for a in points) or points != sorted(set(points)):
+            raise _fail(source, eline, f"blocks cuts of hallway {hid} must rise strictly inside "
+                                       f"0..{length_h:.2f} m, got {points}")
+        cuts[hid] = tuple(points)
+    return length, cuts
+
+
+def _access_points(data: Any, source: str) -> tuple[AccessPoint, ...]:
+    raw = data.get("access_points")
+    if raw is None:
+        return ()
+    if not isinstance(raw, list):
+        raise _fail(source, _key_line(data, "access_points"),
+                    f"'access_points' must be a list of {{id, xy, tx_power_dbm}}, got {raw!r}")
+    out: list[AccessPoint] = []
+    for entry in raw:
+        line = _check_keys(entry, {"id", "xy", "tx_power_dbm"}, {"id", "xy"}, "access point", source)
+        aid = entry["id"]
+        if not isinstance(aid, str) or not aid or len(aid) > 32:
+            raise _fail(source, line, f"access point id must be a name of 1..32 characters, got {aid!r}")
+        if any(a.id == aid for a in out):
+            raise _fail(source, line, f"duplicate access point {aid!r}")
+        power = _number(entry.get("tx_power_dbm", 20.0), "access point tx_power_dbm", source, line)
+        if not -10.0 <= power <= 36.0:
+            raise _fail(source, line, f"access point {aid!r}: tx_power_dbm {power} out of range -10..36")
+        out.append(AccessPoint(aid, _point(entry["xy"], "access point xy", source, line), power))
+    return tuple(out)
 
 
 def _occupancy(data: Any, source: str) -> Path | None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from hallnav.shared.mapfile import MapError, classify_turn, load_map
@@ -157,3 +158,47 @@ def test_turn_collisions_on_a_generated_fork(tmp_path):
     assert len(exits) >= 2 and all(m.turn_between(here, e) == "straight" for e in exits)
     assert all(abs(turn_angle_deg(m, here, e)) < 45.0 for e in exits)
     assert f"intersection {m.directed[here].end}:" in forks[0]
+
+
+# --- paper B's positioning additions: blocks and access points ----------------------------------------------------
+def test_blocks_cut_every_directed_hallway_into_about_block_length(default_map_path):
+    m = load_map(default_map_path)
+    for hid, d in m.directed.items():
+        sizes = np.diff(m.block_bounds(hid))
+        assert sizes.sum() == pytest.approx(d.length)
+        if d.length > 3.0:
+            assert np.all((sizes > 0.9) & (sizes < 1.35)), (hid, sizes)   # paper B: 100-120 cm
+    assert len(m.blocks) == len(set(m.blocks)) > 100
+    for s in (0.0, 0.3, 5.0, m.directed[3].length):
+        block = m.block_at(3, s)
+        hid, centre = m.block_centre(block)
+        assert hid == 3 and abs(centre - min(s, m.directed[3].length)) <= 0.6
+
+
+def test_explicit_blocks_and_access_points_load_and_leave_the_hash(tmp_path):
+    plain = load_map(write(tmp_path, GOOD))
+    m = load_map(write(tmp_path, GOOD + "blocks:\n  length: 2.5\n  cuts: [{hallway: 3, at: [3.0, 7.0]}]\n"
+                       "access_points:\n  - {id: ap1, xy: [5, 2], tx_power_dbm: 18}\n  - {id: ap2, xy: [9, 9]}\n"))
+    assert list(m.block_bounds(3)) == [0.0, 3.0, 7.0, 10.0]
+    assert list(m.block_bounds(1)) == pytest.approx([0.0, 2.5, 5.0, 7.5, 10.0])
+    assert [(a.id, a.xy, a.tx_power_dbm) for a in m.access_points] == [("ap1", (5.0, 2.0), 18.0),
+                                                                        ("ap2", (9.0, 9.0), 20.0)]
+    assert m.hash == plain.hash                      # the topology a network was trained on is the same
+    d = m.to_dict()
+    assert d["blocks"]["cuts"] == [{"hallway": 3, "at": [3.0, 7.0]}] and len(d["access_points"]) == 2
+    assert "blocks" not in plain.to_dict() and "access_points" not in plain.to_dict()
+
+
+@pytest.mark.parametrize("extra, expect", [
+    ("blocks:\n  length: 0.1\n", "blocks length 0.1 m out of range"),
+    ("blocks:\n  cuts: [{hallway: 9, at: [1.0]}]\n", "unknown hallway 9"),
+    ("blocks:\n  cuts: [{hallway: 3, at: [7.0, 3.0]}]\n", "must rise strictly inside"),
+    ("blocks:\n  cuts: [{hallway: 3, at: [12.0]}]\n", "must rise strictly inside"),
+    ("blocks:\n  size: 1\n", "unknown key 'size' in blocks"),
+    ("access_points:\n  - {id: a, xy: [0, 0]}\n  - {id: a, xy: [1, 0]}\n", "duplicate access point 'a'"),
+    ("access_points:\n  - {id: a, xy: [0, 0], tx_power_dbm: 90}\n", "tx_power_dbm 90.0 out of range"),
+    ("access_points:\n  - {xy: [0, 0]}\n", "access point is missing 'id'"),
+])
+def test_bad_blocks_and_access_points_name_the_fault(tmp_path, extra, expect):
+    with pytest.raises(MapError, match=expect):
+        load_map(write(tmp_path, GOOD + extra))
