@@ -6,6 +6,7 @@ Usage:
     hallnav edge --config deploy/config/edge.yaml --realtime --max-seconds 60
     hallnav edge --config /etc/hallnav/edge.yaml --robot r2 --connect tcp/10.0.0.5:7447
     hallnav edge --config deploy/config/edge.yaml --record runs/today   # frames + predictions + commands
+    hallnav edge --config deploy/config/edge.yaml --record-mcap runs/today.mcap   # the same for Foxglove / ROS 2
 
 ``hallnav edge eval-routes`` and ``hallnav bench edge`` drive the simulator
 and come from hallnav/sim/cli.py.
@@ -18,6 +19,7 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
+from typing import Any
 
 from hallnav.shared import paths, profiles
 from hallnav.shared.errors import CommandError
@@ -79,7 +81,18 @@ def cmd_edge(args) -> int:
     cfg, map_ = load_from_args(args)
     from hallnav.edge.node import run_node
 
-    recorder = None
+    recorder: Any = None
+    if args.record and args.record_mcap:
+        raise CommandError("--record and --record-mcap: choose one (hallnav dataset import-mcap turns an MCAP "
+                           "recording into a dataset)", 2)
+    if args.record_mcap:
+        from hallnav.edge.mcap_record import McapRecorder
+        from hallnav.shared.mcaplog import McapFileError
+
+        try:
+            recorder = McapRecorder(args.record_mcap, map_, cfg.geometry.model(), cfg.robot)
+        except (McapFileError, ImportError) as exc:
+            raise CommandError(f"--record-mcap: {exc}", 2) from None
     if args.record:
         from hallnav.edge.record import Recorder
         from hallnav.shared.dataset import DatasetError
@@ -115,6 +128,9 @@ def register(groups) -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_config_options(p)
     p.add_argument("--record", metavar="DIR", help="record frames, predictions and commands as a dataset")
+    p.add_argument("--record-mcap", metavar="FILE",
+                   help="record frames (JPEG), predictions, the virtual scan, pose, commands and events as an MCAP "
+                        "file (Foxglove, ROS 2); written as FILE.part, renamed to FILE when the edge stops")
     profiles.add_link_options(p, "edge")
     mode = p.add_mutually_exclusive_group()
     mode.add_argument("--realtime", action="store_true", help="sim at wall-clock pace (demos)")
