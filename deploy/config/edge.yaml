@@ -101,13 +101,29 @@ edge:
     blocked_report_s: 20.0             # ...and report the hallway blocked after this long
 
   drive:
-    type: sim                          # sim | zenoh (CmdVel on hallnav/<robot>/drive/cmd_vel)
+    type: sim                          # sim | zenoh (CmdVel on hallnav/<robot>/drive/cmd_vel) | ros2
     max_speed_mps: 1.0
     max_reverse_mps: 0.0
     max_turn_rate_radps: 1.2
     accel_mps2: 0.8
     decel_mps2: 1.5                    # must be >= safety.decel_mps2
     angular_accel_radps2: 3.0
+  # A ROS 2 base (Jazzy+ with rmw_zenoh: no bridge; zenoh.connect names the ROS 2 router, rmw_zenohd,
+  # e.g. tcp/127.0.0.1:7447, mode client). The limits above apply to it too.
+  # drive:
+  #   type: ros2
+  #   transport: rmw_zenoh             # rmw_zenoh | bridge (zenoh-bridge-ros2dds: key = topic name, no attachment)
+  #   domain_id: null                  # null: $ROS_DOMAIN_ID, else 0
+  #   namespace: /robot1               # topics below resolve against it; /odom would be absolute
+  #   cmd_vel_topic: cmd_vel           # out: geometry_msgs/msg/Twist ...
+  #   cmd_vel_type: twist              # ... or twist_stamped (ros2_control's diff_drive_controller)
+  #   odom_topic: odom                 # in: nav_msgs/msg/Odometry, the edge's odometry
+  #   odom_hash: exact                 # exact | any (a base whose distro hashes Odometry differently)
+  #   odom_timeout_s: 0.5              # no odometry this long: dead-reckon from the commands
+  #   scan_topic: scan                 # out, every frame: sensor_msgs/msg/LaserScan ("" : off)
+  #   pose_topic: pose                 # out, every frame: geometry_msgs/msg/PoseWithCovarianceStamped ("" : off)
+  #   base_frame: base_link            # the scan's frame (and stamped commands')
+  #   odom_frame: odom                 # the pose's frame
 
   sim:
     seed: 0                            # crowd, furniture, lighting noise

@@ -376,6 +376,67 @@ class ZenohDriveConfig(DriveConfig):
     type: str = "zenoh"
 
 
+ROS2_TRANSPORTS = ("rmw_zenoh", "bridge")
+CMD_VEL_TYPES = ("twist", "twist_stamped")
+ODOM_HASHES = ("exact", "any")
+
+
+@drives.register("ros2")
+@dataclass
+class Ros2DriveConfig(DriveConfig):
+    """A ROS 2 base: cmd_vel out, its nav_msgs/Odometry in, the virtual scan and pose out (hallnav.shared.ros2).
+
+    ``transport: rmw_zenoh`` speaks rmw_zenoh's keys directly (ROS 2 Jazzy and later, no bridge);
+    ``bridge`` uses zenoh-bridge-ros2dds' keys (the topic name alone) for a DDS-based base.
+    Topic names resolve against ``namespace`` as in ROS (``/odom`` is absolute).
+    """
+
+    type: str = "ros2"
+    transport: str = "rmw_zenoh"
+    domain_id: int | None = None  # None: $ROS_DOMAIN_ID, else 0 (read once, at load)
+    namespace: str = ""  # e.g. /robot1
+    cmd_vel_topic: str = "cmd_vel"
+    cmd_vel_type: str = "twist"  # twist | twist_stamped (ros2_control's diff_drive_controller on Jazzy)
+    odom_topic: str = "odom"
+    # exact: only Jazzy's nav_msgs/Odometry hash, as rmw_zenoh itself matches. any: subscribe with '*' for
+    # the hash, for a base whose distro hashes Odometry differently but sends the same layout.
+    odom_hash: str = "exact"
+    odom_timeout_s: float = 0.5  # no odometry for this long: dead-reckon from the commands until it is back
+    scan_topic: str = "scan"  # "" : do not publish the virtual scan
+    pose_topic: str = "pose"  # "" : do not publish the pose
+    base_frame: str = "base_link"  # frame of the scan and of stamped commands
+    odom_frame: str = "odom"  # frame of the published pose
+
+    def __post_init__(self) -> None:
+        from hallnav.shared import ros2
+
+        super().__post_init__()
+        if self.transport not in ROS2_TRANSPORTS:
+            raise ValueError(f"transport must be one of {', '.join(ROS2_TRANSPORTS)}, got {self.transport!r}")
+        if self.cmd_vel_type not in CMD_VEL_TYPES:
+            raise ValueError(f"cmd_vel_type must be one of {', '.join(CMD_VEL_TYPES)}, got {self.cmd_vel_type!r}")
+        if self.odom_hash not in ODOM_HASHES:
+            raise ValueError(f"odom_hash must be one of {', '.join(ODOM_HASHES)}, got {self.odom_hash!r}")
+        if self.domain_id is None:
+            try:
+                self.domain_id = ros2.domain_from_env()
+            except ValueError as exc:
+                raise ValueError(f"domain_id is unset and {exc}") from None
+        ros2.check_domain(self.domain_id)
+        ros2.check_namespace(self.namespace)
+        for name in ("cmd_vel_topic", "odom_topic", "scan_topic", "pose_topic"):
+            topic = getattr(self, name)
+            if topic or name in ("cmd_vel_topic", "odom_topic"):
+                try:
+                    ros2.check_topic(topic)
+                except ValueError as exc:
+                    raise ValueError(f"{name} {str(exc).removeprefix('topic ')}") from None
+        _positive("odom_timeout_s", self.odom_timeout_s)
+        for name in ("base_frame", "odom_frame"):
+            if not getattr(self, name) or any(c.isspace() for c in getattr(self, name)):
+                raise ValueError(f"{name} must be a frame id like base_link, got {getattr(self, name)!r}")
+
+
 @dataclass
 class SimConfig:
     """The simulated world behind the sim camera and sim body."""

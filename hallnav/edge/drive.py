@@ -1,18 +1,24 @@
 """Drive backends behind one small interface, with the speed and acceleration limits applied last.
 
-``Drive`` has ``send(v, w, dt)``, ``stop()``, ``close()`` and odometry
-(``odometry_m``: distance travelled, ``yaw_rad``: unwrapped heading). Two real
+``Drive`` has ``send(v, w, dt)``, ``stop()``, ``close()``, ``observe(scan, ...)``
+and odometry (``odometry_m``: distance travelled, ``yaw_rad``: unwrapped
+heading, ``pose``: (x, y, yaw) in the odometry frame). Three real
 implementations:
 
 * ``SimDrive`` -- the simulator's robot body; ``send`` steps the simulation by
   ``dt`` (lockstep) and reports collisions.
 * ``CmdVelDrive`` -- ``messages.CmdVel`` (msgpack) on ``keys.cmd_vel(robot)``
   for a real base. The node hands it a publish function, so this module stays
-  free of zenoh. Odometry is dead-reckoned from the limited commands (a base
-  that reports wheel odometry is a gap, see README).
+  free of zenoh. Odometry is dead-reckoned from the limited commands.
+* ``Ros2Drive`` -- a ROS 2 base (hallnav.shared.ros2): ``geometry_msgs/Twist``
+  (or ``TwistStamped``) commands out, the base's ``nav_msgs/Odometry`` in as
+  the edge's odometry, and every frame the virtual scan as
+  ``sensor_msgs/LaserScan`` and the pose as ``PoseWithCovarianceStamped``.
+  The node hands it one ``publish(topic, payload)`` and feeds it the odometry
+  payloads its subscriber receives.
 
-For a ROS 2 base behind zenoh-bridge-ros2dds, ``twist_cdr`` encodes the same
-command as a CDR ``geometry_msgs/msg/Twist``: 4-byte encapsulation header
+``twist_cdr`` encodes a command as a CDR ``geometry_msgs/msg/Twist`` (what
+zenoh-bridge-ros2dds and rmw_zenoh carry): 4-byte encapsulation header
 ``00 01 00 00`` (CDR little-endian) then six float64 -- linear x, y, z and
 angular x, y, z -- 52 bytes. ``CmdVel`` itself is
 ``[v=1, robot, t_ns, seq, linear m/s, angular rad/s]`` as a msgpack map with
@@ -25,14 +31,20 @@ the safety rule's stopping distance assumes).
 
 from __future__ import annotations
 
+import collections
+import logging
 import math
-import struct
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from hallnav.edge.config import DriveConfig
+from hallnav.edge.config import DriveConfig, Ros2DriveConfig
+from hallnav.shared import ros2
 from hallnav.shared.messages import CmdVel
+from hallnav.shared.ratelog import Throttled
+
+log = logging.getLogger(__name__)
 
 
 def _approach(current: float, target: float, up: float, down: float) -> float:
@@ -94,6 +106,9 @@ class Drive:
 
     def stop(self) -> None:
         """Command zero velocity now."""
+
+    def observe(self, scan, t_ns: int, range_max_m: float) -> None:
+        """What the loop perceived this frame (``perception.Scan``, capture time); a ROS 2 base gets it."""
 
     def close(self) -> None:
         self.stop()
@@ -164,5 +179,134 @@ class CmdVelDrive(Drive):
 
 
 def twist_cdr(linear: float, angular: float) -> bytes:
-    """A ROS 2 ``geometry_msgs/msg/Twist`` as CDR bytes (what zenoh-bridge-ros2dds carries)."""
-    return b"\x00\x01\x00\x00" + struct.pack("<6d", float(linear), 0.0, 0.0, 0.0, 0.0, float(angular))
+    """A ROS 2 ``geometry_msgs/msg/Twist`` as CDR bytes (what zenoh-bridge-ros2dds and rmw_zenoh carry)."""
+    return ros2.encode_twist(linear, angular)
+
+
+def ros2_keys(cfg: Ros2DriveConfig) -> dict[str, str]:
+    """The Zenoh key of each topic the drive uses (cmd_vel, odom, and scan, pose unless turned off)."""
+    command = ros2.TWIST_STAMPED if cfg.cmd_vel_type == "twist_stamped" else ros2.TWIST
+    topics = {"cmd_vel": (cfg.cmd_vel_topic, command), "odom": (cfg.odom_topic, ros2.ODOMETRY),
+              "scan": (cfg.scan_topic, ros2.LASER_SCAN), "pose": (cfg.pose_topic, ros2.POSE_COV)}
+    domain = ros2.domain_from_env() if cfg.domain_id is None else cfg.domain_id  # resolved at load already
+    out = {}
+    for name, (topic, msgtype) in topics.items():
+        if not topic:
+            continue
+        if cfg.transport == "bridge":
+            out[name] = ros2.bridge_key(cfg.namespace, topic)
+        else:
+            any_hash = "*" if name == "odom" and cfg.odom_hash == "any" else None
+            out[name] = ros2.topic_key(domain, cfg.namespace, topic, msgtype, any_hash)
+    return out
+
+
+class Ros2Drive(Drive):
+    """A ROS 2 base: Twist out, its Odometry in; the scan and pose out every frame.
+
+    Odometry is the base's: each ``nav_msgs/Odometry`` reading adds the distance
+    between it and the one before to ``odometry_m`` and the wrapped change of
+    heading to ``yaw_rad``, and ``pose`` is the base's (x, y) in its odometry
+    frame with that heading. While no reading has come for ``odom_timeout_s``
+    (none yet, a dropped link, a base that publishes none) the drive
+    dead-reckons from its commands like ``CmdVelDrive`` and says so once in
+    the log; the first reading after the gap re-anchors (its jump is not
+    counted as travel, the base's pose and heading are taken as they are).
+
+    ``offer_odometry`` is what the node's Zenoh callback calls: it decodes and
+    queues, counting and logging a bad payload; ``send`` (the loop's thread)
+    applies the queued readings.
+    """
+
+    name = "ros2"
+
+    def __init__(self, cfg: Ros2DriveConfig, publish: Callable[[str, bytes], None],
+                 clock: Callable[[], float] = time.monotonic, wall_ns: Callable[[], int] = time.time_ns) -> None:
+        super().__init__()
+        self.cfg = cfg
+        self.publish = publish
+        self.clock = clock
+        self.wall_ns = wall_ns
+        self.last: tuple[float, float] = (0.0, 0.0)
+        self.odometry_readings = 0
+        self.bad_odometry = 0
+        self.dead_reckoning = True  # until the base's first reading
+        self._pending: collections.deque[ros2.Odometry] = collections.deque(maxlen=1000)
+        self._lock = threading.Lock()
+        self._prev: ros2.Odometry | None = None
+        self._last_reading_at: float | None = None
+        self._bad_log = Throttled(log)
+
+    # -- the node's callback thread: decode and queue, never raise -------------------------------
+
+    def offer_odometry(self, payload: bytes) -> bool:
+        """One Odometry payload from the base; False (counted, logged) if it does not decode."""
+        try:
+            odom = ros2.decode_odometry(payload)
+        except Exception as exc:  # Ros2DecodeError, or anything else: a callback must not raise
+            with self._lock:
+                self.bad_odometry += 1
+            self._bad_log.warning("odom", "ros2 drive: bad odometry payload: %s", exc)
+            return False
+        with self._lock:
+            self._pending.append(odom)
+            self._last_reading_at = self.clock()
+        return True
+
+    # -- the loop's thread --------------------------------------------------------------------------
+
+    def send(self, v: float, w: float, dt: float) -> DriveFeedback:
+        self._put_twist(v, w)
+        self._update_odometry(v, w, dt)
+        if self.cfg.pose_topic:
+            x, y, yaw = self.pose
+            self.publish("pose", ros2.encode_pose(x, y, yaw, self.wall_ns(), self.cfg.odom_frame))
+        return DriveFeedback()
+
+    def stop(self) -> None:
+        self._put_twist(0.0, 0.0)
+
+    def observe(self, scan, t_ns: int, range_max_m: float) -> None:
+        if self.cfg.scan_topic:
+            self.publish("scan", ros2.encode_laserscan(scan.bearing, scan.range, scan.hit, t_ns, self.cfg.base_frame,
+                                                       range_max_m))
+
+    def _put_twist(self, v: float, w: float) -> None:
+        self.last = (float(v), float(w))
+        if self.cfg.cmd_vel_type == "twist_stamped":
+            payload = ros2.encode_twist_stamped(v, w, self.wall_ns(), self.cfg.base_frame)
+        else:
+            payload = ros2.encode_twist(v, w)
+        self.publish("cmd_vel", payload)
+
+    def _update_odometry(self, v: float, w: float, dt: float) -> None:
+        with self._lock:
+            readings = list(self._pending)
+            self._pending.clear()
+            last_at = self._last_reading_at
+        for odom in readings:
+            self._apply(odom)
+        fresh = last_at is not None and self.clock() - last_at <= self.cfg.odom_timeout_s
+        if fresh:
+            return
+        if not self.dead_reckoning:
+            self.dead_reckoning = True
+            log.warning("ros2 drive: no odometry from %s for %.1f s: dead-reckoning from the commands",
+                        self.cfg.odom_topic, self.cfg.odom_timeout_s)
+        self.odometry_m += abs(v) * dt
+        self.yaw_rad += w * dt
+        self._integrate(v * dt, w * dt)
+
+    def _apply(self, odom: ros2.Odometry) -> None:
+        self.odometry_readings += 1
+        prev = self._prev
+        self._prev = odom
+        if prev is None or self.dead_reckoning:
+            if prev is not None:
+                log.info("ros2 drive: odometry from %s is back", self.cfg.odom_topic)
+            self.dead_reckoning = False
+            self.yaw_rad += math.remainder(odom.yaw - self.yaw_rad, 2 * math.pi)
+        else:
+            self.odometry_m += math.hypot(odom.x - prev.x, odom.y - prev.y)
+            self.yaw_rad += math.remainder(odom.yaw - prev.yaw, 2 * math.pi)
+        self.pose = (odom.x, odom.y, self.yaw_rad)
