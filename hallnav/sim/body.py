@@ -7,12 +7,21 @@ of at most 2 cm / 2 degrees; before each sub-step is accepted, the disc of
 obstacle. On contact the body stops at the last free sub-pose (refined by
 bisection to ~1 mm), its velocities drop to zero and ``StepResult`` says what
 it hit; the robot is never inside a wall or a person afterwards.
+
+Odometry is what the base's wheel encoders would say: ``odometry_m`` (distance
+travelled) and ``odometry_yaw`` (heading, unwrapped). With ``OdometryError``
+they drift from the truth as a real base's do -- a wheel-scale error drawn
+once per run, slip that grows with the square root of the distance, a
+rotation-scale error and a heading random walk -- from their own seed, so the
+same seed drifts the same way. Without one they are exact.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+
+import numpy as np
 
 from hallnav.sim.world import World
 
@@ -30,6 +39,48 @@ class BodyConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
                 raise ValueError(f"body {name} must be a positive number, got {v!r}")
+
+
+@dataclass(frozen=True)
+class OdometryError:
+    """How far wheel odometry drifts; the defaults are those of a small differential-drive base
+    with wheel encoders and no gyro (TurtleBot-class: about 1-2 % of distance, a few degrees per 10 m)."""
+
+    scale_sigma: float = 0.01  # systematic distance scale error (tyre radius, load), drawn once per run
+    slip_sigma: float = 0.02  # random distance error, metres per sqrt(metre) travelled
+    yaw_scale_sigma: float = 0.01  # systematic rotation scale error (effective wheel base)
+    yaw_walk_deg: float = 0.8  # random heading error, degrees per sqrt(metre) travelled
+    seed: int = 0
+
+    LIMITS = {"scale_sigma": 0.5, "slip_sigma": 0.5, "yaw_scale_sigma": 0.5, "yaw_walk_deg": 45.0}
+
+    def __post_init__(self) -> None:
+        for name, hi in self.LIMITS.items():
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 <= v <= hi:
+                raise ValueError(f"odometry error {name} must be a number 0..{hi:g}, got {v!r}")
+
+
+class _Odometer:
+    """Integrates the measured distance and heading of one run (exact where ``error`` is None)."""
+
+    def __init__(self, error: OdometryError | None, theta: float) -> None:
+        self.error = error
+        self.rng = np.random.default_rng(error.seed if error else 0)
+        self.scale = 1.0 + self.rng.normal(0.0, error.scale_sigma) if error else 1.0
+        self.yaw_scale = 1.0 + self.rng.normal(0.0, error.yaw_scale_sigma) if error else 1.0
+        self.distance = 0.0
+        self.yaw = theta
+
+    def add(self, ds: float, dtheta: float) -> None:
+        e = self.error
+        if e is None:
+            self.distance += ds
+            self.yaw += dtheta
+            return
+        root = math.sqrt(ds)
+        self.distance += max(0.0, ds * self.scale + self.rng.normal(0.0, e.slip_sigma * root))
+        self.yaw += dtheta * self.yaw_scale + self.rng.normal(0.0, math.radians(e.yaw_walk_deg) * root)
 
 
 @dataclass
@@ -51,7 +102,8 @@ def _arc(pose, v: float, w: float, dt: float):
 class RobotBody:
     """Pose, velocities, odometry and contact state of one robot in a world."""
 
-    def __init__(self, world: World, pose, config: BodyConfig = BodyConfig()):
+    def __init__(self, world: World, pose, config: BodyConfig = BodyConfig(),
+                 odometry_error: OdometryError | None = None):
         self.world = world
         self.config = config
         x, y, th = (float(v) for v in pose)
@@ -60,7 +112,8 @@ class RobotBody:
         self.w = 0.0
         self.collided = False
         self.last_hit: str | None = None
-        self.odometry_m = 0.0
+        self.true_odometry_m = 0.0  # distance really travelled
+        self._odometer = _Odometer(odometry_error, self.pose[2])
         hit = self._hit(self.pose, ())
         if hit is not None:
             raise ValueError(f"start pose ({x:.2f}, {y:.2f}) is not free for a {config.radius_m} m robot: {hit}")
@@ -109,14 +162,28 @@ class RobotBody:
                     else:
                         hi = mid
                 final = _arc(self.pose, self.v, self.w, lo)
-                self.odometry_m += abs(self.v) * lo
+                self._moved(abs(self.v) * lo, self.w * lo)
                 self.pose = final
                 return self._stop(hit)
-            self.odometry_m += abs(self.v) * h
+            self._moved(abs(self.v) * h, self.w * h)
             self.pose = nxt
         self.collided = False
         self.last_hit = None
         return StepResult(False, None)
+
+    @property
+    def odometry_m(self) -> float:
+        """Distance travelled as the wheel encoders measure it."""
+        return self._odometer.distance
+
+    @property
+    def odometry_yaw(self) -> float:
+        """Heading as the wheel encoders integrate it (radians, unwrapped, from the start pose's)."""
+        return self._odometer.yaw
+
+    def _moved(self, ds: float, dtheta: float) -> None:
+        self.true_odometry_m += ds
+        self._odometer.add(ds, dtheta)
 
     def _stop(self, what: str) -> StepResult:
         self.v = 0.0

@@ -18,7 +18,7 @@ import numpy as np
 from hallnav.shared.camera import CameraModel
 from hallnav.shared.mapfile import Map, load_map
 from hallnav.sim.actors import Crowd
-from hallnav.sim.body import BodyConfig, RobotBody, StepResult
+from hallnav.sim.body import BodyConfig, OdometryError, RobotBody, StepResult
 from hallnav.sim.lighting import Lighting
 from hallnav.sim.render import Frame, Renderer
 from hallnav.sim.world import PoseInfo, World, WorldError
@@ -30,7 +30,7 @@ class Simulation:
     def __init__(self, map: Map | str | Path, seed: int = 0, pedestrians: int = 8,
                  lighting: Lighting | str | None = None, start: tuple[int, float] | None = None,
                  camera: CameraModel = CameraModel(), body: BodyConfig = BodyConfig(), furniture: int = 6,
-                 world: World | None = None):
+                 world: World | None = None, odometry_error: OdometryError | None = None):
         m = map if isinstance(map, Map) else load_map(map)
         if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
             raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
@@ -48,7 +48,7 @@ class Simulation:
             raise WorldError(f"start hallway {hid} is not in map {m.name!r} "
                              f"(hallways {min(m.directed)}..{max(m.directed)})")
         pose = self.world.pose_at(hid, frac)
-        self.body = RobotBody(self.world, pose, body)
+        self.body = RobotBody(self.world, pose, body, odometry_error)
         self.crowd = Crowd(self.world, self.rng, n=0, furniture=furniture)
         self._keep_clear(pose)
         for _ in range(int(pedestrians)):

@@ -9,7 +9,7 @@ import pytest
 
 from hallnav.shared.mapfile import parse_map
 from hallnav.sim.actors import Pedestrian
-from hallnav.sim.body import BodyConfig, RobotBody
+from hallnav.sim.body import BodyConfig, OdometryError, RobotBody
 from hallnav.sim.simulation import Simulation
 from hallnav.sim.world import World
 
@@ -137,3 +137,24 @@ def test_bench_command_runs_and_bad_map_is_one_line(tmp_path, capsys):
     assert len(err.splitlines()) == 1 and "bad.yaml" in err
     assert main(["bench", "sim", "--frames", "0"]) != 0
     assert "--frames" in capsys.readouterr().err
+
+
+def test_odometry_error_drifts_like_a_small_base_and_repeats_by_seed(world):
+    def drive(error):
+        body = RobotBody(world, (1.0, 0.0, 0.0), BodyConfig(max_accel=100.0, max_alpha=100.0), error)
+        for _ in range(90):
+            body.step(1.0, 0.0, 0.1)
+        return body
+
+    exact = drive(None)
+    assert exact.odometry_m == pytest.approx(exact.true_odometry_m) and exact.odometry_yaw == pytest.approx(0.0)
+    runs = [drive(OdometryError(seed=s)) for s in range(40)]
+    assert all(r.true_odometry_m == pytest.approx(exact.true_odometry_m) for r in runs)   # the truth is untouched
+    errors = np.array([r.odometry_m - r.true_odometry_m for r in runs])
+    yaw = np.degrees([r.odometry_yaw for r in runs])
+    # 9 m: 1 % scale and 2 cm/sqrt(m) slip -> about 10 cm; 0.8 deg/sqrt(m) -> about 2.4 degrees
+    assert 0.03 < errors.std() < 0.3 and 0.8 < yaw.std() < 6.0
+    again = drive(OdometryError(seed=3))
+    assert (again.odometry_m, again.odometry_yaw) == (runs[3].odometry_m, runs[3].odometry_yaw)
+    with pytest.raises(ValueError, match="slip_sigma must be a number 0..0.5"):
+        OdometryError(slip_sigma=-1.0)
