@@ -32,7 +32,7 @@ FORBIDDEN_THIRD_PARTY = {"edge": {"torch", "torchvision", "efficientnet_lite0_py
                          "shared": {"torch", "onnxruntime"},
                          "offboard": {"torch", "cv2"}}
 ZENOH_MODULES = {"shared/session.py", "edge/node.py", "offboard/service.py", "offboard/intake.py",
-                 "offboard/operator.py"}
+                 "offboard/operator.py", "dashboard/adapter.py"}
 
 
 def _modules() -> list[Path]:

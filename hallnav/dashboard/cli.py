@@ -20,6 +20,7 @@ def register(groups: dict) -> None:
 
     try:
         server = importlib.import_module("hallnav.dashboard.server")
+        dashboard_bench = importlib.import_module("hallnav.dashboard.bench")
         foxglove = importlib.import_module("hallnav.dashboard.foxglove")
     except ModuleNotFoundError as exc:   # while the package is being written: no dashboard commands yet
         if not (exc.name or "").startswith("hallnav.dashboard."):
@@ -37,6 +38,6 @@ def register(groups: dict) -> None:
     p.set_defaults(func=foxglove.run)
 
     p = bench.add_parser("dashboard", help="dashboard server CPU and telemetry-to-browser latency",
-                         description=server.BENCH_DOC, formatter_class=argparse.RawDescriptionHelpFormatter)
-    server.add_bench_arguments(p)
-    p.set_defaults(func=server.run_bench)
+                         description=dashboard_bench.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    dashboard_bench.add_arguments(p)
+    p.set_defaults(func=dashboard_bench.run)

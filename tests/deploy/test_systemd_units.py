@@ -13,7 +13,7 @@ import pytest
 from deploy_helpers import REPO
 
 INSTALL = REPO / "deploy" / "install.sh"
-UNITS = ("hallnav-router.service", "hallnav-edge.service", "hallnav-offboard.service")
+UNITS = ("hallnav-router.service", "hallnav-edge.service", "hallnav-offboard.service", "hallnav-dashboard.service")
 ANALYZE = shutil.which("systemd-analyze")
 needs_analyze = pytest.mark.skipif(
     ANALYZE is None, reason="systemd-analyze not installed (Debian: apt-get install -y systemd)")
@@ -90,6 +90,8 @@ def test_security_exposure_is_low(installed, name):
     ("hallnav-router.service", "10s", "router --config /etc/hallnav/zenoh/router.json5"),
     ("hallnav-edge.service", "5s", "edge --config /etc/hallnav/edge.yaml"),
     ("hallnav-offboard.service", "10s", "offboard --config /etc/hallnav/offboard.yaml"),
+    ("hallnav-dashboard.service", "10s",
+     "dashboard --zenoh-config /etc/hallnav/zenoh/dashboard.json5 --host 0.0.0.0 --port 8080"),
 ])
 def test_units_are_supervised_services(installed, tmp_path, name, watchdog, command):
     s = unit_settings(installed / "etc/systemd/system" / name)
@@ -111,7 +113,7 @@ def test_edge_may_open_cameras_and_nothing_else():
     assert s["SupplementaryGroups"] == ["video"]
     assert s["DevicePolicy"] == ["closed"]
     assert s["DeviceAllow"] == ["char-video4linux rw"]
-    for name in ("hallnav-router.service", "hallnav-offboard.service"):
+    for name in ("hallnav-router.service", "hallnav-offboard.service", "hallnav-dashboard.service"):
         assert unit_settings(REPO / "deploy/systemd" / name)["PrivateDevices"] == ["yes"]
 
 
