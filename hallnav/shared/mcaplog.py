@@ -30,10 +30,11 @@ from __future__ import annotations
 import json
 import math
 import os
+import struct
 import threading
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
 from typing import IO, Any
@@ -254,27 +255,57 @@ def _check_magic(path: Path) -> None:
         raise McapFileError(f"{path}: not an MCAP file (expected the MCAP magic bytes at its start)")
 
 
-def read_mcap(path: str | Path, topics: list[str] | None = None, partial: bool = False) -> Iterator[McapMessage]:
-    """Every message of ``path`` in file order. A file without its end (a crash, or ``FILE.part``)
-    raises ``McapFileError`` at the point where it stops, unless ``partial``: then what was
-    readable has been yielded and the iteration just ends."""
+@dataclass
+class McapInfo:
+    """What a pass over a file found besides messages: metadata records and attachments, by name."""
+
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    attachments: dict[str, bytes] = field(default_factory=dict)
+    complete: bool = False   # the file's end (footer) was reached
+
+
+def read_mcap(path: str | Path, topics: list[str] | None = None, partial: bool = False,
+              info: McapInfo | None = None) -> Iterator[McapMessage]:
+    """Every message of ``path`` in file order, in one pass (``info`` collects the metadata and
+    attachments met on the way). A file without its end (a crash, or ``FILE.part``) raises
+    ``McapFileError`` where it stops, unless ``partial``: then the iteration just ends there."""
+    from mcap import records as R
     from mcap.exceptions import McapError
-    from mcap.reader import NonSeekingReader
+    from mcap.stream_reader import StreamReader
 
     path = Path(path)
     _check_magic(path)
     wanted = set(topics) if topics is not None else None
+    info = info if info is not None else McapInfo()
+    schemas: dict[int, R.Schema] = {}
+    channels: dict[int, R.Channel] = {}
     n = 0
     with open(path, "rb") as f:
-        reader = NonSeekingReader(f, validate_crcs=True)
         try:
-            for schema, channel, message in reader.iter_messages(log_time_order=False):
-                if wanted is not None and channel.topic not in wanted:
-                    continue
-                n += 1
-                yield McapMessage(channel.topic, schema.name if schema else "", channel.message_encoding,
-                                  message.log_time, bytes(message.data))
-        except (McapError, EOFError, ValueError, KeyError) as exc:  # mcap raises plain errors on a cut file too
+            for record in StreamReader(f, validate_crcs=True).records:
+                if isinstance(record, R.Message):
+                    ch = channels.get(record.channel_id)
+                    if ch is None:
+                        raise McapFileError(f"{path}: message on unknown channel {record.channel_id}")
+                    if wanted is not None and ch.topic not in wanted:
+                        continue
+                    n += 1
+                    sch = schemas.get(ch.schema_id)
+                    yield McapMessage(ch.topic, sch.name if sch else "", ch.message_encoding, record.log_time,
+                                      bytes(record.data))
+                elif isinstance(record, R.Channel):
+                    channels[record.id] = record
+                elif isinstance(record, R.Schema):
+                    schemas[record.id] = record
+                elif isinstance(record, R.Metadata):
+                    info.metadata[record.name] = dict(record.metadata)
+                elif isinstance(record, R.Attachment):
+                    info.attachments[record.name] = bytes(record.data)
+                elif isinstance(record, R.Footer):
+                    info.complete = True
+        except (McapError, EOFError, ValueError, KeyError, struct.error) as exc:  # a cut file raises plain ones too
+            if isinstance(exc, McapFileError):
+                raise
             if partial:
                 return
             why = str(exc).splitlines()[0] if str(exc) else type(exc).__name__

@@ -128,6 +128,20 @@ def _import_labelme(args) -> int:
     return 0
 
 
+def _import_mcap(args) -> int:
+    with _user_errors():
+        from hallnav.shared.mcaplog import McapFileError
+        from hallnav.training.mcap_import import import_mcap
+
+        try:
+            out, n = import_mcap(args.recording, args.out, robot=args.robot, partial=args.partial,
+                                 overwrite=args.overwrite, high=args.intersection_high, low=args.intersection_low)
+        except McapFileError as exc:
+            raise CommandError(str(exc), 2) from None
+    print(f"imported {n} frames into {out}")
+    return 0
+
+
 def _bench(args) -> int:
     with _user_errors():
         from hallnav.training.bench import format_bench, run_bench
@@ -213,6 +227,20 @@ def register(groups) -> None:
     p.add_argument("--overwrite", action="store_true", help="replace OUT if it exists")
     p.add_argument("inputs", nargs="+", type=Path, metavar="FILE_OR_FOLDER", help="LabelMe .json files or folders")
     p.set_defaults(func=_import_labelme)
+
+    p = groups["dataset"].add_parser("import-mcap", help="turn an MCAP recording (edge --record-mcap) into a dataset",
+                                     description=_doc("mcap_import"), **raw)
+    p.add_argument("recording", type=Path, metavar="REC.mcap", help="the recording")
+    p.add_argument("-o", "--out", type=Path, required=True, help="dataset folder to create")
+    p.add_argument("--robot", help="only this robot's frames (default: all in the file)")
+    p.add_argument("--partial", action="store_true",
+                   help="import a file whose writer did not finish (FILE.part) up to its last complete chunk")
+    p.add_argument("--intersection-high", type=float, default=0.8, metavar="P",
+                   help="label an intersection 1 at or above this probability (default %(default)s)")
+    p.add_argument("--intersection-low", type=float, default=0.2, metavar="P",
+                   help="and 0 at or below this one; unlabelled between (default %(default)s)")
+    p.add_argument("--overwrite", action="store_true", help="replace OUT if it exists")
+    p.set_defaults(func=_import_mcap)
 
 
 

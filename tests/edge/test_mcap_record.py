@@ -22,9 +22,9 @@ from tests.edge.test_process import ORACLE_CONFIG
 SIM_SECONDS = 60.0
 
 
-@pytest.fixture(scope="module")
-def sim_run(tmp_path_factory):
-    """60 simulated seconds of the edge loop (oracle perception, lockstep) driving a route, recorded."""
+def record_sim_run(path, seconds: float = SIM_SECONDS) -> dict:
+    """``seconds`` simulated seconds of the edge loop (oracle perception, lockstep) driving a route,
+    recorded into ``path`` as ``hallnav edge --record-mcap`` does (recorder seam and outbox tee)."""
     from hallnav.edge.build import make_parts
     from hallnav.edge.config import load_edge_config
     from hallnav.edge.loop import EdgeLoop, ListOutbox
@@ -38,7 +38,6 @@ def sim_run(tmp_path_factory):
     map_ = load_map(cfg.map)
     sim = make_sim(cfg, map_, start=(1, 0.1), seed=1, pedestrians=2)
     parts = make_parts(cfg, map_, sim=sim)
-    path = tmp_path_factory.mktemp("mcap") / "run.mcap"
     rec = McapRecorder(path, map_, cfg.geometry.model(), cfg.robot)
     outbox = ListOutbox(keep_predictions=True)
     loop = EdgeLoop(cfg, map_, parts.camera, parts.source, parts.drive, rec.tee(outbox), lockstep=True,
@@ -46,13 +45,18 @@ def sim_run(tmp_path_factory):
     loop.submit_command(Command(robot=cfg.robot, kind="route", id="m1", mission="m1",
                                 steps=tuple(route_steps(map_, 1, 9, None)), map=map_.hash))
     frames, truth = 0, []
-    while loop.sim_time < SIM_SECONDS:
+    while loop.sim_time < seconds:
         result = loop.step()
         frames += result.frame
         truth.append(sim.body.pose)
     loop.close()
-    assert rec.close() == path and not path.with_name("run.mcap.part").exists()
+    assert rec.close() == path and not path.with_name(path.name + ".part").exists()
     return {"path": path, "frames": frames, "outbox": outbox, "truth": truth, "robot": cfg.robot, "map": map_}
+
+
+@pytest.fixture(scope="module")
+def sim_run(tmp_path_factory):
+    return record_sim_run(tmp_path_factory.mktemp("mcap") / "run.mcap")
 
 
 def test_every_channel_is_there_with_the_runs_counts(sim_run):
