@@ -21,7 +21,9 @@ same is a *plan* of poses, drawn from the seed alone (``plan_samples``):
 * a share of frames (``pedestrians_share``, stratified per hallway) has
   pedestrians, sometimes tables and chairs, placed in front of the robot, the
   first one close and near the centre line so that it occludes the boundary;
-* every frame draws its own lighting (``Lighting.random``).
+* every frame draws its own lighting (``Lighting.random``);
+* each frame's ``pose`` says where it was taken: x, y, theta, and for paper
+  B's positioning the directed hallway, metres along it and its block.
 
 Each frame has its own random generator derived from ``(seed, index)``, so the
 output does not depend on the number of workers and the same seed gives the
@@ -252,7 +254,13 @@ class FrameMaker:
             "furniture": sum(1 for o in obstacles if _kind(o) != "pedestrian"),
             "lighting": _plain(lighting),
         }
-        return frame.rgb, labels, meta, _pose_dict(pose)
+        return frame.rgb, labels, meta, {**_pose_dict(pose), **self.where(pose, labels["hallway"], spec)}
+
+    def where(self, pose, hallway: int | None, spec: SampleSpec) -> dict:
+        """Paper B's positioning labels: the directed hallway, metres along it and the block (``Map.blocks``)."""
+        hid = hallway if hallway in self.map.directed else spec.hallway
+        along = spec.s if hid == spec.hallway else self.map.directed[hid].project(np.array(pose[:2]))[0]
+        return {"hallway": hid, "along_m": round(float(along), 3), "block": self.map.block_at(hid, along)}
 
 
 def _kind(obstacle: Any) -> str:

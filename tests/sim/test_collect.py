@@ -79,9 +79,18 @@ def test_generate_is_deterministic_and_worker_independent(tmp_path, small_map_pa
     assert ds.manifest["created"] == "2023-11-14T22:13:20Z"
     with_peds = [r for r in ds.records if r["meta"]["pedestrians"] > 0]
     assert 3 <= len(with_peds) <= 7
+    m = load_map(small_map_path)
     for r in ds.records:
         assert r["driveable"] is not None and len(r["driveable"]) == 64
-        assert set(r["pose"]) == {"x", "y", "theta"} and "lighting" in r["meta"]
+        assert set(r["pose"]) == {"x", "y", "theta", "hallway", "along_m", "block"} and "lighting" in r["meta"]
+        # paper B's positioning label: the block of the hallway the frame is labelled with, at the robot's place
+        p = r["pose"]
+        hid, centre = m.block_centre(p["block"])
+        assert hid == p["hallway"] == (r["hallway"] or hid)
+        bounds = m.block_bounds(hid)
+        assert abs(centre - p["along_m"]) <= np.max(np.diff(bounds)) / 2 + 1e-3
+        s, lateral = m.directed[hid].project(np.array([p["x"], p["y"]]))
+        assert s == pytest.approx(p["along_m"], abs=0.05) and abs(lateral) < m.directed[hid].width / 2
     check_dataset(a)
 
 
