@@ -185,6 +185,7 @@ class EdgeLoop:
         if perceived is not None:
             with timer.stage("publish"):  # first, so subscribers see it before control has run
                 self._publish_prediction(perceived)
+                self.drive.observe(perceived.scan, perceived.t_capture_ns, self.pipeline.projector.max_range_m)
         with timer.stage("control"):
             events += self._drain_commands()
             v, w, intent, decision, control_events = self._control()

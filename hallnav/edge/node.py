@@ -7,7 +7,12 @@ It publishes on the robot's keys (hallnav.shared.keys): every prediction
 change), events (``edge/event``, reliable); it holds the liveliness token
 ``edge/alive``, serves ``edge/cmd`` (Command -> Ack) and watches the offboard's
 liveliness (``hallnav/offboard/alive``) for the link-loss policy. With drive
-type ``zenoh`` it also publishes ``drive/cmd_vel``.
+type ``zenoh`` it also publishes ``drive/cmd_vel``. With drive type ``ros2``
+(``Ros2Link``) it publishes the base's ``cmd_vel``, ``scan`` and ``pose`` and
+subscribes to its ``odom`` on rmw_zenoh's keys (CDR, with rmw_zenoh's
+attachment) or zenoh-bridge-ros2dds' (CDR alone); it declares no rmw_zenoh
+liveliness tokens, so ``ros2 topic list`` does not show hallnav's topics
+while ROS 2 subscribers still receive them.
 
 Zenoh callbacks only decode and enqueue: a command that does not decode is
 counted and refused on the spot (the Ack names the field); a decoded one is
@@ -18,6 +23,7 @@ and the session is closed (systemd waits for that).
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import threading
 import time
@@ -26,9 +32,10 @@ from collections.abc import Callable
 import zenoh
 
 from hallnav.edge.build import Parts, make_parts
-from hallnav.edge.config import EdgeConfig, SimCameraConfig
+from hallnav.edge.config import DriveConfig, EdgeConfig, Ros2DriveConfig, SimCameraConfig, ZenohDriveConfig
+from hallnav.edge.drive import Ros2Drive, ros2_keys
 from hallnav.edge.loop import EdgeLoop
-from hallnav.shared import keys, systemd
+from hallnav.shared import keys, ros2, systemd
 from hallnav.shared import messages as M
 from hallnav.shared.mapfile import Map
 from hallnav.shared.ratelog import Throttled
@@ -64,6 +71,60 @@ class ZenohOutbox:
                 pass
 
 
+class Ros2Link:
+    """A ROS 2 base's topics on this session: a publisher per outgoing topic, the odometry subscriber.
+
+    On rmw_zenoh each put carries rmw_zenoh's attachment (sequence number,
+    source timestamp, this publisher's random GID); through the bridge the CDR
+    payload goes alone. Incoming odometry is accepted with or without one.
+    """
+
+    def __init__(self, session: zenoh.Session, cfg: Ros2DriveConfig) -> None:
+        self.keys = ros2_keys(cfg)
+        self.attach = cfg.transport == "rmw_zenoh"
+        self.pubs: dict[str, zenoh.Publisher] = {}
+        self.counters: dict[str, ros2.AttachmentCounter] = {}
+        for name in ("cmd_vel", "scan", "pose"):
+            if name in self.keys:
+                self.pubs[name] = declare_publisher(session, self.keys[name], ros2.PROFILES[name])
+                self.counters[name] = ros2.AttachmentCounter()
+        self.odom_sub: zenoh.Subscriber | None = None
+
+    def publish(self, name: str, payload: bytes) -> None:
+        pub = self.pubs.get(name)
+        if pub is None:
+            return
+        if self.attach:
+            pub.put(payload, attachment=self.counters[name].next(time.time_ns()))
+        else:
+            pub.put(payload)
+
+    def subscribe_odometry(self, session: zenoh.Session, drive: Ros2Drive) -> None:
+        def on_odometry(sample: zenoh.Sample) -> None:
+            try:
+                drive.offer_odometry(payload_bytes(sample))   # decodes, counts a bad one; never raises
+            except Exception as exc:  # belt and braces: nothing leaves a Zenoh callback
+                log.warning("ros2 odometry callback: %s", exc)
+
+        self.odom_sub = session.declare_subscriber(self.keys["odom"], on_odometry)
+
+    def undeclare(self) -> None:
+        for decl in [*self.pubs.values(), self.odom_sub]:
+            try:
+                if decl is not None:
+                    decl.undeclare()
+            except Exception:  # already gone with the session
+                pass
+        self.pubs.clear()
+        self.odom_sub = None
+
+
+def _limits_only(cfg: EdgeConfig) -> EdgeConfig:
+    """``cfg`` with its ros2 drive as a plain zenoh one, for parts factories that know only sim and zenoh."""
+    limits = {f.name: getattr(cfg.drive, f.name) for f in dataclasses.fields(DriveConfig) if f.name != "type"}
+    return dataclasses.replace(cfg, drive=ZenohDriveConfig(**limits))
+
+
 class EdgeNode:
     """Owns the session, the declarations and the loop; ``run`` until stopped."""
 
@@ -84,6 +145,7 @@ class EdgeNode:
         self.stop_event = threading.Event()
         self._declared: list = []
         self._cmd_vel: zenoh.Publisher | None = None
+        self.ros2: Ros2Link | None = None
         self.outbox: ZenohOutbox | None = None
 
     # -- set-up ---------------------------------------------------------------------
@@ -102,7 +164,19 @@ class EdgeNode:
         if getattr(self.cfg.drive, "type", "") == "zenoh":
             cmd_vel = self._cmd_vel = declare_publisher(s, keys.cmd_vel(self.robot), "latest")
             publish_cmd_vel = cmd_vel.put
-        parts = self._parts or self._parts_factory(self.cfg, self.map, publish_cmd_vel=publish_cmd_vel)
+        if isinstance(self.cfg.drive, Ros2DriveConfig):
+            # The factory builds camera and perception as for a zenoh drive; the node owns the ROS 2 link, so
+            # it puts the Ros2Drive in place of the CmdVelDrive the factory made (which never sends anything).
+            link = self.ros2 = Ros2Link(s, self.cfg.drive)
+            drive = Ros2Drive(self.cfg.drive, link.publish)
+            parts = self._parts or self._parts_factory(_limits_only(self.cfg), self.map,
+                                                       publish_cmd_vel=lambda payload: None)
+            parts.drive = drive
+            link.subscribe_odometry(s, drive)
+            log.info("ros2 drive (%s): %s", self.cfg.drive.transport,
+                     ", ".join(f"{name} on {key}" for name, key in link.keys.items()))
+        else:
+            parts = self._parts or self._parts_factory(self.cfg, self.map, publish_cmd_vel=publish_cmd_vel)
         self.parts = parts
         self.outbox = ZenohOutbox(s, self.robot)
         watchdog = systemd.Watchdog()
@@ -243,6 +317,8 @@ class EdgeNode:
                 self._cmd_vel.undeclare()
             except Exception:
                 pass
+        if self.ros2 is not None:
+            self.ros2.undeclare()
         if self.session is not None:
             self.session.close()
             self.session = None
