@@ -231,6 +231,8 @@ class Ros2Drive(Drive):
         self.odometry_readings = 0
         self.bad_odometry = 0
         self.dead_reckoning = True  # until the base's first reading
+        self._warned = False
+        self._created_at = clock()
         self._pending: collections.deque[ros2.Odometry] = collections.deque(maxlen=1000)
         self._lock = threading.Lock()
         self._prev: ros2.Odometry | None = None
@@ -286,13 +288,14 @@ class Ros2Drive(Drive):
             last_at = self._last_reading_at
         for odom in readings:
             self._apply(odom)
-        fresh = last_at is not None and self.clock() - last_at <= self.cfg.odom_timeout_s
-        if fresh:
+        quiet_s = self.clock() - (self._created_at if last_at is None else last_at)
+        if last_at is not None and quiet_s <= self.cfg.odom_timeout_s:
             return
-        if not self.dead_reckoning:
-            self.dead_reckoning = True
-            log.warning("ros2 drive: no odometry from %s for %.1f s: dead-reckoning from the commands",
-                        self.cfg.odom_topic, self.cfg.odom_timeout_s)
+        self.dead_reckoning = True
+        if not self._warned and quiet_s > self.cfg.odom_timeout_s:   # a wrong topic, too: said once per gap
+            self._warned = True
+            log.warning("ros2 drive: no odometry on %s for %.1f s: dead-reckoning from the commands",
+                        self.cfg.odom_topic, quiet_s)
         self.odometry_m += abs(v) * dt
         self.yaw_rad += w * dt
         self._integrate(v * dt, w * dt)
@@ -304,7 +307,7 @@ class Ros2Drive(Drive):
         if prev is None or self.dead_reckoning:
             if prev is not None:
                 log.info("ros2 drive: odometry from %s is back", self.cfg.odom_topic)
-            self.dead_reckoning = False
+            self.dead_reckoning = self._warned = False
             self.yaw_rad += math.remainder(odom.yaw - self.yaw_rad, 2 * math.pi)
         else:
             self.odometry_m += math.hypot(odom.x - prev.x, odom.y - prev.y)

@@ -195,6 +195,17 @@ def test_ros2_drive_unwraps_heading_across_pi():
     assert base.drive.yaw_rad == pytest.approx(-2.9 + 2 * math.pi)
 
 
+def test_ros2_drive_says_when_no_odometry_comes_at_all(caplog):
+    base = FakeBase(odom_timeout_s=0.5)
+    with caplog.at_level(logging.WARNING):
+        base.drive.send(0.5, 0.0, 0.1)         # at start: not yet a gap
+        assert "no odometry" not in caplog.text
+        base.t += 0.6
+        base.drive.send(0.5, 0.0, 0.1)
+    assert "no odometry on odom for 0.6 s" in caplog.text
+    assert base.drive.dead_reckoning and base.drive.odometry_m == pytest.approx(0.1)
+
+
 def test_ros2_drive_dead_reckons_while_odometry_is_stale_then_reanchors(caplog):
     base = FakeBase(odom_timeout_s=0.5)
     base.odom(1.0, 0.0, 0.0)
