@@ -121,13 +121,20 @@ class Dashboard:
             client.cursor = upto
             self.clients.add(client)
             while True:
-                text = await ws.receive_text()
-                reply = self.client_frame(text)
+                message = await ws.receive()
+                if message["type"] == "websocket.disconnect":
+                    break
+                text = message.get("text")
+                if text is None:
+                    self.refused_frames += 1
+                    reply: dict | None = {"type": "error", "error": "binary frame refused: send JSON text"}
+                else:
+                    reply = self.client_frame(text)
                 if reply is not None:
                     async with client.lock:
                         await asyncio.wait_for(ws.send_text(json.dumps(reply)), SEND_TIMEOUT_S)
-        except (WebSocketDisconnect, RuntimeError, KeyError, asyncio.TimeoutError):
-            pass   # gone, or sent bytes (receive_text's KeyError): the socket is done either way
+        except (WebSocketDisconnect, RuntimeError, asyncio.TimeoutError):
+            pass   # the browser is gone, or too slow to take a pong
         finally:
             client.closed = True
             self.clients.discard(client)
