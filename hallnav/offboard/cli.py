@@ -8,6 +8,7 @@ Usage::
     hallnav estop r1 --zenoh-config deploy/zenoh/operator.json5
     hallnav watch
     hallnav bench offboard --robots 50 --hz 20 --seconds 10
+    hallnav offboard export-mcap --db offboard.db -o missions.mcap
 
 Heavy imports (zenoh) happen inside the handlers, so ``hallnav --help`` stays fast.
 """
@@ -108,6 +109,22 @@ def _check_db_folder(db: str, made: bool) -> None:
         raise CommandError(f"db: folder {folder} does not exist; pass --db FILE, use --profile local, "
                            "or install the service with deploy/install.sh", 2)
     logging.getLogger("hallnav.offboard").info("mission log: %s", db)
+
+
+def _cmd_export_mcap(args: argparse.Namespace) -> int:
+    from hallnav.offboard.export import ExportError, export_mcap, parse_time
+    from hallnav.shared.mcaplog import McapFileError
+
+    try:
+        since = parse_time(args.since) if args.since else None
+        until = parse_time(args.until) if args.until else None
+        counts = export_mcap(args.db, args.out, robot=args.robot, since=since, until=until)
+    except (ExportError, McapFileError) as exc:
+        raise CommandError(str(exc), 2) from None
+    except ImportError as exc:
+        raise CommandError(f"export-mcap needs the ros2 extra (pip install 'hallnav[ros2]'): {exc}", 1) from None
+    print(f"{args.out}: " + ", ".join(f"{n} on {t}" for t, n in counts.items()))
+    return 0
 
 
 def _cmd_route(args: argparse.Namespace) -> int:
@@ -261,6 +278,14 @@ def _hallway_id(text: str) -> int:
     return value
 
 
+def _module_doc(module: str) -> str:
+    """A command module's docstring, read without importing it (so --help stays instant)."""
+    import ast
+    from pathlib import Path
+
+    return ast.get_docstring(ast.parse(Path(__file__).with_name(f"{module}.py").read_text())) or ""
+
+
 def register(groups: dict) -> None:
     root = groups["root"]
 
@@ -284,6 +309,15 @@ def register(groups: dict) -> None:
     profiles.add_link_options(p, "offboard")
     p.add_argument("--log-level", default="info", choices=("debug", "info", "warning", "error"))
     p.set_defaults(func=_cmd_offboard)
+    actions = p.add_subparsers(dest="offboard_action", metavar="ACTION")
+    e = actions.add_parser("export-mcap", help="the mission log (missions, events, operator commands) as MCAP",
+                           description=_module_doc("export"), formatter_class=argparse.RawDescriptionHelpFormatter)
+    e.add_argument("--db", required=True, metavar="FILE", help="the mission service's SQLite log")
+    e.add_argument("-o", "--out", required=True, metavar="OUT.mcap", help="the MCAP file to write")
+    e.add_argument("--robot", help="only this robot's missions, events and commands")
+    e.add_argument("--since", metavar="TIME", help="from this time (Unix seconds or ISO 8601, UTC by default)")
+    e.add_argument("--until", metavar="TIME", help="up to this time")
+    e.set_defaults(func=_cmd_export_mcap)
 
     p = root.add_parser(
         "route", help="print the shortest route between two hallways of a map",
