@@ -201,6 +201,11 @@ def types() -> Any:
     return typestore().types
 
 
+def message_definition(msgtype: str) -> str:
+    """The type's ``.msg`` text with its dependencies (the ``ros2msg`` schema MCAP and rosbag2 store)."""
+    return typestore().generate_msgdef(msgtype, ros_version=2)[0]
+
+
 def serialize(msgtype: str, msg: Any) -> bytes:
     """Any Jazzy message as CDR (little-endian, with the encapsulation header)."""
     return bytes(typestore().serialize_cdr(msg, msgtype))

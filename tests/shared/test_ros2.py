@@ -152,6 +152,8 @@ def test_generic_serialize_is_rosbags_cdr():
     data = ros2.serialize("std_msgs/msg/String", msg)
     assert data == bytes(TS.serialize_cdr(msg, "std_msgs/msg/String"))
     assert ros2.deserialize("std_msgs/msg/String", data).data == "hallnav"
+    schema = ros2.message_definition(ros2.TWIST)
+    assert schema.startswith("geometry_msgs/Vector3 linear\n") and "MSG: geometry_msgs/Vector3" in schema
 
 
 @pytest.mark.parametrize("payload, message", [
