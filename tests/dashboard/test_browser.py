@@ -184,7 +184,8 @@ def test_the_page_shows_sends_and_estops_the_robot_and_a_read_only_page_cannot(s
         pytest.fail(f"the mission to the library did not arrive\n{_logs(procs)}")
     expect(op.locator('dd[data-field="mission"]')).to_contain_text("arrived → library")
     x1, y1 = _robot_xy(op)
-    assert abs(x1 - 27.0) < 3.0 and abs(y1) < 2.0, (x1, y1)    # the library: 0.6 along hallway 3, (28.8, 0)
+    # The library is 0.6 along hallway 3, at (28.8, 0); without a metric pose the page draws its middle (27, 0).
+    assert abs(x1 - 28.8) < 2.5 and abs(y1) < 2.0, (x1, y1)
     ro.wait_for_function("""() => { const m = window.hallnav.values['r1/mission'];
                                     return m && m.state === 'arrived'; }""", timeout=20_000)
     ro.screenshot(path=str(artefacts / "dashboard-read-only.png"))

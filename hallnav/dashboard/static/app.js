@@ -196,19 +196,19 @@ function drawRobot(name) {
 
 function drawRoute(name) {
   if (!S.geo) return;
-  const m = S.values[`${name}/mission`];
+  const m = S.values[`${name}/mission`], pose = S.values[`${name}/pose`];
   let line = S.routeEls.get(name);
   const steps = m && ACTIVE.has(m.state) ? (m.steps || []).slice(m.step || 0) : [];
   const parts = [];
   steps.forEach((s, i) => {
     const d = S.geo.directed.get(s.hallway);
     if (!d) return;
-    let p = d.line.pts;
     const total = d.line.cum[d.line.cum.length - 1];
-    if (i === steps.length - 1 && s.stop_at !== null && s.stop_at !== undefined) {
-      const end = along(d.line, s.stop_at * total);
-      p = d.line.pts.filter((_, k) => d.line.cum[k] < s.stop_at * total).concat([[end.x, end.y]]);
-    }
+    // From where the robot is on its current step (when the pose says), to the stop point on the last.
+    const from = i === 0 && pose && pose.hallway === s.hallway && typeof pose.along_m === "number" ? pose.along_m : 0;
+    const to = i === steps.length - 1 && s.stop_at !== null && s.stop_at !== undefined ? s.stop_at * total : total;
+    const a = along(d.line, from), b = along(d.line, to);
+    const p = [[a.x, a.y], ...d.line.pts.filter((_, k) => d.line.cum[k] > from && d.line.cum[k] < to), [b.x, b.y]];
     parts.push("M" + p.map((q) => `${q[0].toFixed(2)},${(-q[1]).toFixed(2)}`).join("L"));
   });
   if (!line) {
@@ -349,7 +349,7 @@ function render() {
     const [name, kind] = topic.split("/");
     changed.add(name);
     if (kind === "pose" || kind === "safety" || kind === "health") drawRobot(name);
-    if (kind === "mission") drawRoute(name);
+    if (kind === "mission" || kind === "pose") drawRoute(name);
     if (kind === "safety") { collectEvents(name); events = true; }
   }
   if (!S.selected) { const names = robotNames(); if (names.length) select(names[0]); }
