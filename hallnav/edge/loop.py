@@ -204,6 +204,9 @@ class EdgeLoop:
             self._maybe_status()
         if self.recorder is not None and got is not None:
             self.recorder.add(got[0], perceived, (self.v, self.w), self.mode)
+            record_pose = getattr(self.recorder, "pose", None)   # --record-mcap: the odometry pose too
+            if record_pose is not None:
+                record_pose(got[0].t_capture_ns, *self.drive.pose)
         if self.on_iteration is not None:
             self.on_iteration()
         stages = timer.end_iteration()

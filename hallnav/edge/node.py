@@ -180,7 +180,9 @@ class EdgeNode:
         self.parts = parts
         self.outbox = ZenohOutbox(s, self.robot)
         watchdog = systemd.Watchdog()
-        self.loop = EdgeLoop(self.cfg, self.map, parts.camera, parts.source, parts.drive, self.outbox,
+        tee = getattr(self.recorder, "tee", None)   # --record-mcap records events and statuses on their way out
+        self.loop = EdgeLoop(self.cfg, self.map, parts.camera, parts.source, parts.drive,
+                             self.outbox if tee is None else tee(self.outbox),
                              lockstep=self.lockstep, model_hash=parts.model_hash, recorder=self.recorder,
                              on_iteration=watchdog.kick)
         parts.camera.connect()

@@ -24,7 +24,8 @@ SIM_SECONDS = 60.0
 
 def record_sim_run(path, seconds: float = SIM_SECONDS) -> dict:
     """``seconds`` simulated seconds of the edge loop (oracle perception, lockstep) driving a route,
-    recorded into ``path`` as ``hallnav edge --record-mcap`` does (recorder seam and outbox tee)."""
+    recorded into ``path`` as ``hallnav edge --record-mcap`` does (the loop's recorder, the node's
+    outbox tee)."""
     from hallnav.edge.build import make_parts
     from hallnav.edge.config import load_edge_config
     from hallnav.edge.loop import EdgeLoop, ListOutbox
@@ -67,7 +68,8 @@ def test_every_channel_is_there_with_the_runs_counts(sim_run):
     assert frames >= SIM_SECONDS / 0.15 - 1
     assert counts == {
         f"/{r}/camera/image/compressed": frames, f"/{r}/prediction": len(out.predictions),
-        f"/{r}/scan": len(out.predictions), f"/{r}/cmd_vel": frames, f"/{r}/sim/pose": frames, "/tf": frames,
+        f"/{r}/scan": len(out.predictions), f"/{r}/cmd_vel": frames, f"/{r}/sim/pose": frames,
+        f"/{r}/pose": frames, "/tf": frames,
         f"/{r}/event": len(out.events), f"/{r}/status": len(out.statuses)}
     assert len(out.predictions) == frames and out.events and out.statuses
     assert s["topics"][f"/{r}/camera/image/compressed"]["schema"] == "sensor_msgs/msg/CompressedImage"
@@ -94,6 +96,8 @@ def test_messages_decode_and_match_what_the_loop_sent(sim_run):
     assert [m.value["kind"] for m in by_topic[f"/{r}/event"]] == [e.kind for e in out.events]
     scan = by_topic[f"/{r}/scan"][-1].value
     assert len(scan.ranges) == 64 and scan.angle_increment > 0 and scan.header.frame_id == f"{r}/base_link"
+    odom = by_topic[f"/{r}/pose"][-1].value
+    assert odom.header.frame_id == "odom" and (odom.pose.position.x, odom.pose.position.y) != (0.0, 0.0)
     poses = [m.value.pose.position for m in by_topic[f"/{r}/sim/pose"]]
     truth = sim_run["truth"]
     assert (poses[0].x, poses[0].y) != (poses[-1].x, poses[-1].y)   # it drove
@@ -170,7 +174,9 @@ def test_record_mcap_process_closes_the_file_on_sigterm(tmp_path, zenoh_hub, def
     assert out.exists() and not part.exists()
     counts = {t: v["count"] for t, v in summary(out)["topics"].items()}
     assert counts["/r1/camera/image/compressed"] > 0
-    assert counts["/r1/camera/image/compressed"] == counts["/r1/prediction"] == counts["/r1/cmd_vel"]
+    assert counts["/r1/camera/image/compressed"] == counts["/r1/prediction"] == counts["/r1/cmd_vel"] \
+        == counts["/r1/pose"]
+    assert counts["/r1/status"] > 0   # the node records what its outbox sends
 
 
 def test_record_mcap_and_record_together_are_refused(tmp_path):
