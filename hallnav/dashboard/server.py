@@ -96,6 +96,9 @@ def run(args: argparse.Namespace) -> int:
     dash.started = lambda: bool(server.started)
     logging.getLogger(__name__).info("serving http://%s:%d/ (telemetry from %s)", args.host, args.port,
                                      ", ".join(cfg.connect) or cfg.config_file)
+    # uvicorn handles SIGTERM/SIGINT while it serves, then re-raises the signal to the handlers it found:
+    # let those be ours, so that the sessions below are closed and the exit is 0, as systemd expects.
+    systemd.install_stop_handlers()
     try:
         server.run()
     finally:

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import os
 import queue
+import signal
 import sys
 from pathlib import Path
 
@@ -208,7 +209,21 @@ def test_the_page_shows_sends_and_estops_the_robot_and_a_read_only_page_cannot(s
     finally:
         session.close()
 
+    # Close a hallway from its menu on the map: the fleet line lists it and the page marks it; then reopen it.
+    for action, closed in (("close_hallway", "true"), ("open_hallway", "false")):
+        # force: a straight polyline's box has no height, which Playwright takes for "not visible"
+        op.locator('polyline.hall[data-hallway="29"]').click(force=True)
+        reply = _act(op, lambda a=action: op.click(f'#hall-menu button[data-hall="{a}"]'))
+        assert reply["ok"] == "true", reply
+        op.wait_for_function(f"document.querySelector('polyline.hall[data-hallway=\"29\"]').dataset.closed"
+                             f" === '{closed}'", timeout=20_000)
+
     phone = browser.new_context(viewport={"width": 390, "height": 844}, is_mobile=True).new_page()
     phone.goto(url)
     phone.wait_for_function(ROBOT_SHOWN, timeout=LONG)
     phone.screenshot(path=str(artefacts / "dashboard-phone.png"), full_page=True)
+
+    # systemd's stop: SIGTERM, and the dashboard closes its sessions and exits 0.
+    dashboard = next(c for c in procs.children if c.name == "dashboard")
+    dashboard.popen.send_signal(signal.SIGTERM)
+    assert dashboard.popen.wait(timeout=15) == 0, dashboard.log_tail()
