@@ -22,6 +22,7 @@ from tests.conftest import DEFAULT_MAP, REPO
 
 pytest.importorskip("foxglove", reason="hallnav foxglove needs the 'web' extra (foxglove-sdk)")
 websockets_sync = pytest.importorskip("websockets.sync.client")
+pytest.importorskip("google.protobuf", reason="decoding Foxglove's protobuf schemas needs protobuf")
 
 # The Foxglove WebSocket protocol: foxglove-sdk 0.30 answers only its new name, foxglove.sdk.v1 (same
 # messages); the client offers both, as the Foxglove app does.
