@@ -26,7 +26,6 @@ its stream. Reported, over the run after a 2 s warm-up:
 from __future__ import annotations
 
 import argparse
-import asyncio
 import json
 import math
 import os
@@ -111,7 +110,7 @@ class Browsers:
         self.measuring = False
         self.connected = threading.Event()
         self._stop = threading.Event()
-        self._thread = threading.Thread(target=lambda: asyncio.run(self._main()), daemon=True)
+        self._thread = threading.Thread(target=self._run, daemon=True)
 
     def start(self) -> None:
         self._thread.start()
@@ -120,10 +119,17 @@ class Browsers:
         self._stop.set()
         self._thread.join(timeout=10)
 
+    def _run(self) -> None:
+        import asyncio  # here, not at import: `hallnav --help` loads this module
+        asyncio.run(self._main())
+
     async def _main(self) -> None:
+        import asyncio
         await asyncio.gather(*(self._client(k) for k in range(self.count)))
 
     async def _client(self, k: int) -> None:
+        import asyncio
+
         import websockets
         try:
             async with websockets.connect(self.url, max_size=None) as ws:
