@@ -130,7 +130,10 @@ def _providers(ort) -> list:
     return out or ["CPUExecutionProvider"]
 
 
-def _open_onnx(path: Path, threads: int | None):
+def open_session(path: Path, threads: int | None, meta_key: str = META_KEY, how: str = "hallnav export"):
+    """(ONNX Runtime session, the hallnav metadata stored under ``meta_key``); raises ModelError.
+
+    ``how``: the command that writes such a file, named in the error when the metadata is missing."""
     import onnxruntime as ort
 
     opts = ort.SessionOptions()
@@ -142,13 +145,18 @@ def _open_onnx(path: Path, threads: int | None):
     except Exception as exc:
         raise ModelError(f"{path}: not a loadable ONNX model (corrupt or truncated?): "
                          f"{str(exc).splitlines()[0][:160]}") from None
-    raw = session.get_modelmeta().custom_metadata_map.get(META_KEY)
+    raw = session.get_modelmeta().custom_metadata_map.get(meta_key)
     if raw is None:
-        raise ModelError(f"{path}: ONNX file without hallnav metadata; export it with 'hallnav export'")
+        raise ModelError(f"{path}: ONNX file without hallnav metadata; export it with '{how}'")
     try:
         meta = json.loads(raw)
     except ValueError:
-        raise ModelError(f"{path}: its hallnav metadata is not JSON; export it again with 'hallnav export'") from None
+        raise ModelError(f"{path}: its hallnav metadata is not JSON; export it again with '{how}'") from None
+    return session, meta
+
+
+def _open_onnx(path: Path, threads: int | None):
+    session, meta = open_session(path, threads)
     inputs = session.get_inputs()
     if len(inputs) != 1 or list(inputs[0].shape[1:]) != [INPUT_HEIGHT, INPUT_WIDTH, 3]:
         raise ModelError(f"{path}: ONNX input {[i.shape for i in inputs]}, expected one (N,360,640,3) uint8")

@@ -28,12 +28,9 @@ load; its image is decoded on first use of ``Map.occupancy``. It is not part
 of ``Map.hash`` or ``to_dict``: the hash names the topology a model was
 trained on, and a map served to a robot carries no file paths.
 
-``blocks`` cut each directed hallway into paper B's positioning regions (its
-scene classifier names the block a frame was taken in); by default every
-directed hallway is cut into equal blocks of about 1.1 m, ``Map.block_bounds``.
-``access_points`` are WiFi transmitters at known points. Neither is part of
-``Map.hash`` (they do not change what the main network was trained on); both
-are in ``to_dict`` where the file gives them.
+``blocks`` cut each directed hallway into paper B's positioning regions (by
+default equal blocks of about 1.1 m, ``Map.block_bounds``); ``access_points``
+are WiFi transmitters. Neither is part of ``Map.hash``; both are in ``to_dict``.
 """
 
 from __future__ import annotations
