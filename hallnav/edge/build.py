@@ -15,7 +15,7 @@ from typing import Any
 
 from hallnav.edge import config as C
 from hallnav.edge.camera import CameraSource, make_camera
-from hallnav.edge.drive import CmdVelDrive, Drive, SimDrive
+from hallnav.edge.drive import CmdVelDrive, Drive, Ros2Drive, SimDrive
 from hallnav.edge.perception import NetworkPerception, SimOraclePerception
 from hallnav.shared.errors import CommandError
 from hallnav.shared.mapfile import Map
@@ -62,8 +62,24 @@ def make_source(cfg: C.EdgeConfig, map_: Map):
     raise CommandError(f"perception: no implementation for {type(pc).__name__}", 2)
 
 
+def make_drive(cfg: C.EdgeConfig, sim=None, publish_cmd_vel: Callable[[bytes], None] | None = None,
+               publish_ros2: Callable[[str, bytes], None] | None = None) -> Drive:
+    """The drive ``cfg.drive`` names; the zenoh and ros2 drives publish through the node's callables."""
+    if isinstance(cfg.drive, C.SimDriveConfig):
+        return SimDrive(sim)
+    if isinstance(cfg.drive, C.ZenohDriveConfig):
+        if publish_cmd_vel is None:
+            raise CommandError("drive zenoh: needs the node's Zenoh session (run 'hallnav edge')", 2)
+        return CmdVelDrive(cfg.robot, publish_cmd_vel)
+    if isinstance(cfg.drive, C.Ros2DriveConfig):
+        if publish_ros2 is None:
+            raise CommandError("drive ros2: needs the node's Zenoh session (run 'hallnav edge')", 2)
+        return Ros2Drive(cfg.drive, publish_ros2)
+    raise CommandError(f"drive: no implementation for {type(cfg.drive).__name__}", 2)
+
+
 def make_parts(cfg: C.EdgeConfig, map_: Map, publish_cmd_vel: Callable[[bytes], None] | None = None,
-               sim=None, source=None) -> Parts:
+               sim=None, source=None, publish_ros2: Callable[[str, bytes], None] | None = None) -> Parts:
     """Everything but the loop; ``sim``/``source`` may be passed in (tests, evaluation)."""
     needs_sim = isinstance(cfg.camera, C.SimCameraConfig) or isinstance(cfg.drive, C.SimDriveConfig)
     if needs_sim and sim is None:
@@ -74,12 +90,5 @@ def make_parts(cfg: C.EdgeConfig, map_: Map, publish_cmd_vel: Callable[[bytes], 
     camera = make_camera(cfg.camera, sim=sim)
     if source is None:
         source = make_source(cfg, map_)
-    if isinstance(cfg.drive, C.SimDriveConfig):
-        drive: Drive = SimDrive(sim)
-    elif isinstance(cfg.drive, C.ZenohDriveConfig):
-        if publish_cmd_vel is None:
-            raise CommandError("drive zenoh: needs the node's Zenoh session (run 'hallnav edge')", 2)
-        drive = CmdVelDrive(cfg.robot, publish_cmd_vel)
-    else:
-        raise CommandError(f"drive: no implementation for {type(cfg.drive).__name__}", 2)
+    drive = make_drive(cfg, sim, publish_cmd_vel, publish_ros2)
     return Parts(sim, camera, source, drive, getattr(source, "model_hash", "none"))

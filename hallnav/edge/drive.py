@@ -122,15 +122,15 @@ class SimDrive(Drive):
     def __init__(self, sim) -> None:
         super().__init__()
         self.sim = sim
-        self._last_theta = _theta(sim.body.pose)
+        self._last_yaw = float(sim.body.odometry_yaw)
         self.collisions = 0
 
     def send(self, v: float, w: float, dt: float) -> DriveFeedback:
+        # The body's wheel odometry (it drifts where the simulation is given an OdometryError), not its true pose.
         result = self.sim.step(v, w, dt)
-        theta = _theta(self.sim.body.pose)
-        dyaw = math.atan2(math.sin(theta - self._last_theta), math.cos(theta - self._last_theta))
+        yaw = float(self.sim.body.odometry_yaw)
+        dyaw, self._last_yaw = yaw - self._last_yaw, yaw
         self.yaw_rad += dyaw
-        self._last_theta = theta
         odometry = float(self.sim.body.odometry_m)
         self._integrate(math.copysign(odometry - self.odometry_m, v), dyaw)
         self.odometry_m = odometry
@@ -140,13 +140,6 @@ class SimDrive(Drive):
 
     def stop(self) -> None:
         pass  # the body moves only when stepped
-
-
-def _theta(pose) -> float:
-    for name in ("theta", "yaw", "heading"):
-        if hasattr(pose, name):
-            return float(getattr(pose, name))
-    return float(pose[2])
 
 
 class CmdVelDrive(Drive):

@@ -23,7 +23,6 @@ and the session is closed (systemd waits for that).
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import threading
 import time
@@ -32,7 +31,7 @@ from collections.abc import Callable
 import zenoh
 
 from hallnav.edge.build import Parts, make_parts
-from hallnav.edge.config import DriveConfig, EdgeConfig, Ros2DriveConfig, SimCameraConfig, ZenohDriveConfig
+from hallnav.edge.config import EdgeConfig, Ros2DriveConfig, SimCameraConfig
 from hallnav.edge.drive import Ros2Drive, ros2_keys
 from hallnav.edge.loop import EdgeLoop
 from hallnav.shared import keys, ros2, systemd
@@ -119,12 +118,6 @@ class Ros2Link:
         self.odom_sub = None
 
 
-def _limits_only(cfg: EdgeConfig) -> EdgeConfig:
-    """``cfg`` with its ros2 drive as a plain zenoh one, for parts factories that know only sim and zenoh."""
-    limits = {f.name: getattr(cfg.drive, f.name) for f in dataclasses.fields(DriveConfig) if f.name != "type"}
-    return dataclasses.replace(cfg, drive=ZenohDriveConfig(**limits))
-
-
 class EdgeNode:
     """Owns the session, the declarations and the loop; ``run`` until stopped."""
 
@@ -165,14 +158,11 @@ class EdgeNode:
             cmd_vel = self._cmd_vel = declare_publisher(s, keys.cmd_vel(self.robot), "latest")
             publish_cmd_vel = cmd_vel.put
         if isinstance(self.cfg.drive, Ros2DriveConfig):
-            # The factory builds camera and perception as for a zenoh drive; the node owns the ROS 2 link, so
-            # it puts the Ros2Drive in place of the CmdVelDrive the factory made (which never sends anything).
             link = self.ros2 = Ros2Link(s, self.cfg.drive)
-            drive = Ros2Drive(self.cfg.drive, link.publish)
-            parts = self._parts or self._parts_factory(_limits_only(self.cfg), self.map,
-                                                       publish_cmd_vel=lambda payload: None)
-            parts.drive = drive
-            link.subscribe_odometry(s, drive)
+            parts = self._parts or self._parts_factory(self.cfg, self.map, publish_ros2=link.publish)
+            if not isinstance(parts.drive, Ros2Drive):
+                raise TypeError(f"drive ros2: the parts factory made a {type(parts.drive).__name__}")
+            link.subscribe_odometry(s, parts.drive)
             log.info("ros2 drive (%s): %s", self.cfg.drive.transport,
                      ", ".join(f"{name} on {key}" for name, key in link.keys.items()))
         else:

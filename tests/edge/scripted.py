@@ -17,9 +17,8 @@ import threading
 import numpy as np
 
 from hallnav.edge import config as C
-from hallnav.edge.build import Parts
+from hallnav.edge.build import Parts, make_drive
 from hallnav.edge.camera import SyntheticCamera
-from hallnav.edge.drive import CmdVelDrive
 from hallnav.edge.perception import OracleRaw
 
 
@@ -76,11 +75,11 @@ def scripted_config(port: int, **sections) -> C.EdgeConfig:
 
 
 def scripted_factory(perception: ScriptedPerception, fps: float = 30.0):
-    """A parts factory for EdgeNode: synthetic camera, scripted perception, the real CmdVel drive."""
+    """A parts factory for EdgeNode: synthetic camera, scripted perception, the real drive of the config."""
 
-    def make(cfg, map_, publish_cmd_vel=None):
+    def make(cfg, map_, publish_cmd_vel=None, publish_ros2=None):
         camera = SyntheticCamera(fps=fps, uyvy=False)
-        drive = CmdVelDrive(cfg.robot, publish_cmd_vel)
+        drive = make_drive(cfg, publish_cmd_vel=publish_cmd_vel, publish_ros2=publish_ros2)
         perception.drive = drive
         return Parts(None, camera, perception, drive, perception.model_hash)
 
