@@ -39,3 +39,14 @@ places:
   - {name: lecture-hall, hallway: 23, at: 0.7}
   - {name: plaza, hallway: 29, at: 0.9}
   - {name: entrance, hallway: 13, at: 0.3}
+# WiFi access points for positioning (paper B): ceiling units inside the buildings
+# beside the walkways, one on the plaza facade (tx power: EIRP, dBm). Not part of
+# the map's hash; the simulator's RSSI comes from them (hallnav/sim/wifi.py).
+access_points:
+  - {id: ap-sw, xy: [9.0, 4.0], tx_power_dbm: 20.0}
+  - {id: ap-nw, xy: [4.0, 24.0], tx_power_dbm: 20.0}
+  - {id: ap-ne, xy: [27.0, 22.0], tx_power_dbm: 20.0}
+  - {id: ap-mid, xy: [22.0, 10.5], tx_power_dbm: 17.0}
+  - {id: ap-se, xy: [53.0, 4.0], tx_power_dbm: 20.0}
+  - {id: ap-east, xy: [45.0, 14.0], tx_power_dbm: 20.0}
+  - {id: ap-plaza, xy: [60.0, 17.0], tx_power_dbm: 23.0}

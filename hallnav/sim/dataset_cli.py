@@ -1,4 +1,4 @@
-"""`hallnav dataset generate | generate-test | check | show`: make, validate and look at datasets.
+"""`hallnav dataset generate | generate-test | check | show | wifi`: make, validate and look at datasets.
 
 Usage:
     hallnav dataset generate --map deploy/maps/default.yaml --n 6000 --seed 1 --out data/sim --workers 2
@@ -6,6 +6,7 @@ Usage:
     hallnav dataset show data/sim --index 12 -o frame12.png
     hallnav dataset show data/sim --index 12 --birdseye -o frame12.png
     hallnav dataset generate-test --n 600 --seed 9001 --out data/test     # new poses, same building
+    hallnav dataset wifi --n 20000 --seed 1 --out data/wifi                # RSSI windows (sim/wifi.py)
 
 The format (DIR/images/*.jpg, DIR/labels.jsonl, DIR/manifest.json) is described
 in hallnav/shared/dataset.py and the README. Every command exits non-zero with
@@ -22,8 +23,8 @@ from hallnav.shared.errors import CommandError
 
 
 def register(groups: dict) -> None:
-    """Add generate, generate-test, check and show to ``hallnav dataset``."""
-    from hallnav.sim import heldout
+    """Add generate, generate-test, check, show and wifi to ``hallnav dataset``."""
+    from hallnav.sim import heldout, wifi
 
     sub = groups["dataset"]
     fmt = argparse.RawDescriptionHelpFormatter
@@ -85,6 +86,8 @@ def register(groups: dict) -> None:
     p.add_argument("--workers", type=int, default=1, help="render processes (default 1)")
     p.add_argument("--overwrite", action="store_true", help="replace OUT if it exists")
     p.set_defaults(func=cmd_generate_test)
+
+    wifi.register(groups)  # hallnav dataset wifi: RSSI windows (hallnav/sim/wifi.py)
 
 
 def _map_path(path: Path | None) -> Path:
