@@ -167,6 +167,23 @@ def _bench_step(args) -> int:
     return 0
 
 
+def _train_scene(args) -> int:
+    for name in ("epochs", "batch", "limit", "threads"):
+        value = getattr(args, name)
+        if value is not None and value < 1:
+            raise CommandError(f"--{name} must be at least 1, got {value}", 2)
+    with _user_errors():
+        from hallnav.training.scene_cnn import train_command
+
+        r = train_command(args.data, args.out, args.map, args.epochs, args.batch, args.lr, args.seed, args.limit,
+                          args.threads)
+    print(f"scene CNN: {r['frames']} held-out frames, block accuracy {r['accuracy']:.1%} (paper B: 94 %), "
+          f"hallway {r['hallway_accuracy']:.1%}; error x {r['error_m'][0]:.2f} m, y {r['error_m'][1]:.2f} m "
+          f"({r['error_px'][0]:.0f}, {r['error_px'][1]:.0f} px at 0.705 cm/px; paper B: 9.25, 3.65 px), "
+          f"median {r['median_m']:.2f} m; written to {args.out}")
+    return 0
+
+
 def register(groups) -> None:
     import argparse
 
@@ -182,6 +199,19 @@ def register(groups) -> None:
     p.add_argument("--seed", type=int, help="override the config's seed (active learning: 4 seeds)")
     p.add_argument("--resume", action="store_true", help="continue the run in --run after an interruption")
     p.set_defaults(func=_train)
+
+    p = groups["root"].add_parser("train-scene", help="train paper B's scene CNN (positioning by block)",
+                                  description=_doc("scene_cnn"), **raw)
+    p.add_argument("--data", required=True, help="dataset whose frames carry block labels (hallnav dataset generate)")
+    p.add_argument("--out", required=True, help="the model to write (.pt; its .onnx for the edge beside it)")
+    p.add_argument("--map", help="map file (default: the shipped map); must be the dataset's")
+    p.add_argument("--epochs", type=int, default=30, help="passes over the training frames (paper B: 100)")
+    p.add_argument("--batch", type=int, default=64)
+    p.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate (paper B: 0.001)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--limit", type=int, help="use only the first N frames (a quick look)")
+    p.add_argument("--threads", type=int, help="torch threads (default: all cores)")
+    p.set_defaults(func=_train_scene)
 
     p = groups["root"].add_parser("eval", help="test errors of a model on a dataset (paper A Table 1)",
                                   description=_doc("evaluate"), **raw)
