@@ -89,9 +89,9 @@ def parse_action(value: dict, robots: set[str], map_value: dict | None) -> Actio
         if ids and hallway not in ids:
             raise ActionError(400, f"{action}: hallway {hallway} is not in the map (IDs {min(ids)}..{max(ids)})")
         return Action(action, FLEET_ROBOT, hallway=hallway)
-    robot = value.get("robot")
+    raw: Any = value.get("robot")   # unchecked JSON: check_robot refuses a non-string as well
     try:
-        keys.check_robot(robot)
+        robot = keys.check_robot(raw)
     except ValueError as exc:
         raise ActionError(400, f"{action}: {exc}"[:300]) from None
     if robot not in robots:

@@ -73,12 +73,18 @@ class TelemetryLink:
                     self.map_hash = wanted
             self._stop.wait(self.map_retry_s)
 
+    def _opened(self) -> zenoh.Session:
+        if self.session is None:
+            raise RuntimeError("the dashboard's telemetry session is not open (call open first)")
+        return self.session
+
     def fetch_latest(self, timeout: float = 2.0) -> int:
         """The offboard's latest value of every telemetry key (so a new page fills at once)."""
+        session = self._opened()
         got = 0
         try:
             for key in (keys.ANY_TELEMETRY, keys.FLEET_TELEMETRY):
-                for answer in self.session.get(key, timeout=timeout):
+                for answer in session.get(key, timeout=timeout):
                     if answer.ok is not None and self.hub.put_payload(str(answer.ok.key_expr),
                                                                       payload_bytes(answer.ok)):
                         got += 1
@@ -87,8 +93,9 @@ class TelemetryLink:
         return got
 
     def fetch_map(self, timeout: float = 2.0) -> bool:
+        session = self._opened()
         try:
-            for answer in self.session.get(keys.MAP, timeout=timeout):
+            for answer in session.get(keys.MAP, timeout=timeout):
                 if answer.ok is not None and self.hub.put_payload(keys.MAP, payload_bytes(answer.ok)):
                     log.info("map received from %s", keys.MAP)
                     return True
@@ -131,16 +138,17 @@ class OperatorLink:
     def sender(self) -> str:
         return f"dashboard:{self.user}"
 
-    def _alive(self, key: str) -> bool:
+    @staticmethod
+    def _alive(session: zenoh.Session, key: str) -> bool:
         try:
-            return any(r.ok is not None for r in self.session.liveliness().get(key, timeout=1.0))
+            return any(r.ok is not None for r in session.liveliness().get(key, timeout=1.0))
         except zenoh.ZError:
             return False
 
-    def _mission(self, action: Action, timeout: float) -> tuple[int, dict]:
+    def _mission(self, session: zenoh.Session, action: Action, timeout: float) -> tuple[int, dict]:
         request = mission_request(action, self.sender)
         problem = ""
-        for answer in self.session.get(keys.mission_request(action.robot), payload=request.pack(),
+        for answer in session.get(keys.mission_request(action.robot), payload=request.pack(),
                                        encoding=BYTES, timeout=timeout):
             if answer.ok is None:
                 problem = payload_bytes(answer.err).decode("utf-8", "replace")[:200]
@@ -149,7 +157,7 @@ class OperatorLink:
                 return 200, reply_json(MissionReply.decode(payload_bytes(answer.ok)))
             except DecodeError as exc:
                 problem = f"bad reply from the mission service: {exc}"
-        if not self._alive(keys.OFFBOARD_ALIVE):
+        if not self._alive(session, keys.OFFBOARD_ALIVE):
             return 503, {"ok": False, "code": "offboard_unreachable",
                          "reason": f"no mission service is up ({keys.OFFBOARD_ALIVE} absent), "
                                    "or this login may not see it"}
@@ -158,9 +166,9 @@ class OperatorLink:
                                + (f" ({problem})" if problem else "")
                                + "; is this login allowed to command robots?"}
 
-    def _edge(self, robot: str, kind: str, timeout: float) -> tuple[int, dict]:
+    def _edge(self, session: zenoh.Session, robot: str, kind: str, timeout: float) -> tuple[int, dict]:
         command = edge_command(robot, kind, self.sender)
-        for answer in self.session.get(keys.cmd(robot), payload=command.pack(), encoding=BYTES,
+        for answer in session.get(keys.cmd(robot), payload=command.pack(), encoding=BYTES,
                                        timeout=timeout):
             if answer.ok is None:
                 continue
@@ -168,7 +176,7 @@ class OperatorLink:
                 return 200, ack_json(Ack.unpack(payload_bytes(answer.ok)))
             except DecodeError:
                 continue
-        if not self._alive(keys.edge_alive(robot)):
+        if not self._alive(session, keys.edge_alive(robot)):
             return 503, {"ok": False, "code": "robot_offline",
                          "reason": f"robot {robot} has no liveliness token ({keys.edge_alive(robot)})"}
         return 504, {"ok": False, "code": "timeout",
@@ -176,19 +184,20 @@ class OperatorLink:
 
     def perform(self, action: Action) -> tuple[int, dict]:
         """(HTTP status, the reply the page shows). Blocking: call it off the event loop."""
-        if self.session is None:
+        session = self.session   # one reference throughout: close() may set the attribute to None meanwhile
+        if session is None:
             return 403, {"ok": False, "code": "not_logged_in", "reason": "the operator session is closed"}
         try:
             if action.action == "estop":
                 # The edge first: it is what stops the robot, and it needs no offboard (as hallnav estop does).
-                status, body = self._edge(action.robot, "estop", self.timeout)
-                _, service = self._mission(action, min(self.timeout, 2.0))
+                status, body = self._edge(session, action.robot, "estop", self.timeout)
+                _, service = self._mission(session, action, min(self.timeout, 2.0))
                 body["service"] = service
                 return status, body
-            status, body = self._mission(action, self.timeout)
+            status, body = self._mission(session, action, self.timeout)
             if action.action == "reset" and body.get("code") == "offboard_unreachable":
                 # A latched e-stop must be clearable while the service is down: straight to the edge.
-                status, edge = self._edge(action.robot, "reset", self.timeout)
+                status, edge = self._edge(session, action.robot, "reset", self.timeout)
                 edge["service"] = body
                 return status, edge
             return status, body

@@ -20,6 +20,7 @@ import secrets
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 from starlette.applications import Starlette
 from starlette.concurrency import run_in_threadpool
@@ -33,6 +34,9 @@ from hallnav.dashboard.actions import MAX_BODY, ActionError, parse_action, parse
 from hallnav.dashboard.hub import Hub
 from hallnav.dashboard.server import COOKIE, MAX_OPERATORS, SEND_TIMEOUT_S, STATIC, WS_MAX_FRAME
 from hallnav.shared import systemd
+
+if TYPE_CHECKING:   # the adapter imports zenoh: at run time only where an operator logs in
+    from hallnav.dashboard.adapter import OperatorLink
 
 log = logging.getLogger("hallnav.dashboard")
 
@@ -55,13 +59,13 @@ class Client:
 
 class Dashboard:
     def __init__(self, hub: Hub, session_cfg, action_timeout: float = 5.0, tick_s: float = 0.1,
-                 operator_factory: Callable | None = None):
+                 operator_factory: Callable[[str, str], OperatorLink] | None = None):
         self.hub = hub
         self.session_cfg = session_cfg
         self.action_timeout = action_timeout
         self.tick_s = tick_s
         self.clients: set[Client] = set()
-        self.operators: dict[str, object] = {}        # token -> OperatorLink
+        self.operators: dict[str, OperatorLink] = {}  # token -> the operator's session
         self.started: Callable[[], bool] = lambda: True
         self._operator_factory = operator_factory
         self._tasks: set[asyncio.Task] = set()
@@ -157,17 +161,14 @@ class Dashboard:
 
     # --- logins and actions -----------------------------------------------------
 
-    def _operator(self, request: Request):
+    def _operator(self, request: Request) -> OperatorLink | None:
         token = request.cookies.get(COOKIE)
         return self.operators.get(token) if token else None
 
     async def login(self, request: Request) -> Response:
         try:
             value = parse_json_body(await _body(request))
-            user, password = value.get("user"), value.get("password")
-            for name, given in (("user", user), ("password", password)):
-                if not isinstance(given, str) or not given or len(given) > 128:
-                    raise ActionError(400, f"{name} must be a non-empty string of at most 128 characters")
+            user, password = _credential(value, "user"), _credential(value, "password")
         except ActionError as exc:
             return _refusal(exc.status, "bad_request" if exc.status == 400 else "too_large", exc.reason)
         if len(self.operators) >= MAX_OPERATORS:
@@ -187,7 +188,7 @@ class Dashboard:
         log.info("operator %r logged in", user)
         return response
 
-    def _new_operator(self, user: str, password: str):
+    def _new_operator(self, user: str, password: str) -> OperatorLink:
         if self._operator_factory is not None:
             return self._operator_factory(user, password)
         from hallnav.dashboard.adapter import OperatorLink
@@ -252,6 +253,14 @@ async def _body(request: Request) -> bytes:
         if len(body) > MAX_BODY:
             raise ActionError(413, f"request body is over the {MAX_BODY}-byte limit")
     return body
+
+
+def _credential(value: dict, name: str) -> str:
+    """``value[name]`` if it is a non-empty string of at most 128 characters, else ActionError 400."""
+    given = value.get(name)
+    if not isinstance(given, str) or not given or len(given) > 128:
+        raise ActionError(400, f"{name} must be a non-empty string of at most 128 characters")
+    return given
 
 
 def _refusal(status: int, code: str, reason: str) -> JSONResponse:

@@ -345,8 +345,9 @@ class Bridge:
 
     def _publish(self, robots: set[str]) -> None:
         fox, m = self.fox, self.fox.m
-        known = sorted({r for r, _ in self.values} | {e.get("robot") for e in (self.fleet or {}).get("robots", [])
-                                                      if isinstance(e, dict) and isinstance(e.get("robot"), str)})
+        fleet_robots = {name for e in (self.fleet or {}).get("robots", [])
+                        if isinstance(e, dict) and isinstance(name := e.get("robot"), str)}
+        known = sorted({r for r, _ in self.values} | fleet_robots)
         entities, routes, tfs = [], [], []
         for r in known:
             fleet = self._fleet_entry(r)

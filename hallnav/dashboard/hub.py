@@ -18,6 +18,7 @@ import collections
 import json
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from hallnav.shared import keys
@@ -47,7 +48,7 @@ class Stats:
 class Hub:
     """Latest JSON value per topic, each stamped with a sequence number of the change."""
 
-    def __init__(self, clock=time.time):
+    def __init__(self, clock: Callable[[], float] = time.time) -> None:
         self._lock = threading.Lock()
         # topic -> (seq, json text, arrival time); ordered by seq (a changed topic moves to the end)
         self._values: collections.OrderedDict[str, tuple[int, str, float]] = collections.OrderedDict()
