@@ -5,7 +5,7 @@ Usage:
     cfg = WifiConfig.from_dict({"interface": "wlan0", "access_points": {"ap-sw": "aa:bb:cc:dd:ee:01"}})
     with WifiSource(cfg) as wifi:                   # a thread runs `iw dev wlan0 scan` every 2 s
         times, rssi = wifi.window()                 # (W,), (A, W) dBm, NaN where an AP was not seen
-    xy = WifiPositioner.load("models/wifi.onnx").locate(rssi)
+    xy = WifiPositioner.load("models/wifi.npz").locate(rssi)
 
 The source (``WifiSource``) runs ``iw dev IF scan`` (a fresh scan: root or
 CAP_NET_ADMIN on ``iw``; it takes 1-3 s, so one every 2 s is the real rate) or
@@ -24,9 +24,9 @@ what ``hallnav train-wifi`` reads. RSSI is in dBm, NaN where an access point
 was not seen, laid out (window, access point, scan) as paper B's 1D-CNN takes
 it (channels = access points).
 
-``WifiPositioner`` runs the exported network (``models/wifi.onnx``, metadata
-under ``hallnav.shared.modelfile.META_KEY``) on ONNX Runtime: dBm in, metres
-out; the graph itself fills the missing readings and scales in and out.
+``WifiPositioner`` runs paper B's 1D-CNN exported as numpy weights
+(``models/wifi.npz``, written by ``hallnav train-wifi``): dBm in (NaN where not
+seen), metres out, no torch and no ONNX Runtime needed on the robot.
 """
 
 from __future__ import annotations
@@ -47,7 +47,7 @@ from typing import Any
 import numpy as np
 
 from hallnav.shared import atomic
-from hallnav.shared.modelfile import META_KEY, ModelError
+from hallnav.shared.modelfile import ModelError
 
 log = logging.getLogger(__name__)
 
@@ -458,57 +458,79 @@ def _check_windows(w: RssiWindows, where: str) -> None:
 
 # --- the positioner ----------------------------------------------------------------------------
 
+MISSING_DBM = -100.0  # what an unseen access point reads as in the network's input
+RSSI_OFFSET_DBM = -100.0  # input scaling: (dBm - offset) / scale, so -100..-50 dBm maps to 0..1
+RSSI_SCALE_DB = 50.0
+
+
+def _conv1d_relu(x: np.ndarray, weight: np.ndarray, bias: np.ndarray) -> np.ndarray:
+    """Valid 1-D convolution as torch's Conv1d computes it, then ReLU: (N, C, L) → (N, O, L - K + 1)."""
+    windows = np.lib.stride_tricks.sliding_window_view(x, weight.shape[2], axis=2)  # (N, C, L', K)
+    return np.maximum(np.einsum("nclk,ock->nol", windows, weight, optimize=True) + bias[None, :, None], 0.0)
+
 
 class WifiPositioner:
-    """Paper B's 1D-CNN, exported: an RSSI window (A, W) in dBm → the robot's (x, y) in metres."""
+    """Paper B's 1D-CNN on the robot: an RSSI window (A, W) in dBm → the robot's (x, y) in metres.
 
-    def __init__(self, path: Path, meta: dict, run: Callable[[np.ndarray], np.ndarray]):
+    The network is small enough (two convolutions and three dense layers) that plain numpy runs it in
+    well under a millisecond; its weights and metadata are one ``.npz`` (``hallnav train-wifi`` writes
+    ``models/wifi.npz`` beside the ``.pt``), tested to agree with torch.
+    """
+
+    LAYERS = ("conv1", "conv2", "fc1", "fc2", "head")
+
+    def __init__(self, path: Path, meta: dict, weights: dict[str, np.ndarray]):
         self.path = path
         self.meta = meta
         self.ap_ids: list[str] = list(meta["ap_ids"])
         self.window: int = int(meta["window"])
-        self._run = run
+        self._w = weights
+        self._centre = np.asarray(meta["xy_centre"], np.float32)
+        self._scale = np.asarray(meta["xy_scale"], np.float32)
 
     @classmethod
-    def load(cls, path: str | Path, expect_map_hash: str | None = None, threads: int = 1) -> WifiPositioner:
-        """Open ``models/wifi.onnx`` (``hallnav train-wifi`` writes it); raises ModelError."""
+    def load(cls, path: str | Path, expect_map_hash: str | None = None) -> WifiPositioner:
+        """Open ``models/wifi.npz``; raises ModelError with one line naming what is wrong."""
         path = Path(path)
-        if not path.is_file():
-            raise ModelError(f"{path}: WiFi model not found (train one with: hallnav train-wifi)")
         try:
-            import onnxruntime as ort
-        except ImportError:
-            raise ModelError(f"{path}: the WiFi model needs onnxruntime (pip install onnxruntime)") from None
-        opts = ort.SessionOptions()
-        opts.intra_op_num_threads = threads
+            with np.load(path, allow_pickle=False) as z:
+                arrays = {k: np.asarray(z[k]) for k in z.files}
+        except FileNotFoundError:
+            raise ModelError(f"{path}: WiFi model not found (train one with: hallnav train-wifi)") from None
+        except Exception as exc:  # numpy raises several types for a damaged zip
+            raise ModelError(f"{path}: not a readable WiFi model ({type(exc).__name__})") from None
         try:
-            session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
-        except Exception as exc:
-            raise ModelError(f"{path}: not a loadable ONNX model: {str(exc).splitlines()[0][:160]}") from None
-        try:
-            meta = json.loads(session.get_modelmeta().custom_metadata_map.get(META_KEY) or "null")
-        except ValueError:
+            meta = json.loads(arrays.pop("meta").tobytes().decode())
+        except (KeyError, ValueError):
             meta = None
         if not isinstance(meta, dict) or meta.get("format") != WIFI_MODEL_FORMAT \
                 or not isinstance(meta.get("ap_ids"), list) or not isinstance(meta.get("window"), int):
-            raise ModelError(f"{path}: not a hallnav WiFi model (export it with hallnav train-wifi)")
+            raise ModelError(f"{path}: not a hallnav WiFi model (format {WIFI_MODEL_FORMAT!r})")
         if expect_map_hash is not None and meta.get("map_hash") != expect_map_hash:
             raise ModelError(f"{path}: WiFi model trained for map {meta.get('map')!r} (hash {meta.get('map_hash')}), "
                              f"the map in use has hash {expect_map_hash}")
-        name = session.get_inputs()[0].name
-
-        def run(batch: np.ndarray) -> np.ndarray:
-            return np.asarray(session.run(None, {name: batch})[0])
-
-        return cls(path, meta, run)
+        a, w = len(meta["ap_ids"]), meta["window"]
+        shapes = {"conv1.weight": (32, a, 3), "conv2.weight": (64, 32, 3), "fc1.weight": (60, 64 * (w - 4)),
+                  "fc2.weight": (10, 60), "head.weight": (2, 10)}
+        for name, shape in shapes.items():
+            bias = name.replace("weight", "bias")
+            if name not in arrays or arrays[name].shape != shape or arrays.get(bias, np.zeros(0)).shape != shape[:1]:
+                raise ModelError(f"{path}: weights {name} missing or not {shape} for {a} access points, window {w}")
+        return cls(path, meta, {k: v.astype(np.float32) for k, v in arrays.items()})
 
     def locate_batch(self, rssi: np.ndarray) -> np.ndarray:
         """(N, A, W) dBm (NaN = not seen) → (N, 2) metres."""
-        rssi = np.asarray(rssi, np.float32)
-        if rssi.ndim != 3 or rssi.shape[1:] != (len(self.ap_ids), self.window):
-            raise ModelError(f"RSSI window has shape {rssi.shape}, expected (N, {len(self.ap_ids)}, {self.window}) "
+        dbm = np.asarray(rssi, np.float32)
+        if dbm.ndim != 3 or dbm.shape[1:] != (len(self.ap_ids), self.window):
+            raise ModelError(f"RSSI window has shape {dbm.shape}, expected (N, {len(self.ap_ids)}, {self.window}) "
                              f"for access points {self.ap_ids}")
-        return self._run(np.ascontiguousarray(rssi))
+        w = self._w
+        x = ((np.where(np.isnan(dbm), MISSING_DBM, dbm) - RSSI_OFFSET_DBM) / RSSI_SCALE_DB).astype(np.float32)
+        x = _conv1d_relu(x, w["conv1.weight"], w["conv1.bias"])
+        x = _conv1d_relu(x, w["conv2.weight"], w["conv2.bias"]).reshape(len(x), -1)
+        x = np.maximum(x @ w["fc1.weight"].T + w["fc1.bias"], 0.0)
+        x = np.maximum(x @ w["fc2.weight"].T + w["fc2.bias"], 0.0)
+        return (x @ w["head.weight"].T + w["head.bias"]) * self._scale + self._centre
 
     def locate(self, rssi: np.ndarray) -> tuple[float, float] | None:
         """(x, y) metres from one (A, W) window, or None when no access point was seen in it at all."""

@@ -297,6 +297,10 @@ def register(groups) -> None:
     p.add_argument("--json", help="also write the figures as JSON")
     p.set_defaults(func=_bench_step)
 
+    from hallnav.training import wifi_cli
+
+    wifi_cli.register(groups)  # hallnav train-wifi: paper B's WiFi 1D-CNN (training/wifi_cnn.py)
+
 
 def _doc(module: str) -> str:
     """A command module's docstring, read without importing it (so --help stays instant)."""
