@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import json
 import logging
-import math
 import time
 from pathlib import Path
 from typing import Any
@@ -36,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from hallnav.shared import messages as M
+from hallnav.shared import ros2
 from hallnav.shared.dataset import encode_jpeg
 from hallnav.shared.mcaplog import McapLog
 
@@ -92,31 +92,6 @@ def topics(robot: str) -> dict[str, str]:
     return {"image": f"/{robot}/camera/image/compressed", "prediction": f"/{robot}/prediction",
             "scan": f"/{robot}/scan", "cmd_vel": f"/{robot}/cmd_vel", "sim_pose": f"/{robot}/sim/pose",
             "pose": f"/{robot}/pose", "tf": "/tf", "event": f"/{robot}/event", "status": f"/{robot}/status"}
-
-
-def yaw_quaternion(theta: float) -> tuple[float, float, float, float]:
-    """(x, y, z, w) of a rotation by ``theta`` about +z."""
-    return 0.0, 0.0, math.sin(theta / 2.0), math.cos(theta / 2.0)
-
-
-def uniform_scan(bearing: np.ndarray, ranges: np.ndarray, hit: np.ndarray | None,
-                 bins: int = SCAN_BINS) -> tuple[float, float, np.ndarray]:
-    """The virtual scan on evenly spaced angles, as LaserScan needs: (angle_min, increment, ranges).
-
-    The driveable boundary's columns are not evenly spaced in bearing (perspective), so each point
-    goes to the nearest of ``bins`` angles from the smallest to the largest bearing, a bin keeps its
-    nearest point, and a bin with none, or only free columns (no boundary inside the range), is inf
-    (ROS: no return)."""
-    bearing = np.asarray(bearing, dtype=float)
-    ranges = np.asarray(ranges, dtype=float)
-    lo, hi = float(np.min(bearing)), float(np.max(bearing))
-    inc = (hi - lo) / (bins - 1) if hi > lo else 0.0
-    out = np.full(bins, np.inf, dtype=np.float32)
-    idx = np.zeros(len(bearing), dtype=int) if inc == 0.0 else np.rint((bearing - lo) / inc).astype(int)
-    real = np.isfinite(ranges) if hit is None else (np.asarray(hit, dtype=bool) & np.isfinite(ranges))
-    for i, r in zip(idx[real], ranges[real]):
-        out[i] = min(out[i], r)
-    return lo, inc, out
 
 
 class _Tee:
@@ -194,8 +169,8 @@ class McapRecorder:
     # -- one message each -----------------------------------------------------------------------------------
 
     def frame(self, t_ns: int, jpeg: bytes) -> None:
-        msg = self.out.ros2("sensor_msgs/msg/CompressedImage", header=self.out.header(t_ns, f"{self.robot}/camera"),
-                            format="jpeg", data=np.frombuffer(jpeg, dtype=np.uint8))
+        msg = ros2.types()["sensor_msgs/msg/CompressedImage"](header=ros2.header(t_ns, f"{self.robot}/camera"),
+                                                              format="jpeg", data=np.frombuffer(jpeg, dtype=np.uint8))
         self.out.write_ros2(self.ch["image"], t_ns, msg)
 
     def prediction(self, t_ns: int, p: Any) -> None:
@@ -209,19 +184,21 @@ class McapRecorder:
             "map": self.map_hash})
 
     def scan(self, t_ns: int, bearing, ranges, hit=None) -> None:
-        lo, inc, out = uniform_scan(bearing, ranges, hit)
-        msg = self.out.ros2("sensor_msgs/msg/LaserScan", header=self.out.header(t_ns, self.base),
-                            angle_min=lo, angle_max=lo + inc * (len(out) - 1), angle_increment=inc,
-                            time_increment=0.0, scan_time=0.0, range_min=0.0, range_max=self.max_range_m,
-                            ranges=out, intensities=np.zeros(0, dtype=np.float32))
+        """The virtual scan on ``SCAN_BINS`` evenly spaced beams (``ros2.laserscan_ranges``): the
+        boundary's columns are not evenly spaced in bearing (perspective). Without ``hit``, every
+        finite range is a return; a beam with none is inf (ROS: no return)."""
+        ranges = np.asarray(ranges, dtype=float)
+        real = np.isfinite(ranges) if hit is None else (np.asarray(hit, dtype=bool) & np.isfinite(ranges))
+        lo, hi, inc, out = ros2.laserscan_ranges(bearing, ranges, real, SCAN_BINS)
+        msg = ros2.types()[ros2.LASER_SCAN](header=ros2.header(t_ns, self.base),
+                                            angle_min=lo, angle_max=hi, angle_increment=inc,
+                                            time_increment=0.0, scan_time=0.0, range_min=0.0,
+                                            range_max=self.max_range_m, ranges=out,
+                                            intensities=np.zeros(0, dtype=np.float32))
         self.out.write_ros2(self.ch["scan"], t_ns, msg)
 
     def command(self, t_ns: int, v: float, w: float) -> None:
-        T = self.out.ros2
-        twist = T("geometry_msgs/msg/Twist", linear=T("geometry_msgs/msg/Vector3", x=v, y=0.0, z=0.0),
-                  angular=T("geometry_msgs/msg/Vector3", x=0.0, y=0.0, z=w))
-        msg = T("geometry_msgs/msg/TwistStamped", header=self.out.header(t_ns, self.base), twist=twist)
-        self.out.write_ros2(self.ch["cmd_vel"], t_ns, msg)
+        self.out.write_ros2(self.ch["cmd_vel"], t_ns, ros2.twist_stamped(v, w, t_ns, self.base))
 
     def pose(self, t_ns: int, x: float, y: float, theta: float) -> None:
         """The odometry pose (frame "odom"); the loop's drive knows it."""
@@ -229,23 +206,23 @@ class McapRecorder:
             self._guard(self._pose, "pose", int(t_ns), float(x), float(y), float(theta), "odom")
 
     def _pose(self, which: str, t_ns: int, x: float, y: float, theta: float, frame_id: str) -> None:
-        T = self.out.ros2
-        qx, qy, qz, qw = yaw_quaternion(theta)
-        q = T("geometry_msgs/msg/Quaternion", x=qx, y=qy, z=qz, w=qw)
-        msg = T("geometry_msgs/msg/PoseStamped", header=self.out.header(t_ns, frame_id),
-                pose=T("geometry_msgs/msg/Pose", position=T("geometry_msgs/msg/Point", x=x, y=y, z=0.0),
-                       orientation=q))
+        T = ros2.types()
+        qx, qy, qz, qw = ros2.quaternion_from_yaw(theta)
+        q = T["geometry_msgs/msg/Quaternion"](x=qx, y=qy, z=qz, w=qw)
+        msg = T["geometry_msgs/msg/PoseStamped"](
+            header=ros2.header(t_ns, frame_id),
+            pose=T["geometry_msgs/msg/Pose"](position=T["geometry_msgs/msg/Point"](x=x, y=y, z=0.0), orientation=q))
         if which not in self.ch:
             self.ch[which] = self.out.ros2_channel(self.topics[which], "geometry_msgs/msg/PoseStamped")
         self.out.write_ros2(self.ch[which], t_ns, msg)
         if which == "sim_pose" or not self._sim_pose:   # one parent for base_link: the sim's map, else odom
-            tf = T("geometry_msgs/msg/TransformStamped", header=self.out.header(t_ns, frame_id),
-                   child_frame_id=self.base,
-                   transform=T("geometry_msgs/msg/Transform",
-                               translation=T("geometry_msgs/msg/Vector3", x=x, y=y, z=0.0), rotation=q))
+            tf = T["geometry_msgs/msg/TransformStamped"](
+                header=ros2.header(t_ns, frame_id), child_frame_id=self.base,
+                transform=T["geometry_msgs/msg/Transform"](
+                    translation=T["geometry_msgs/msg/Vector3"](x=x, y=y, z=0.0), rotation=q))
             if "tf" not in self.ch:
                 self.ch["tf"] = self.out.ros2_channel(self.topics["tf"], "tf2_msgs/msg/TFMessage")
-            self.out.write_ros2(self.ch["tf"], t_ns, T("tf2_msgs/msg/TFMessage", transforms=[tf]))
+            self.out.write_ros2(self.ch["tf"], t_ns, T["tf2_msgs/msg/TFMessage"](transforms=[tf]))
 
     def event(self, msg: M.Event) -> None:
         if not self.failed:

@@ -2,19 +2,21 @@
 
 Usage::
 
+    from hallnav.shared import ros2
     from hallnav.shared.mcaplog import McapLog, read_mcap
     with McapLog("run.mcap") as log:
         img = log.ros2_channel("/r1/camera/image/compressed", "sensor_msgs/msg/CompressedImage")
         pred = log.json_channel("/r1/prediction", "hallnav.Prediction", {"type": "object"})
-        log.write_ros2(img, t_ns, log.ros2("sensor_msgs/msg/CompressedImage", header=log.header(t_ns, "cam"),
-                                           format="jpeg", data=jpeg))
+        log.write_ros2(img, t_ns, ros2.types()["sensor_msgs/msg/CompressedImage"](
+            header=ros2.header(t_ns, "cam"), format="jpeg", data=jpeg))
         log.write_json(pred, t_ns, {"seq": 1, ...})
     for m in read_mcap("run.mcap"):
         print(m.topic, m.log_time_ns, m.value)
 
 ROS types are serialised as CDR with their ``ros2msg`` definition as the schema, both from
-rosbags' ROS 2 Jazzy typestore, so Foxglove, ``ros2 bag`` (MCAP storage) and the ``mcap`` library
-read them as ROS 2 messages; hallnav's own messages are JSON with a JSON schema.
+rosbags' ROS 2 Jazzy typestore (hallnav/shared/ros2.py's codec), so Foxglove, ``ros2 bag`` (MCAP
+storage) and the ``mcap`` library read them as ROS 2 messages; hallnav's own messages are JSON
+with a JSON schema.
 
 Crash safety, chosen: the file is written as ``FILE.part`` and renamed to ``FILE`` only on a clean
 close (DESIGN.md: nothing written half), so a ``FILE`` always has its summary and index. Chunks
@@ -22,7 +24,7 @@ close (DESIGN.md: nothing written half), so a ``FILE`` always has its summary an
 is still readable up to its last finished chunk: ``read_mcap(..., partial=True)`` (or
 ``hallnav dataset import-mcap --partial``) reads what is there.
 
-Pure: mcap, rosbags and the standard library; no network.
+Pure: mcap, hallnav.shared.ros2 (rosbags, numpy) and the standard library; no network.
 """
 
 from __future__ import annotations
@@ -35,9 +37,10 @@ import threading
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
-from functools import lru_cache
 from pathlib import Path
 from typing import IO, Any
+
+from hallnav.shared.ros2 import message_definition, serialize, typestore
 
 PART_SUFFIX = ".part"
 PROFILE_ROS2 = "ros2"      # the MCAP profile of a file whose ROS channels are ROS 2 CDR
@@ -46,19 +49,6 @@ JSON_ENCODING = "json"
 
 class McapFileError(ValueError):
     """An MCAP file that cannot be read or written; the message is one line naming the file."""
-
-
-@lru_cache(maxsize=1)
-def typestore():
-    """rosbags' ROS 2 Jazzy typestore (built once: it generates the (de)serialisers)."""
-    from rosbags.typesys import Stores, get_typestore
-
-    return get_typestore(Stores.ROS2_JAZZY)
-
-
-def ros2_msgdef(msgtype: str) -> str:
-    """The ``ros2msg`` schema text of ``msgtype``, its dependencies appended as rosbag2 writes them."""
-    return typestore().generate_msgdef(msgtype, ros_version=2)[0]
 
 
 class McapLog:
@@ -120,24 +110,8 @@ class McapLog:
     def ros2_channel(self, topic: str, msgtype: str, metadata: dict[str, str] | None = None) -> int:
         """A channel of ROS 2 ``msgtype`` (e.g. ``sensor_msgs/msg/LaserScan``) messages in CDR."""
         with self._lock:
-            sid = self._schema(msgtype, "ros2msg", ros2_msgdef(msgtype).encode())
+            sid = self._schema(msgtype, "ros2msg", message_definition(msgtype).encode())
         return self._channel(topic, "cdr", sid, metadata)
-
-    # -- ROS message helpers -------------------------------------------------------------------------------
-
-    @staticmethod
-    def ros2(msgtype: str, **fields: Any) -> Any:
-        """A rosbags message object of ``msgtype`` (fields as keyword arguments)."""
-        return typestore().types[msgtype](**fields)
-
-    @staticmethod
-    def stamp(t_ns: int) -> Any:
-        return typestore().types["builtin_interfaces/msg/Time"](sec=int(t_ns // 1_000_000_000),
-                                                                nanosec=int(t_ns % 1_000_000_000))
-
-    @classmethod
-    def header(cls, t_ns: int, frame_id: str) -> Any:
-        return typestore().types["std_msgs/msg/Header"](stamp=cls.stamp(t_ns), frame_id=frame_id)
 
     # -- messages ---------------------------------------------------------------------------------------------
 
@@ -159,7 +133,8 @@ class McapLog:
         self.write(channel, t_ns, json.dumps(_finite(value), separators=(",", ":")).encode(), publish_ns)
 
     def write_ros2(self, channel: int, t_ns: int, msg: Any, publish_ns: int | None = None) -> None:
-        self.write(channel, t_ns, typestore().serialize_cdr(msg, msg.__msgtype__), publish_ns)
+        """A rosbags message object (``hallnav.shared.ros2.types()[msgtype](...)``), as CDR."""
+        self.write(channel, t_ns, serialize(msg.__msgtype__, msg), publish_ns)
 
     def metadata(self, name: str, values: dict[str, str]) -> None:
         with self._lock:

@@ -243,10 +243,15 @@ def encode_twist(linear: float, angular: float) -> bytes:
     return serialize(TWIST, _twist(types(), linear, angular))
 
 
+def twist_stamped(linear: float, angular: float, t_ns: int, frame_id: str) -> Any:
+    """The ``geometry_msgs/msg/TwistStamped`` message object (as ``encode_twist``'s Twist, with a header)."""
+    T = types()
+    return T[TWIST_STAMPED](header=header(t_ns, frame_id), twist=_twist(T, linear, angular))
+
+
 def encode_twist_stamped(linear: float, angular: float, t_ns: int, frame_id: str) -> bytes:
     """``geometry_msgs/msg/TwistStamped`` (what ros2_control's diff drive controller takes by default)."""
-    T = types()
-    return serialize(TWIST_STAMPED, T[TWIST_STAMPED](header=header(t_ns, frame_id), twist=_twist(T, linear, angular)))
+    return serialize(TWIST_STAMPED, twist_stamped(linear, angular, t_ns, frame_id))
 
 
 def quaternion_from_yaw(yaw: float) -> tuple[float, float, float, float]:
