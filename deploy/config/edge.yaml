@@ -100,6 +100,16 @@ edge:
     look_deg: 40.0                     # ...then turn in place this far either side to look
     blocked_report_s: 20.0             # ...and report the hallway blocked after this long
 
+  positioning:                         # where along the hallway: odometry fused with end markers, scene, WiFi
+    fuse: true                         # false: place arrival by raw odometry since the turn
+    slip_sigma: 0.02                   # odometry noise, m per sqrt(m)
+    scale_sigma: 0.02                  # prior of the odometry's scale error (relative); it is learnt
+    scale_walk: 0.0005                 # how fast that scale may change, per sqrt(m)
+    intersection_sigma_m: 0.5          # an end-marker detection as a fix at the marker
+    wifi_sigma_m: 1.5                  # a WiFi position (the shipped model's test error)
+    min_scene_confidence: 0.5          # scene blocks less sure than this are ignored
+    gate_sigma: 3.0                    # fixes further off than this many sigmas are rejected (counted)
+
   drive:
     type: sim                          # sim | zenoh (CmdVel on hallnav/<robot>/drive/cmd_vel) | ros2
     max_speed_mps: 1.0
@@ -133,6 +143,7 @@ edge:
     lockstep: true                     # step the sim by dt per frame (deterministic); --realtime overrides
     dt: 0.15
     start: [1, 0.2]                    # [directed hallway ID, fraction]
+    odometry_drift: 0.0                # wheel odometry error in multiples of a small base's (1: ~1 % scale)
 
   loop:
     rate_hz: 10                        # nominal frame rate; the stale rule counts its periods

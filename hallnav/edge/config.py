@@ -288,6 +288,27 @@ class ControlConfig:
             raise ValueError(f"turn_confirm_frames must be >= 1, got {self.turn_confirm_frames}")
 
 
+@dataclass
+class PositioningConfig:
+    """Where along the hallway (hallnav.edge.positioning): the noise model of odometry and of each fix."""
+
+    slip_sigma: float = 0.02  # odometry noise, metres per sqrt(metre)
+    scale_sigma: float = 0.02  # prior of the odometry's scale error (1 sigma, relative)
+    scale_walk: float = 0.0005  # how fast that scale may change, per sqrt(metre)
+    intersection_sigma_m: float = 0.5  # an end-marker detection, as a fix at the marker
+    wifi_sigma_m: float = 1.5
+    min_scene_confidence: float = 0.5
+    gate_sigma: float = 3.0  # fixes further than this many sigmas from the estimate are rejected
+    fuse: bool = True  # false: place arrival by raw odometry since the hallway was entered (the baseline)
+
+    def __post_init__(self) -> None:
+        for name in ("slip_sigma", "scale_sigma", "scale_walk", "intersection_sigma_m", "wifi_sigma_m",
+                     "gate_sigma"):
+            _non_negative(name, getattr(self, name))
+        if not (isinstance(self.min_scene_confidence, (int, float)) and 0.0 <= self.min_scene_confidence <= 1.0):
+            raise ValueError(f"min_scene_confidence must be 0..1, got {self.min_scene_confidence!r}")
+
+
 HEURISTICS = ("octile", "paper")
 
 
@@ -448,9 +469,13 @@ class SimConfig:
     lockstep: bool = True  # step the sim by dt per frame: deterministic, CPU-independent
     dt: float = 0.15  # sim seconds per frame in lockstep
     start: list[float] | None = None  # [directed hallway ID, fraction]; None: the sim's choice
+    # wheel odometry error, in multiples of a typical small differential-drive base's (hallnav.sim.body
+    # OdometryError: ~1 % scale, slip, heading walk); 0: exact odometry
+    odometry_drift: float = 0.0
 
     def __post_init__(self) -> None:
         _positive("dt", self.dt)
+        _non_negative("odometry_drift", self.odometry_drift)
         if self.pedestrians < 0:
             raise ValueError(f"pedestrians must be >= 0, got {self.pedestrians}")
         if self.furniture < 0:
@@ -508,6 +533,7 @@ class EdgeConfig:
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     control: ControlConfig = field(default_factory=ControlConfig)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
+    positioning: PositioningConfig = field(default_factory=PositioningConfig)
     drive: DriveConfig = field(default_factory=SimDriveConfig)
     sim: SimConfig = field(default_factory=SimConfig)
     loop: LoopConfig = field(default_factory=LoopConfig)

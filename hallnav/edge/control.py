@@ -14,11 +14,18 @@ the map (so two exits of one turn class are told apart) until the filtered
 localisation shows the next hallway, then follow it. A route whose first step
 is the reverse of the hallway the robot is localised in starts with a turn in
 place (turning back is shorter than driving to the end). A step with
-``stop_at`` stops after ``stop_at × length`` of odometry since the hallway was
-entered (entered at the start intersection's centre after a turn; the first
-step's entry point is a caller's estimate, 0 by default); a last step with
-``stop_at`` None stops at its end intersection detection. Pause, resume and
-cancel keep their meaning mid-turn.
+``stop_at`` stops at ``stop_at × length`` along the hallway (entered at the
+start intersection's centre after a turn; the first step's entry point is a
+caller's estimate, 0 by default); a last step with ``stop_at`` None stops at
+its end intersection detection. Pause, resume and cancel keep their meaning
+mid-turn.
+
+Where along the hallway the robot is comes from ``position``
+(hallnav.edge.positioning.AlongFilter): odometry since the hallway was
+entered, corrected by each end-marker detection and by the scene and WiFi
+fixes the loop passes in ``ControlInputs`` -- so place arrival and the
+expectation of a hallway's end use the fused estimate, and the odometry's
+scale error learnt in one hallway counts in the next.
 """
 
 from __future__ import annotations
@@ -28,7 +35,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hallnav.edge.config import ControlConfig
+from hallnav.edge.config import ControlConfig, PositioningConfig
+from hallnav.edge.positioning import AlongFilter, AlongPose
 from hallnav.shared.mapfile import Map
 
 # --- obstacle memory ---------------------------------------------------------------
@@ -138,6 +146,8 @@ class ControlInputs:
     intersection: bool  # filtered detection this frame
     odometry_m: float  # cumulative distance travelled
     yaw_rad: float  # cumulative heading (unwrapped), from odometry
+    scene: tuple[int, float, float, float] | None = None  # a scene fix: hallway, along_m, sigma_m, confidence
+    wifi_xy: tuple[float, float] | None = None  # a WiFi position on the map
 
 
 @dataclass
@@ -165,9 +175,16 @@ class Step:
 class RouteExecutor:
     """Runs one route at a time; see the module docstring."""
 
-    def __init__(self, map_: Map, cfg: ControlConfig) -> None:
+    FIRST_LEG_SIGMA_M = 1.0  # how well the caller's estimate of the start point is known
+    TURN_SIGMA_M = 0.3  # where a turn leaves the robot: the intersection's centre, near enough
+
+    def __init__(self, map_: Map, cfg: ControlConfig, positioning: PositioningConfig | None = None) -> None:
         self.map = map_
         self.cfg = cfg
+        self.position = AlongFilter(map_, positioning or PositioningConfig())
+        self._entered = False  # the filter is in the current step's hallway
+        self._entry_sigma = self.TURN_SIGMA_M
+        self._last_odom: float | None = None
         self.steps: list[Step] = []
         self.mission: str | None = None
         self.index = 0
@@ -222,6 +239,7 @@ class RouteExecutor:
         self.paused = False
         self.finish_hallway = False
         self._enter_step(odometry_m - entry_s_m)
+        self._entry_sigma = self.FIRST_LEG_SIGMA_M
         self._first_leg = True  # armed by the first frame without an intersection (may start in a square)
         self._may_turn_back = True  # until the localisation first says where the robot is
         return [("mission_started", f"{len(self.steps)} steps from hallway {self.steps[0].hallway}")]
@@ -264,6 +282,7 @@ class RouteExecutor:
             return Intent("stop", mode="idle")
         events: list[tuple[str, str]] = []
         step = self.steps[self.index]
+        self._track_position(inp, step)
         if not inp.intersection:
             self._armed = self._armed or self._first_leg or self._travelled(inp) >= self.cfg.min_leg_m
         if self.paused:
@@ -292,6 +311,7 @@ class RouteExecutor:
                                                f"({travelled:.1f} m since the turn, no detection)"))
             elif detected:
                 events.append(("intersection", f"end of hallway {step.hallway}"))
+                self.position.at_marker()
             if detected:
                 if last:
                     where = "end" if step.stop_at is None else f"end (before stop_at {step.stop_at:.2f})"
@@ -380,7 +400,28 @@ class RouteExecutor:
             return self._follow(inp, events)
         return Intent("turn", w=self._turn_sign * self.cfg.turn_rate_radps, mode="turning", events=events)
 
+    def _track_position(self, inp: ControlInputs, step: Step) -> None:
+        """Advance the along-hallway estimate by this frame's odometry and fixes."""
+        ds = 0.0 if self._last_odom is None else inp.odometry_m - self._last_odom
+        self._last_odom = inp.odometry_m
+        f = self.position
+        if not self._entered:
+            f.enter(step.hallway, inp.odometry_m - self._entry_odom, self._entry_sigma)
+            self._entered = True
+        else:
+            f.predict(ds)
+        if inp.scene is not None:
+            f.scene(*inp.scene)
+        if inp.wifi_xy is not None:
+            f.wifi(inp.wifi_xy)
+
+    def pose(self) -> AlongPose | None:
+        """The fused estimate while a route runs (None otherwise)."""
+        return self.position.pose() if self.active and self._entered else None
+
     def _enter_step(self, entry_odom: float) -> None:
+        self._entered = False
+        self._entry_sigma = self.TURN_SIGMA_M
         self.phase = FOLLOW
         self._axis_yaw = None
         self._entry_yaw = None
@@ -439,7 +480,7 @@ class RouteExecutor:
         step = self.steps[-1] if self.steps else None
         if self.phase != FOLLOW or step is None or self.index != len(self.steps) - 1 or step.stop_at is None:
             return None
-        return step.stop_at * self._length(step) - (odometry_m - self._entry_odom)
+        return step.stop_at * self._length(step) - self._along(odometry_m)
 
     def arrive_short(self, odometry_m: float, why: str) -> list[tuple[str, str]]:
         """End the route this short of its stop point (within the stop tolerance, the way blocked)."""
@@ -458,7 +499,13 @@ class RouteExecutor:
         self._hold_then = None
 
     def _travelled(self, inp: ControlInputs) -> float:
-        return inp.odometry_m - self._entry_odom
+        return self._along(inp.odometry_m)
+
+    def _along(self, odometry_m: float) -> float:
+        """Metres along the current step's hallway: the fused estimate once it tracks this step."""
+        if self._entered and self.position.cfg.fuse:
+            return float(self.position.x[0])
+        return odometry_m - self._entry_odom
 
     def _marker_m(self, step: Step) -> float:
         """Odometry from the start intersection's centre to the end marker of a step's hallway."""

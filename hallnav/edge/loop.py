@@ -51,6 +51,13 @@ class Outbox(Protocol):
     def event(self, msg: M.Event) -> None: ...
 
 
+class FixSource(Protocol):
+    """Positioning fixes beyond odometry (hallnav.edge.positioning): a scene block and a WiFi position."""
+
+    def fixes(self, rgb: np.ndarray, now: float) -> tuple[tuple[int, float, float, float] | None,
+                                                         tuple[float, float] | None]: ...
+
+
 class ListOutbox:
     """An outbox that keeps everything (evaluation, tests)."""
 
@@ -93,7 +100,8 @@ class EdgeLoop:
 
     def __init__(self, cfg: EdgeConfig, map_: Map, camera, source, drive: Drive, outbox: Outbox,
                  lockstep: bool = False, model_hash: str = "none", recorder=None,
-                 on_iteration: Callable[[], object] | None = None, inline_inference: bool | None = None) -> None:
+                 on_iteration: Callable[[], object] | None = None, inline_inference: bool | None = None,
+                 fix_source: FixSource | None = None) -> None:
         self.cfg = cfg
         self.map = map_
         self.map_hash = map_.hash
@@ -105,6 +113,8 @@ class EdgeLoop:
         self.lockstep = lockstep
         self.recorder = recorder
         self.on_iteration = on_iteration
+        self.fix_source = fix_source
+        self._fixes: tuple = (None, None)
         self.robot = cfg.robot
         self.period_s = cfg.sim.dt if lockstep else cfg.loop.period_s
         self.dt = cfg.sim.dt
@@ -115,7 +125,7 @@ class EdgeLoop:
                                            pc.intersection_threshold, pc.intersection_frames)
         self.safety = Safety(cfg.safety, self.period_s, cfg.drive.max_speed_mps, cfg.offboard_link_policy)
         self.local = LocalController(cfg.planner, cfg.control, cfg.safety)
-        self.executor = RouteExecutor(map_, cfg.control)
+        self.executor = RouteExecutor(map_, cfg.control, cfg.positioning)
         self.limiter = VelocityLimiter(cfg.drive)
         self.memory = ObstacleMemory(cfg.geometry.model(), persist_s=cfg.perception.persist_frames * self.period_s,
                                      near_unseen_m=cfg.perception.near_unseen_m,
@@ -182,6 +192,9 @@ class EdgeLoop:
                 self.obstacles = self.memory.update(perceived.at, self.drive.pose, perceived.scan.obstacles)
                 self.local.observe(self.drive.pose, self.obstacles, perceived.scan.xy)
                 timer.add("convert", pframe.convert_ms)
+        if got is not None and self.fix_source is not None:
+            with timer.stage("positioning"):
+                self._fixes = self.fix_source.fixes(got[0].rgb, self.now())
         if perceived is not None:
             with timer.stage("publish"):  # first, so subscribers see it before control has run
                 self._publish_prediction(perceived)
@@ -349,7 +362,10 @@ class EdgeLoop:
                               and self._fresh(now)),
             odometry_m=self.drive.odometry_m,
             yaw_rad=self.drive.yaw_rad,
+            scene=self._fixes[0],
+            wifi_xy=self._fixes[1],
         )
+        self._fixes = (None, None)   # each fix counts once
         teleop = self.safety.teleop.current(now)
         reason = ""
         events: list[tuple[str, str]] = []
@@ -458,7 +474,15 @@ class EdgeLoop:
             route_step=ex.index if ex.active else None, hallway=self.pipeline.localisation.filtered,
             frame_hz=min(self.timer.rate_hz(), 1e4), infer_ms=min(self.last.infer_ms if self.last else 0.0, 1e6),
             e2e_ms=min(max(self.e2e_ms, 0.0), 1e6), drops=self.drops, map=self.map_hash, model=self.model_hash,
-            odometry_m=max(0.0, float(self.drive.odometry_m)), bad_commands=self.decode_errors)
+            odometry_m=max(0.0, float(self.drive.odometry_m)), bad_commands=self.decode_errors,
+            **self._along_fields())
+
+    def _along_fields(self) -> dict:
+        pose = self.executor.pose()
+        if pose is None:
+            return {}
+        return {"along_hallway": pose.hallway, "along_m": min(pose.along_m, 1e4),
+                "along_sigma_m": min(pose.sigma_m, 1e4)}
 
     def _maybe_status(self, force: bool = False) -> None:
         now = time.monotonic()

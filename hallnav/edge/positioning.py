@@ -17,7 +17,8 @@ b's uncertainty) and
 corrects with every fix that passes a 3-sigma gate:
 
 * ``intersection``: the end marker of the hallway reached (paper A's
-  detection), s = the marker's arclength, sigma 0.3 m;
+  detection), s = the marker's arclength, sigma 0.5 m (the detection fires
+  a few frames after the marker);
 * ``scene``: a block's centre, sigma = block length / sqrt(12), weighted by
   the classifier's confidence;
 * ``wifi``: the WiFi position projected on the hallway (rejected when it lies
@@ -41,31 +42,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from hallnav.edge.config import PositioningConfig
 from hallnav.shared.mapfile import Map
 
 SOURCES = ("intersection", "scene", "wifi")
-
-
-@dataclass(frozen=True)
-class FusionConfig:
-    """Noise model of the sources (defaults: a small differential-drive base, hallnav's scene and WiFi models)."""
-
-    slip_sigma: float = 0.02  # odometry noise, metres per sqrt(metre)
-    scale_sigma: float = 0.02  # prior of the odometry's scale error (1 sigma, relative)
-    scale_walk: float = 0.0005  # how fast the scale may change, per sqrt(metre)
-    intersection_sigma_m: float = 0.3
-    wifi_sigma_m: float = 1.5
-    min_scene_confidence: float = 0.5
-    gate_sigma: float = 3.0  # fixes further than this many sigmas from the estimate are rejected
-
-    def __post_init__(self) -> None:
-        for name in ("slip_sigma", "scale_sigma", "scale_walk", "intersection_sigma_m", "wifi_sigma_m",
-                     "gate_sigma"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
-                raise ValueError(f"positioning {name} must be a number >= 0, got {v!r}")
-        if not 0.0 <= self.min_scene_confidence <= 1.0:
-            raise ValueError(f"positioning min_scene_confidence must be 0..1, got {self.min_scene_confidence!r}")
 
 
 @dataclass(frozen=True)
@@ -85,7 +65,7 @@ class AlongFilter:
     """Kalman filter over (s, scale error) along the current directed hallway; see the module docstring."""
 
     map: Map
-    cfg: FusionConfig = field(default_factory=FusionConfig)
+    cfg: PositioningConfig = field(default_factory=PositioningConfig)
     hallway: int | None = None
     x: np.ndarray = field(default_factory=lambda: np.zeros(2))
     P: np.ndarray = field(default_factory=lambda: np.zeros((2, 2)))

@@ -53,7 +53,7 @@ if TYPE_CHECKING:
 MISSION_STATES = ("idle", "planned", "dispatched", "underway", "paused", "arrived", "canceled", "failed")
 ACTIVE_STATES = ("planned", "dispatched", "underway", "paused")
 LINK_STATES = ("up", "down")
-POSE_SOURCES = ("odometry", "none")
+POSE_SOURCES = ("fused", "odometry", "none")
 UNKNOWN = "unknown"
 
 
@@ -74,9 +74,10 @@ class PoseTelemetry(Message):
     """Where the robot is: its hallway, where along it, and what the network sees.
 
     ``along_m`` / ``x`` / ``y`` / ``heading`` place the robot on the map: metres from the start of
-    ``hallway`` by the robot's odometry since it turned into it, the map point there and the hallway's
-    direction of travel (radians, counter-clockwise from +x). ``source`` says where they come from
-    (``odometry``; ``none`` with all four None where the service does not know)."""
+    ``along_hallway``, the map point there and the hallway's direction of travel (radians,
+    counter-clockwise from +x). ``source`` says where they come from: ``fused`` (the edge's
+    positioning, with ``sigma_m``), ``odometry`` (the service's own count since the robot turned
+    into the hallway), ``none`` (all of them None)."""
 
     robot: str = checked(Robot())
     t: float = checked(Float(0.0))
@@ -87,7 +88,9 @@ class PoseTelemetry(Message):
     goal: tuple[float, float] | None = checked(Optional(Pair(Float(0.0, 1.0))))  # normalised image x, y
     seq: int = checked(Int())  # sequence number of the last prediction
     age_s: float | None = checked(Optional(Float(0.0)))  # seconds since that prediction was handled
+    along_hallway: int | None = checked(Optional(Int(1, 63)), default=None)
     along_m: float | None = checked(Optional(Float(0.0)), default=None)
+    sigma_m: float | None = checked(Optional(Float(0.0)), default=None)
     x: float | None = checked(Optional(Float()), default=None)
     y: float | None = checked(Optional(Float()), default=None)
     heading: float | None = checked(Optional(Float(-math.pi - 1e-6, math.pi + 1e-6)), default=None)
@@ -245,6 +248,14 @@ class Window:
         return iter(self._arrived)
 
 
+def _on_map(map_: Map, hallway: int, along: float, source: str, sigma: float | None) -> dict[str, Any]:
+    d = map_.directed[hallway]
+    s = min(max(along, 0.0), d.length)
+    x, y = d.point_at(s)
+    return {"along_hallway": hallway, "along_m": s, "x": float(x), "y": float(y), "heading": d.heading_at(s),
+            "source": source, "sigma_m": sigma}
+
+
 def robot_telemetry(r: RobotState, kind: str, map_hash: str, wall: float, mono: float,
                     map_: Map | None = None, fraction: float | None = None) -> Message:
     """The value of ``hallnav/<r>/telemetry/<kind>`` at Unix time ``wall`` (``mono``: the monotonic
@@ -253,11 +264,10 @@ def robot_telemetry(r: RobotState, kind: str, map_hash: str, wall: float, mono: 
     st, p, m = r.status, r.last_pred, r.mission
     if kind == "pose":
         where: dict[str, Any] = {}
-        if map_ is not None and fraction is not None and r.hallway in map_.directed:
-            d = map_.directed[r.hallway]
-            s = fraction * d.length
-            x, y = d.point_at(s)
-            where = {"along_m": s, "x": float(x), "y": float(y), "heading": d.heading_at(s), "source": "odometry"}
+        if map_ is not None and st is not None and st.along_hallway in map_.directed and st.along_m is not None:
+            where = _on_map(map_, st.along_hallway, st.along_m, "fused", st.along_sigma_m)
+        elif map_ is not None and fraction is not None and r.hallway in map_.directed:
+            where = _on_map(map_, r.hallway, fraction * map_.directed[r.hallway].length, "odometry", None)
         return PoseTelemetry(robot=r.name, t=wall, hallway=r.hallway, hallway_raw=p.hallway if p else None,
                              hallway_conf=p.hallway_conf if p else 0.0, intersection=p.intersection if p else 0.0,
                              goal=p.goal if p else None, seq=p.seq if p else 0,

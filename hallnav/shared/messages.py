@@ -450,6 +450,10 @@ class EdgeStatus(Message):
     model: str = checked(HASH)
     odometry_m: float = checked(Float(0.0, 1e9), default=0.0)
     bad_commands: int = checked(Int(), default=0)  # edge/cmd payloads that did not decode, since start
+    # where along which hallway the edge's positioning puts the robot while a route runs (None: not known)
+    along_hallway: int | None = checked(Optional(Int(1, 63)), default=None)
+    along_m: float | None = checked(Optional(Float(0.0, 1e4)), default=None)
+    along_sigma_m: float | None = checked(Optional(Float(0.0, 1e4)), default=None)
 
 
 @dataclass(frozen=True)

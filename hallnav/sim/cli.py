@@ -45,6 +45,12 @@ def cmd_eval_routes(args) -> int:
 
     if args.threads:
         cfg.perception.threads = args.threads
+    if args.odometry_drift is not None:
+        if args.odometry_drift < 0:
+            raise CommandError(f"--odometry-drift {args.odometry_drift}: expected a multiple >= 0", 2)
+        cfg.sim.odometry_drift = args.odometry_drift
+    if args.no_fusion:
+        cfg.positioning.fuse = False
     try:
         check_route_numbers(args.only or [], args.n)
     except ValueError as exc:
@@ -54,7 +60,8 @@ def cmd_eval_routes(args) -> int:
     if args.buildings < 0:
         raise CommandError(f"--buildings {args.buildings}: expected a number of campuses, >= 0", 2)
     options = dict(max_steps=args.max_steps, min_steps=args.min_steps, pedestrians=args.pedestrians,
-                   verbose=args.verbose, workers=args.workers, only=args.only, blocked_share=args.blocked_share)
+                   verbose=args.verbose, workers=args.workers, only=args.only, blocked_share=args.blocked_share,
+                   scene_model=args.scene_model, wifi_model=args.wifi_model)
     if args.buildings:
         from hallnav.sim.evaluate import eval_buildings
 
@@ -86,6 +93,7 @@ def cmd_eval_routes(args) -> int:
         print(f"{mark} {r.spec}: {r.sim_seconds:.0f} s sim{err}{replans}, intrusions "
               f"{sum(x.handled for x in r.intrusions)}/{len(r.intrusions)} handled{extra}")
     print(summary.line())
+    print(summary.positioning_line())
     if args.json:
         from hallnav.shared.atomic import write_text
 
@@ -157,6 +165,14 @@ def _register_edge(groups) -> None:
     e.add_argument("--blocked-share", type=float, default=0.0, metavar="F",
                    help="in this share of routes block one hallway of the route wall to wall (default 0); "
                         "a route that reports it and goes round it, or finds no way left, counts as handled")
+    e.add_argument("--odometry-drift", type=float, metavar="K",
+                   help="wheel odometry error in multiples of a typical small base's (default: sim.odometry_drift, "
+                        "0 = exact; 1 = ~1 %% scale, slip and heading walk)")
+    e.add_argument("--scene-model", metavar="ONNX", help="paper B's scene CNN (hallnav train-scene) as a fix source")
+    e.add_argument("--wifi-model", metavar="NPZ", help="paper B's WiFi 1D-CNN (models/wifi.npz) on simulated "
+                                                      "scans as a fix source")
+    e.add_argument("--no-fusion", action="store_true",
+                   help="place arrival by raw odometry since the turn (the baseline the fusion is measured against)")
     e.add_argument("--json", metavar="FILE", help="write the full results as JSON")
     e.add_argument("--verbose", action="store_true", help="print every event")
     e.set_defaults(func=cmd_eval_routes)

@@ -16,6 +16,12 @@ the robot has localised itself in and sent again, as the mission service does
 is confidently off the route"), so a wrong branch taken at a junction is
 recovered the way the whole system recovers it.
 
+Positioning: on every frame the robot follows a hallway after its first turn,
+the executor's fused distance along it and the raw odometry's since the turn
+are compared with the simulator's truth (the robot's centre); each route
+reports both errors' RMS, and a ``stop_at`` route its stop error. With
+``sim.odometry_drift`` > 0 (``--odometry-drift``) the body's odometry drifts.
+
 A route passes when the robot reports ``arrived`` with the simulator's ground
 truth in the destination hallway (or, for an end-of-hallway stop, in that
 hallway's end intersection) and nothing was hit. Every "intrusion" -- a
@@ -86,6 +92,8 @@ class RouteResult:
     blocked: list[int] = field(default_factory=list)  # hallways the edge reported blocked
 
     scenario_blocked: int | None = None
+    # per source (fused, odometry, wifi, scene, paper_b): [sum of squared along-hallway errors, samples]
+    along_sq: dict[str, list[float]] = field(default_factory=dict)
 
     @property
     def passed(self) -> bool:
@@ -127,17 +135,20 @@ def random_route(map_: Map, rng: np.random.Generator, max_steps: int = 4, min_st
 
 def run_route(cfg: C.EdgeConfig, map_: Map, spec: RouteSpec, source=None, pedestrians: int | None = None,
               block: bool = True, max_sim_s: float | None = None, verbose: bool = False,
-              furniture: int | None = None, idle_frames: int = 0) -> RouteResult:
+              furniture: int | None = None, idle_frames: int = 0, scene_model: str | None = None,
+              wifi_model: str | None = None) -> RouteResult:
     """Drive one route closed-loop in lockstep; returns what happened. ``idle_frames``: frames the
-    robot stands idle before the route arrives (the crowd walks on), as in the demo."""
+    robot stands idle before the route arrives (the crowd walks on), as in the demo. ``scene_model`` /
+    ``wifi_model``: paper B's positioning models, whose fixes the executor then fuses."""
     sim = make_sim(cfg, map_, start=(spec.start, spec.start_fraction), seed=spec.seed, pedestrians=pedestrians,
                    furniture=furniture)
     if spec.blocked is not None:
         sim.crowd.block_hallway(spec.blocked, 0.5 * map_.directed[spec.blocked].length)
     parts = make_parts(cfg, map_, sim=sim, source=source)
     outbox = ListOutbox()
+    fixes = _fixes(cfg, map_, sim, spec.seed, scene_model, wifi_model)
     loop = EdgeLoop(cfg, map_, parts.camera, parts.source, parts.drive, outbox, lockstep=True,
-                    model_hash=parts.model_hash)
+                    model_hash=parts.model_hash, fix_source=fixes)
     total_m = sum(map_.directed[s.hallway].length for s in spec.steps)
     limit = max_sim_s or (total_m / 0.4 + 40.0)
     from hallnav.shared.messages import Command
@@ -161,9 +172,11 @@ def run_route(cfg: C.EdgeConfig, map_: Map, spec: RouteSpec, source=None, pedest
     replans = 0
     blocked: set[int] = set()  # hallways the edge reported blocked (both directions avoided)
     reported: list[int] = []
+    along = AlongErrors(map_, fixes)
     while loop.sim_time < limit:
         result = loop.step()
         frames += 1
+        along.track(loop, sim)
         for kind, detail in result.events:
             if kind == "collision":  # one per contact; the route has failed, no need to drive on
                 collisions.append(f"{detail} at t={loop.sim_time:.1f}s pose={_fmt_pose(sim.body.pose)}")
@@ -208,7 +221,80 @@ def run_route(cfg: C.EdgeConfig, map_: Map, spec: RouteSpec, source=None, pedest
     events = [f"{e.kind}: {e.detail}" for e in outbox.events]
     loop.close()
     return RouteResult(spec.describe(), arrived, correct, final, collisions, done, loop.sim_time, frames,
-                       time.perf_counter() - t0, stop_error, replans, events, failure, reported, spec.blocked)
+                       time.perf_counter() - t0, stop_error, replans, events, failure, reported, spec.blocked,
+                       along.sums)
+
+
+_FIELDS: dict = {}
+
+
+def _fixes(cfg: C.EdgeConfig, map_: Map, sim, seed: int, scene_model: str | None, wifi_model: str | None):
+    """The scene and WiFi fix source of one route (None without models)."""
+    if scene_model is None and wifi_model is None:
+        return None
+    from hallnav.edge.fixes import Fixes
+    from hallnav.edge.scene import ScenePositioner
+    from hallnav.edge.wifi import WifiPositioner
+    from hallnav.sim.wifi import RssiField, RssiModel, SimRssi, Walls
+
+    scene = ScenePositioner.load(scene_model, map_) if scene_model else None
+    wifi = rssi = None
+    if wifi_model:
+        wifi = WifiPositioner.load(wifi_model, expect_map_hash=map_.hash)
+        key = (map_.hash, cfg.sim.world_seed)
+        if key not in _FIELDS:
+            _FIELDS[key] = RssiField(RssiModel(), map_.access_points, Walls.from_world(sim.world), cfg.sim.world_seed)
+        rssi = SimRssi(_FIELDS[key], sim.body, wifi.ap_ids, wifi.window, seed=seed)
+    return Fixes(scene, wifi, rssi)
+
+
+class AlongErrors:
+    """Squared errors of the distance along the hallway, per source, against the simulator's truth.
+
+    Counted on every frame the robot follows a hallway after its first turn (where it entered the
+    hallway is known): the executor's fused estimate, raw odometry since the turn, paper B's scheme
+    (WiFi corrected by the scene every 60 s, run beside it on the same fixes), and each WiFi and scene
+    fix alone when it is made (a scene fix of another hallway counts as the distance to that block)."""
+
+    def __init__(self, map_: Map, fixes) -> None:
+        from hallnav.edge.positioning import PaperB
+
+        self.map, self.fixes = map_, fixes
+        self.paper = PaperB(map_)
+        self.sums: dict[str, list[float]] = {}
+        self._seen: dict[str, float | None] = {"wifi": None, "scene": None}
+
+    def _add(self, name: str, error: float) -> None:
+        acc = self.sums.setdefault(name, [0.0, 0])
+        acc[0] += error * error
+        acc[1] += 1
+
+    def track(self, loop: EdgeLoop, sim) -> None:
+        ex = loop.executor
+        step, pose = ex.current, ex.pose()
+        if step is None or pose is None or ex.index == 0 or ex.phase != "follow":
+            return
+        truth = sim.world.locate(sim.body.pose, front_m=0.0)
+        if truth.hallway != step.hallway or truth.s is None:
+            return
+        if self.paper.hallway != step.hallway:
+            self.paper.enter(step.hallway)
+        self._add("fused", pose.along_m - truth.s)
+        self._add("odometry", loop.drive.odometry_m - ex._entry_odom - truth.s)
+        f = self.fixes
+        if f is not None and f.last_wifi is not None and f.last_wifi[0] != self._seen["wifi"]:
+            self._seen["wifi"] = f.last_wifi[0]
+            self.paper.wifi(f.last_wifi[1])
+            self._add("wifi", self.map.directed[step.hallway].project(np.asarray(f.last_wifi[1]))[0] - truth.s)
+        if f is not None and f.last_scene is not None and f.last_scene[0] != self._seen["scene"]:
+            self._seen["scene"] = f.last_scene[0]
+            hid, s, _, _ = f.last_scene[1]
+            self.paper.scene(loop.now(), hid, s)
+            here = np.asarray(self.map.directed[step.hallway].point_at(truth.s))
+            self._add("scene", s - truth.s if hid == step.hallway else
+                      float(np.hypot(*(np.asarray(self.map.directed[hid].point_at(s)) - here))))
+        if self.paper.along() is not None:
+            self._add("paper_b", float(self.paper.along()) - truth.s)
 
 
 def _replan(loop: EdgeLoop, map_: Map, spec: RouteSpec, robot: str, n: int, closed=(),
@@ -323,6 +409,33 @@ class EvalSummary:
         """Arrived in the right hallway, or correctly reported a blocked hallway with no other way round."""
         return sum((r.arrived and r.correct_hallway) or (r.reported_blocked and not r.passed) for r in self.results)
 
+    def along_rms(self) -> dict[str, tuple[float, int]]:
+        """RMS error of the distance along the hallway per source, and its sample count, over all routes."""
+        out = {}
+        for name in ("fused", "odometry", "paper_b", "wifi", "scene"):
+            sq = sum(r.along_sq.get(name, (0.0, 0))[0] for r in self.results)
+            n = sum(r.along_sq.get(name, (0.0, 0))[1] for r in self.results)
+            if n:
+                out[name] = (math.sqrt(sq / n), int(n))
+        return out
+
+    def stop_errors(self) -> list[float]:
+        return [abs(r.stop_error_m) for r in self.results if r.stop_error_m is not None]
+
+    def positioning_line(self) -> str:
+        rms, stops = self.along_rms(), self.stop_errors()
+        if not rms and not stops:
+            return "positioning: nothing tracked"
+        line = "positioning:"
+        if rms:
+            names = {"fused": "fused", "odometry": "odometry alone", "paper_b": "paper B's 60-s scheme",
+                     "wifi": "WiFi alone", "scene": "scene alone"}
+            line += " along-hallway RMS " + ", ".join(f"{v[0]:.2f} m {names[k]}" for k, v in rms.items()) + ";"
+        if stops:
+            line += (f" stop error median {np.median(stops):.2f} m, max {max(stops):.2f} m, "
+                     f"{sum(e <= 0.5 for e in stops)}/{len(stops)} within 0.5 m")
+        return line
+
     def line(self) -> str:
         block = "" if not self.blocked_scenarios else \
             f"{self.reported_blocked}/{self.blocked_scenarios} blocked hallways reported, "
@@ -346,8 +459,9 @@ def _worker_init(cfg: C.EdgeConfig, map_path: str) -> None:
 
 
 def _worker_run(args) -> RouteResult:
-    spec, pedestrians = args
-    return run_route(_WORKER["cfg"], _WORKER["map"], spec, source=_WORKER["source"], pedestrians=pedestrians)
+    spec, pedestrians, models = args
+    return run_route(_WORKER["cfg"], _WORKER["map"], spec, source=_WORKER["source"], pedestrians=pedestrians,
+                     **models)
 
 
 def _report(i: int, n: int, r: RouteResult) -> None:
@@ -372,7 +486,8 @@ def check_route_numbers(only: list[int], n: int) -> None:
 
 def eval_routes(cfg: C.EdgeConfig, map_: Map, n: int, seed: int, max_steps: int = 4, min_steps: int = 2,
                 pedestrians: int | None = None, verbose: bool = False, progress: bool = True,
-                workers: int = 1, only: list[int] | None = None, blocked_share: float = 0.0) -> EvalSummary:
+                workers: int = 1, only: list[int] | None = None, blocked_share: float = 0.0,
+                scene_model: str | None = None, wifi_model: str | None = None) -> EvalSummary:
     """``n`` random routes from ``seed``; ``workers`` > 1 runs routes in parallel processes (same results).
     ``only``: run just these of the ``n`` (1-based, as the report numbers them), e.g. to rerun failures.
     ``blocked_share``: in this share of the routes one hallway of the route is blocked wall to wall."""
@@ -398,7 +513,8 @@ def eval_routes(cfg: C.EdgeConfig, map_: Map, n: int, seed: int, max_steps: int 
         for i, spec in enumerate(specs):
             if progress:
                 print(f"[{i + 1}/{n}] {spec.describe()} ...", file=sys.stderr, flush=True)
-            r = run_route(cfg, map_, spec, source=source, pedestrians=pedestrians, verbose=verbose)
+            r = run_route(cfg, map_, spec, source=source, pedestrians=pedestrians, verbose=verbose,
+                          scene_model=scene_model, wifi_model=wifi_model)
             results.append(r)
             if progress:
                 _report(i, n, r)
@@ -408,7 +524,8 @@ def eval_routes(cfg: C.EdgeConfig, map_: Map, n: int, seed: int, max_steps: int 
         del source
         ctx = mp.get_context("spawn")
         with ctx.Pool(workers, initializer=_worker_init, initargs=(cfg, map_.source)) as pool:
-            for i, r in enumerate(pool.imap(_worker_run, [(spec, pedestrians) for spec in specs])):
+            models = {"scene_model": scene_model, "wifi_model": wifi_model}
+            for i, r in enumerate(pool.imap(_worker_run, [(spec, pedestrians, models) for spec in specs])):
                 results.append(r)
                 if progress:
                     _report(i, n, r)

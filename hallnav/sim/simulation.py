@@ -104,4 +104,15 @@ def make_sim(cfg, map_: Map, start: tuple[int, float] | None = None, seed: int |
     seed = cfg.sim.seed if seed is None else seed
     furniture = cfg.sim.furniture if furniture is None else furniture
     return Simulation(map_, seed=seed, start=start, camera=cfg.geometry.model(), world=_WORLDS[key],
-                      pedestrians=cfg.sim.pedestrians if pedestrians is None else pedestrians, furniture=furniture)
+                      pedestrians=cfg.sim.pedestrians if pedestrians is None else pedestrians, furniture=furniture,
+                      odometry_error=odometry_error(cfg.sim.odometry_drift, seed))
+
+
+def odometry_error(drift: float, seed: int) -> OdometryError | None:
+    """``drift`` times a typical small base's odometry error, drawn from ``seed`` (None for 0: exact)."""
+    if drift <= 0.0:
+        return None
+    typical = OdometryError()
+    return OdometryError(typical.scale_sigma * drift, typical.slip_sigma * drift, typical.yaw_scale_sigma * drift,
+                         typical.yaw_walk_deg * drift,
+                         seed=int(np.random.SeedSequence([int(seed), 0x0D0]).generate_state(1)[0]))

@@ -413,6 +413,34 @@ def field_for_map(m: Map, world_seed: int = 0, model: RssiModel = RssiModel()) -
     return RssiField(model, m.access_points, Walls.from_world(World.from_map(m, world_seed)), world_seed)
 
 
+class SimRssi:
+    """The robot's own scans in a running simulation: one every ``period_s`` at the body's true position.
+
+    ``rssi(now)`` (hallnav.edge.fixes) returns the last ``window`` scans, oldest first, as (access points,
+    window) dBm in ``ap_ids``' order, NaN where not seen or not scanned yet -- what ``WifiSource.window``
+    gives on a robot.
+    """
+
+    def __init__(self, field: RssiField, body, ap_ids: list[str], window: int, period_s: float = 2.0,
+                 seed: int = 0) -> None:
+        order = {a: i for i, a in enumerate(field.ap_ids)}
+        self.columns = [order.get(a) for a in ap_ids]
+        self.field, self.body, self.period_s = field, body, period_s
+        self.rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x5CA7]))
+        self.rows = np.full((len(ap_ids), window), np.nan, np.float32)
+        self._next: float | None = None
+
+    def __call__(self, now: float) -> np.ndarray:
+        if self._next is None:
+            self._next = now
+        while now >= self._next:
+            scan = self.field.sample(np.array([self.body.pose[:2]], float), self.rng)[0]
+            row = np.array([np.nan if c is None else scan[c] for c in self.columns], np.float32)
+            self.rows = np.concatenate([self.rows[:, 1:], row[:, None]], axis=1)
+            self._next += self.period_s
+        return self.rows
+
+
 # --- hallnav dataset wifi --------------------------------------------------------------------
 
 

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hallnav.edge.positioning import AlongFilter, FusionConfig, PaperB, marker_along
+from hallnav.edge.config import PositioningConfig
+from hallnav.edge.positioning import AlongFilter, PaperB, marker_along
 from hallnav.shared.mapfile import load_map
 
 
@@ -73,8 +74,8 @@ def test_pose_is_on_the_map_and_clamped_to_the_hallway(m):
     assert p.along_m == 0.0 and p.xy == pytest.approx(tuple(m.directed[3].point_at(0.0)))
     with pytest.raises(ValueError, match="hallway 99 is not in map"):
         f.enter(99, 0.0)
-    with pytest.raises(ValueError, match="slip_sigma must be a number >= 0"):
-        FusionConfig(slip_sigma=-1)
+    with pytest.raises(ValueError, match="slip_sigma must be >= 0"):
+        PositioningConfig(slip_sigma=-1)
 
 
 def test_paper_b_corrects_wifi_with_the_scene_every_period(m):

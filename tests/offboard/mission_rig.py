@@ -63,14 +63,15 @@ class Rig:
         return self.core.on_prediction("r1", p, self.now)
 
     def status(self, mode: str = "following", mission: str | None = "current", step: int | None = None,
-               hallway: int | None = None, drove: float = 0.0):
+               hallway: int | None = None, drove: float = 0.0, **fields):
+        """An edge status; ``fields``: more EdgeStatus fields (e.g. the fused position)."""
         self.odometry += drove
         if mission == "current":
             mission = self.mission.id if self.mission else None
         st = EdgeStatus(robot="r1", t_ns=int(self.now.wall * 1e9), mode=mode, safety="ok", safety_reason="",
                         v_cmd=0.5, w_cmd=0.0, mission=mission, route_step=step, hallway=hallway, frame_hz=20.0,
                         infer_ms=20.0, e2e_ms=45.0, drops=0, map=self.map.hash, model="m0",
-                        odometry_m=self.odometry)
+                        odometry_m=self.odometry, **fields)
         return self.core.on_status("r1", st, self.now)
 
     def event(self, kind: str, hallway: int | None = None, mission: str | None = "current", detail: str = ""):

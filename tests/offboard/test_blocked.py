@@ -287,9 +287,18 @@ def test_pose_telemetry_places_the_robot_on_the_map(rig):
     in_hallway_3(rig)
     pose = PoseTelemetry.from_json(rig.core.telemetry(rig.robot, "pose", rig.now).to_json())
     d = rig.map.directed[3]
-    assert pose.hallway == 3 and pose.source == "odometry"
+    assert pose.hallway == pose.along_hallway == 3 and pose.source == "odometry" and pose.sigma_m is None
     assert pose.along_m == pytest.approx(0.4 * d.length)
     assert (pose.x, pose.y) == pytest.approx(tuple(d.point_at(0.4 * d.length)))
     assert pose.heading == pytest.approx(d.heading_at(0.4 * d.length))
     rig.predict(3)
     assert PoseTelemetry.from_json(rig.core.telemetry(rig.robot, "pose", rig.now).to_json()).driveable == (0,) * 64
+
+
+def test_pose_telemetry_prefers_the_edges_fused_position(rig):
+    in_hallway_3(rig)
+    rig.status(mode="following", step=1, hallway=3, along_hallway=3, along_m=2.5, along_sigma_m=0.4)
+    pose = PoseTelemetry.from_json(rig.core.telemetry(rig.robot, "pose", rig.now).to_json())
+    d = rig.map.directed[3]
+    assert pose.source == "fused" and pose.along_m == 2.5 and pose.sigma_m == 0.4
+    assert (pose.x, pose.y) == pytest.approx(tuple(d.point_at(2.5)))

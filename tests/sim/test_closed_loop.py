@@ -228,3 +228,18 @@ def test_bench_runs_over_real_zenoh(default_map):
         assert d["stages"][stage]["n"] == 15
     assert 0 < d["uyvy_p50_ms"] < 50
     assert "capture -> subscriber" in report.text()
+
+
+def test_drifting_odometry_is_fused_with_wifi_and_the_markers(default_map):
+    """With a base's odometry error, the executor's position along the hallway is the fused one."""
+    cfg = C.load_edge_config(None, {"perception": {"type": "sim_oracle"}, "sim": {"odometry_drift": 2.0}})
+    spec = spec_for(default_map, 1, 0.25, 17, 0.5, seed=3)
+    result = run_route(cfg, default_map, spec, pedestrians=0, block=False,
+                       wifi_model=str(REPO / "models" / "wifi.npz"))
+    assert_passed(result)
+    sums = result.along_sq
+    assert {"fused", "odometry", "wifi", "paper_b"} <= set(sums)
+    assert sums["wifi"][1] >= 3 and sums["fused"][1] > 30   # WiFi fixes every 2 s along hallway 17
+    rms = {k: (v[0] / v[1]) ** 0.5 for k, v in sums.items()}
+    assert rms["fused"] < 1.0 and rms["wifi"] < 4.0
+    assert abs(result.stop_error_m) < 1.0
