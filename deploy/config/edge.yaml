@@ -109,6 +109,10 @@ edge:
     wifi_sigma_m: 1.5                  # a WiFi position (the shipped model's test error)
     min_scene_confidence: 0.5          # scene blocks less sure than this are ignored
     gate_sigma: 3.0                    # fixes further off than this many sigmas are rejected (counted)
+    scene_model: ""                    # paper B's scene CNN, e.g. models/scene.onnx (hallnav train-scene)
+    wifi_model: ""                     # paper B's WiFi 1D-CNN, e.g. models/wifi.npz, with wifi: below
+    wifi: {}                           # the robot's iw source, e.g. {access_points: {ap-sw: "aa:bb:cc:dd:ee:01"},
+                                       #   interface: wlan0, mode: scan}; hallnav.edge.wifi.WifiConfig
 
   drive:
     type: sim                          # sim | zenoh (CmdVel on hallnav/<robot>/drive/cmd_vel) | ros2

@@ -28,6 +28,7 @@ class Parts:
     source: Any
     drive: Drive
     model_hash: str
+    fixes: Any = None  # hallnav.edge.fixes.Fixes, where positioning models are configured
 
 
 log = logging.getLogger(__name__)
@@ -91,4 +92,30 @@ def make_parts(cfg: C.EdgeConfig, map_: Map, publish_cmd_vel: Callable[[bytes], 
     if source is None:
         source = make_source(cfg, map_)
     drive = make_drive(cfg, sim, publish_cmd_vel, publish_ros2)
-    return Parts(sim, camera, source, drive, getattr(source, "model_hash", "none"))
+    return Parts(sim, camera, source, drive, getattr(source, "model_hash", "none"), make_fixes(cfg, map_))
+
+
+def make_fixes(cfg: C.EdgeConfig, map_: Map):
+    """Paper B's positioning fixes the config names (None for none); the WiFi source's thread is started."""
+    pc = cfg.positioning
+    if not pc.scene_model and not pc.wifi_model:
+        return None
+    from hallnav.edge.fixes import Fixes
+    from hallnav.edge.inference import ModelError
+    from hallnav.edge.scene import ScenePositioner
+    from hallnav.edge.wifi import WifiConfig, WifiPositioner, WifiSource
+
+    try:
+        scene = ScenePositioner.load(pc.scene_model, map_) if pc.scene_model else None
+        wifi = WifiPositioner.load(pc.wifi_model, expect_map_hash=map_.hash) if pc.wifi_model else None
+    except ModelError as exc:
+        raise CommandError(f"positioning: {exc}", 2) from None
+    rssi = None
+    if wifi is not None:
+        source = WifiSource(WifiConfig.from_dict(pc.wifi)).start()
+        ids = wifi.ap_ids
+
+        def rssi(now: float):   # the source's thread keeps the window filled
+            return source.window(ids)[1]
+    log.info("positioning fixes: %s", ", ".join(n for n, m in (("scene", scene), ("wifi", wifi)) if m))
+    return Fixes(scene, wifi, rssi)

@@ -299,7 +299,10 @@ class PositioningConfig:
     wifi_sigma_m: float = 1.5
     min_scene_confidence: float = 0.5
     gate_sigma: float = 3.0  # fixes further than this many sigmas from the estimate are rejected
-    fuse: bool = True  # false: place arrival by raw odometry since the hallway was entered (the baseline)
+    fuse: bool = True  # false: place arrival by raw odometry since the turn (the baseline)
+    scene_model: str = ""  # paper B's scene CNN (.onnx from hallnav train-scene); "": no scene fixes
+    wifi_model: str = ""  # paper B's WiFi 1D-CNN (models/wifi.npz); "": no WiFi fixes
+    wifi: dict = field(default_factory=dict)  # the robot's iw source (hallnav.edge.wifi.WifiConfig), with wifi_model
 
     def __post_init__(self) -> None:
         for name in ("slip_sigma", "scale_sigma", "scale_walk", "intersection_sigma_m", "wifi_sigma_m",
@@ -307,6 +310,13 @@ class PositioningConfig:
             _non_negative(name, getattr(self, name))
         if not (isinstance(self.min_scene_confidence, (int, float)) and 0.0 <= self.min_scene_confidence <= 1.0):
             raise ValueError(f"min_scene_confidence must be 0..1, got {self.min_scene_confidence!r}")
+        if bool(self.wifi_model) != bool(self.wifi):
+            raise ValueError("wifi_model needs wifi, the robot's iw source (wifi: {access_points: {ap_id: bssid}, "
+                             "interface: wlan0}), and wifi needs wifi_model")
+        if self.wifi:
+            from hallnav.edge.wifi import WifiConfig
+
+            WifiConfig.from_dict(self.wifi)
 
 
 HEURISTICS = ("octile", "paper")
@@ -553,7 +563,8 @@ class EdgeConfig:
         return isinstance(self.camera, SimCameraConfig) or isinstance(self.drive, SimDriveConfig)
 
 
-EDGE_PATHS = ("map", "perception.model", "zenoh.config_file")
+EDGE_PATHS = ("map", "perception.model", "zenoh.config_file", "positioning.scene_model",
+              "positioning.wifi_model")
 
 
 def load_edge_config(path: str | Path | None = None, overrides: dict | None = None) -> EdgeConfig:

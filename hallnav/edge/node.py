@@ -174,7 +174,7 @@ class EdgeNode:
         self.loop = EdgeLoop(self.cfg, self.map, parts.camera, parts.source, parts.drive,
                              self.outbox if tee is None else tee(self.outbox),
                              lockstep=self.lockstep, model_hash=parts.model_hash, recorder=self.recorder,
-                             on_iteration=watchdog.kick)
+                             on_iteration=watchdog.kick, fix_source=parts.fixes)
         parts.camera.connect()
         self._declared.append(s.declare_queryable(keys.cmd(self.robot), self._on_command, complete=True))
         self._declared.append(s.declare_subscriber(keys.cmd(self.robot), self._on_command_put))

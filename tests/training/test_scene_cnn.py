@@ -8,6 +8,7 @@ import torch
 
 from hallnav.edge.inference import ModelError
 from hallnav.edge.scene import ScenePositioner
+from hallnav.shared.config import ConfigError
 from hallnav.shared.mapfile import load_map
 from hallnav.sim.collect import generate
 from hallnav.training import scene_cnn
@@ -55,6 +56,17 @@ def test_training_fits_the_blocks_and_reports_figures(scene_data, tmp_path):
     fix = edge.locate(rgb)
     assert fix.block == expected and (fix.hallway, fix.along_m) == m.block_centre(expected)
     assert 0.0 < fix.confidence <= 1.0 and 0.0 < fix.sigma_m < m.block_m
+    # The edge config names it; the parts then carry a fix source that the loop asks once a frame.
+    from hallnav.edge import config as C
+    from hallnav.edge.build import make_fixes
+
+    cfg = C.load_edge_config(None, {"positioning": {"scene_model": str(path.with_suffix(".onnx"))}})
+    fixes = make_fixes(cfg, m)
+    scene, wifi = fixes.fixes(rgb, 0.0)
+    assert scene == (fix.hallway, fix.along_m, fix.sigma_m, fix.confidence) and wifi is None
+    assert fixes.fixes(rgb, 0.1) == (None, None)          # twice a second, not every frame
+    with pytest.raises(ConfigError, match="wifi_model: needs wifi, the robot.s iw source"):
+        C.load_edge_config(None, {"positioning": {"wifi_model": "models/wifi.npz"}})
 
 
 def test_a_model_of_another_map_is_refused(scene_data, tmp_path, default_map_path):
