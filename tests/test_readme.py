@@ -24,7 +24,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-DOCS = ("README.md", "docs/robot-bringup.md", "docs/your-building.md")
+DOCS = ("README.md", "docs/robot-bringup.md", "docs/your-building.md", "docs/dashboard.md")
 BIN = Path(sys.executable).parent
 ENV = {**os.environ, "PATH": f"{BIN}{os.pathsep}{os.environ.get('PATH', '')}"}
 ENV.pop("HALLNAV_PROFILE", None)  # the lines say what they mean; the caller's default must not change them
@@ -180,7 +180,7 @@ def test_python_examples_compile():
 
 
 def test_the_dashboard_example_reads_telemetry_through_the_shipped_router(port):
-    """README's ten-line client, as printed, logs in as 'dashboard' and receives telemetry."""
+    """The manual's ten-line client (docs/dashboard.md), as printed, logs in as 'dashboard' and receives telemetry."""
     import json
     import socket
     import threading
@@ -188,7 +188,7 @@ def test_the_dashboard_example_reads_telemetry_through_the_shipped_router(port):
 
     import zenoh
 
-    example = next(b for b in python_blocks("README.md") if "hallnav/*/telemetry/**" in b)
+    example = next(b for b in python_blocks("docs/dashboard.md") if "hallnav/*/telemetry/**" in b)
     assert "import hallnav" not in example and "from hallnav" not in example
     assert len([line for line in example.splitlines() if line.strip()]) <= 10
     assert "tcp/127.0.0.1:7447" in example
