@@ -28,7 +28,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import socket
 import statistics
 import subprocess
@@ -40,6 +39,7 @@ from pathlib import Path
 
 from hallnav.shared.cpu import machine_line
 from hallnav.shared.errors import CommandError
+from hallnav.shared.localhost import cpu_seconds, free_port
 
 WARMUP_S = 2.0
 KINDS = ("pose", "mission", "safety", "health")
@@ -53,16 +53,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                                                         "the mission service's telemetry_hz)")
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
-def _cpu_seconds(pid: int) -> float:
-    with open(f"/proc/{pid}/stat") as f:
-        fields = f.read().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def sample_values(robot: str, i: int, t: float, m: dict) -> dict[str, dict]:
@@ -193,7 +185,7 @@ def run(args: argparse.Namespace) -> int:
     if args.robots < 1 or args.browsers < 1 or args.seconds <= 0 or args.hz <= 0:
         raise CommandError("--robots and --browsers must be >= 1, --seconds and --hz > 0", 2)
     m = load_map(default_map_path()).to_dict()
-    zport, hport = _free_port(), _free_port()
+    zport, hport = free_port(), free_port()
     endpoint = f"tcp/127.0.0.1:{zport}"
     session = open_session(SessionConfig.loopback(zport, listen=True))
     map_queryable = session.declare_queryable(keys.MAP)
@@ -229,9 +221,9 @@ def run(args: argparse.Namespace) -> int:
                 raise CommandError("the WebSocket clients did not connect within 20 s", 1)
             time.sleep(WARMUP_S)   # the bench's own warm-up: sessions and the first map fetch settle
             browsers.measuring = True
-            published0, cpu0, t0 = counts["published"], _cpu_seconds(server.pid), time.monotonic()
+            published0, cpu0, t0 = counts["published"], cpu_seconds(server.pid), time.monotonic()
             time.sleep(args.seconds)
-            cpu1, t1, published1 = _cpu_seconds(server.pid), time.monotonic(), counts["published"]
+            cpu1, t1, published1 = cpu_seconds(server.pid), time.monotonic(), counts["published"]
             browsers.measuring = False
             alive = server.poll() is None
         finally:

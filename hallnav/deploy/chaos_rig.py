@@ -26,6 +26,7 @@ import yaml
 
 from hallnav.deploy.procs import Child, ProcessGroup, hallnav_argv, wait_listening
 from hallnav.shared import keys, paths
+from hallnav.shared.localhost import free_port
 
 ZENOH = paths.shipped("deploy/zenoh")
 ROBOT = "r1"
@@ -37,12 +38,6 @@ class ChaosError(RuntimeError):
     """A scenario could not go on (a service did not come up, a mission was refused)."""
 
 
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _wait(predicate: Callable[[], Any], timeout: float, what: str, alive: Callable[[], None] | None = None,
@@ -149,7 +144,7 @@ class Rig:
 
         self.work = work
         self.args = args
-        self.port = _free_port()
+        self.port = free_port()
         self.endpoint = f"tcp/127.0.0.1:{self.port}"
         self.map_path = Path(args.map).resolve()
         self.map = load_map(self.map_path)

@@ -40,6 +40,7 @@ import yaml
 from hallnav.deploy.procs import ProcessGroup, hallnav_argv, wait_listening
 from hallnav.shared import keys, paths
 from hallnav.shared.errors import CommandError
+from hallnav.shared.localhost import free_port
 
 EDGE_TEMPLATE = paths.shipped("deploy/config/edge.yaml")
 DEFAULT_DESTINATIONS = ("library", "lab")
@@ -74,12 +75,6 @@ class RobotRun:
         return self.legs[-1] if self.legs and self.legs[-1].ended is None else None
 
 
-def free_port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _write_configs(work: Path, args: argparse.Namespace, port: int, robots: list[str]) -> dict[str, Path]:

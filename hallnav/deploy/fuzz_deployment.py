@@ -25,6 +25,7 @@ from hallnav.deploy.fuzz_payloads import ROBOT, Case, Fuzzer
 from hallnav.deploy.procs import ProcessGroup, hallnav_argv, wait_listening
 from hallnav.shared import cpu, keys, paths
 from hallnav.shared import messages as M
+from hallnav.shared.localhost import free_port
 
 
 @dataclass
@@ -84,12 +85,6 @@ def _rss_kb(pid: int) -> int | None:
     return None
 
 
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def machine_line() -> str:
@@ -143,7 +138,7 @@ class Deployment:
     def __init__(self, procs: ProcessGroup, folder: Path):
         self.procs = procs
         self.folder = folder
-        self.port = _free_port()
+        self.port = free_port()
         self.endpoint = f"tcp/127.0.0.1:{self.port}"
         self.sessions: dict[str, Any] = {}
 

@@ -26,7 +26,6 @@ service for its health telemetry and reports:
 from __future__ import annotations
 
 import json
-import os
 import platform
 import statistics
 import subprocess
@@ -38,20 +37,7 @@ from pathlib import Path
 
 from hallnav.shared.cpu import machine_line
 from hallnav.shared.errors import CommandError
-
-
-def _free_port() -> int:
-    import socket
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _cpu_seconds(pid: int) -> float:
-    """User + system CPU seconds of a process, from /proc/<pid>/stat."""
-    with open(f"/proc/{pid}/stat") as f:
-        fields = f.read().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+from hallnav.shared.localhost import cpu_seconds, free_port
 
 
 def _client_config(workdir: Path, robots: int, sessions: int) -> Path:
@@ -85,7 +71,7 @@ def run_bench(args) -> int:
     m = load_map(map_path)
     map_hash = m.hash
     hallways = sorted(m.directed)
-    port = _free_port()
+    port = free_port()
     workdir = Path(tempfile.mkdtemp(prefix="hallnav-bench-"))
     config = workdir / "offboard.yaml"
     config.write_text(json.dumps({"offboard": {
@@ -150,13 +136,13 @@ def run_bench(args) -> int:
                 if delay > 0:
                     time.sleep(delay)
 
-        cpu0, wall0 = _cpu_seconds(service.pid), time.monotonic()
+        cpu0, wall0 = cpu_seconds(service.pid), time.monotonic()
         thread = threading.Thread(target=publish, daemon=True)
         thread.start()
         time.sleep(args.seconds)
         stop.set()
         thread.join()
-        cpu1, wall1 = _cpu_seconds(service.pid), time.monotonic()
+        cpu1, wall1 = cpu_seconds(service.pid), time.monotonic()
         time.sleep(1.0)  # let the last messages drain into the service
 
         health = {}

@@ -18,6 +18,7 @@ import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from hallnav.shared.localhost import free_port
 from hallnav.shared.session import payload_bytes
 
 REPO = Path(__file__).resolve().parents[2]
@@ -38,10 +39,6 @@ sys.exit(main(sys.argv[1:]))
 """
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @dataclass

@@ -25,6 +25,7 @@ import pytest
 import yaml
 
 from hallnav.deploy.procs import ProcessGroup, hallnav_argv, wait_listening
+from hallnav.shared.localhost import free_port
 
 REPO = Path(__file__).resolve().parents[2]
 ZENOH = REPO / "deploy" / "zenoh"
@@ -53,12 +54,6 @@ finally:
 """
 
 
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _configs(tmp: Path, endpoint: str) -> tuple[Path, Path]:
@@ -91,7 +86,7 @@ def _descendants_alive(pids: list[int]) -> list[int]:
 
 @pytest.mark.timeout(240)
 def test_goto_arrives_through_authenticated_router_and_everything_stops(tmp_path):
-    port = _free_port()
+    port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     offboard_cfg, edge_cfg = _configs(tmp_path, endpoint)
     with ProcessGroup(tmp_path / "logs") as procs:

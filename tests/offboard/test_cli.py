@@ -5,8 +5,9 @@ from __future__ import annotations
 import json
 
 from hallnav.offboard import operator
+from hallnav.shared.localhost import free_port
 
-from offboard_peer import free_port, hallnav, wait_alive, wait_until
+from offboard_peer import hallnav, wait_alive, wait_until
 
 
 def cli(port, *args, timeout="3"):
