@@ -367,3 +367,23 @@ def test_obstacle_memory_keeps_what_the_bottom_rows_lose():
     assert np.allclose(left_near, chair, atol=1e-9)         # the far point is cleared by both
     # ...but not for ever: a ghost of someone who came that close and left goes after near_unseen_s
     assert len(near.update(near.near_unseen_s + 0.5, (0.0, 0.0, 0.0), np.zeros((0, 2)))) == 0
+
+
+def test_place_arrival_uses_the_fused_position(m):
+    """A scene fix that says the robot is further along than odometry does makes it stop sooner."""
+    def run(fix: bool) -> float:
+        ex = RouteExecutor(m, CONTROL)
+        ex.start("m1", route((1, "none", 0.8)), odometry_m=0.0)   # stop at 9.6 m of hallway 1's 12 m
+        odom = 0.0
+        for k in range(400):
+            scene = (1, odom + 1.0, 0.3, 0.9) if fix and k % 5 == 0 and odom > 2.0 else None
+            intent = ex.update(ControlInputs(1, [1], False, odom, 0.0, scene=scene))
+            if any(kind == "arrived" for kind, _ in intent.events):
+                return odom
+            assert ex.pose() is not None and ex.pose().hallway == 1
+            odom += 0.08
+        raise AssertionError("never arrived")
+
+    plain, fused = run(False), run(True)
+    assert plain == pytest.approx(9.6, abs=0.1)
+    assert 8.3 < fused < 9.2        # the fixes pull the estimate about a metre ahead of odometry
