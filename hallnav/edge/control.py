@@ -175,8 +175,9 @@ class Step:
 class RouteExecutor:
     """Runs one route at a time; see the module docstring."""
 
-    FIRST_LEG_SIGMA_M = 1.0  # how well the caller's estimate of the start point is known
+    FIRST_LEG_SIGMA_M = 1.0  # how well a caller's estimate of the start point is known
     TURN_SIGMA_M = 0.3  # where a turn leaves the robot: the intersection's centre, near enough
+    POSE_MAX_SIGMA_M = 2.0  # a position less sure than this is not reported (the first leg, with no fix yet)
 
     def __init__(self, map_: Map, cfg: ControlConfig, positioning: PositioningConfig | None = None) -> None:
         self.map = map_
@@ -239,7 +240,9 @@ class RouteExecutor:
         self.paused = False
         self.finish_hallway = False
         self._enter_step(odometry_m - entry_s_m)
-        self._entry_sigma = self.FIRST_LEG_SIGMA_M
+        # With no estimate, the start is anywhere along the hallway: uniform over its length.
+        length = self.map.directed[self.steps[0].hallway].length
+        self._entry_sigma = self.FIRST_LEG_SIGMA_M if entry_s_m else max(self.FIRST_LEG_SIGMA_M, length / math.sqrt(12))
         self._first_leg = True  # armed by the first frame without an intersection (may start in a square)
         self._may_turn_back = True  # until the localisation first says where the robot is
         return [("mission_started", f"{len(self.steps)} steps from hallway {self.steps[0].hallway}")]
@@ -416,8 +419,9 @@ class RouteExecutor:
             f.wifi(inp.wifi_xy)
 
     def pose(self) -> AlongPose | None:
-        """The fused estimate while a route runs (None otherwise)."""
-        return self.position.pose() if self.active and self._entered else None
+        """The fused estimate while a route runs and it is known to ``POSE_MAX_SIGMA_M`` (None otherwise)."""
+        pose = self.position.pose() if self.active and self._entered else None
+        return pose if pose is not None and pose.sigma_m <= self.POSE_MAX_SIGMA_M else None
 
     def _enter_step(self, entry_odom: float) -> None:
         self._entered = False

@@ -380,7 +380,8 @@ def test_place_arrival_uses_the_fused_position(m):
             intent = ex.update(ControlInputs(1, [1], False, odom, 0.0, scene=scene))
             if any(kind == "arrived" for kind, _ in intent.events):
                 return odom
-            assert ex.pose() is not None and ex.pose().hallway == 1
+            # The start could be anywhere along the first hallway: no position until a fix says where.
+            assert (ex.pose() is not None) == (fix and odom > 2.0)
             odom += 0.08
         raise AssertionError("never arrived")
 
