@@ -88,3 +88,21 @@ def zenoh_client(zenoh_hub):
         yield session
     finally:
         session.close()
+
+
+@pytest.fixture(scope="module")
+def router():
+    """One real `hallnav router` (logins and access control as shipped) for a test module (~0.5 s to start);
+    tests/deploy and tests/dashboard use it."""
+    import sys
+
+    deploy_tests = str(Path(__file__).resolve().parent / "deploy")
+    if deploy_tests not in sys.path:
+        sys.path.insert(0, deploy_tests)
+    from deploy_helpers import start_router, stop_router
+
+    proc = start_router()
+    try:
+        yield proc
+    finally:
+        stop_router(proc)

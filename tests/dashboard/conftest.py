@@ -50,16 +50,6 @@ class Served:
         self.thread.join(timeout=10)
 
 
-@pytest.fixture(scope="module")
-def router():
-    """A real `hallnav router` (logins and access control as shipped) for a test module."""
-    from deploy_helpers import start_router, stop_router
-
-    proc = start_router()
-    try:
-        yield proc
-    finally:
-        stop_router(proc)
 
 
 @pytest.fixture

@@ -4,17 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from deploy_helpers import ROLES, role_config, start_router, stop_router
-
-
-@pytest.fixture(scope="module")
-def router():
-    """One router process for a test module (starting one costs ~0.5 s)."""
-    proc = start_router()
-    try:
-        yield proc
-    finally:
-        stop_router(proc)
+from deploy_helpers import ROLES, role_config
 
 
 @pytest.fixture(scope="module")

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import threading
+import time
 
 import numpy as np
 
@@ -84,3 +85,14 @@ def scripted_factory(perception: ScriptedPerception, fps: float = 30.0):
         return Parts(None, camera, perception, drive, perception.model_hash)
 
     return make
+
+
+def wait_until(predicate, timeout: float = 5.0, what: str = "condition"):
+    """Poll ``predicate`` until it returns something truthy (returned), or fail naming ``what``."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.02)
+    raise AssertionError(f"timed out after {timeout} s waiting for {what}")

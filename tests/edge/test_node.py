@@ -17,7 +17,7 @@ from hallnav.edge.node import EdgeNode
 from hallnav.shared import keys
 from hallnav.shared import messages as M
 from hallnav.shared.session import SessionConfig, open_session, payload_bytes
-from tests.edge.scripted import ScriptedPerception, scripted_config, scripted_factory
+from tests.edge.scripted import ScriptedPerception, scripted_config, scripted_factory, wait_until
 
 ROBOT = "r1"
 PERIOD = 0.1  # loop.rate_hz 10 in scripted_config
@@ -52,13 +52,7 @@ class Observer:
         return [(t, m) for t, m in self.items("event", since) if m.kind == kind]
 
     def wait(self, predicate, timeout=5.0, what="condition"):
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            value = predicate()
-            if value:
-                return value
-            time.sleep(0.02)
-        raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+        return wait_until(predicate, timeout, what)
 
     def last_status(self):
         items = self.items("status")

@@ -23,7 +23,7 @@ from rosbags.typesys import Stores, get_typestore
 
 from hallnav.edge.node import EdgeNode
 from hallnav.shared.session import payload_bytes
-from tests.edge.scripted import ScriptedPerception, scripted_config, scripted_factory
+from tests.edge.scripted import ScriptedPerception, scripted_config, scripted_factory, wait_until
 from tests.edge.test_node import command
 
 TS = get_typestore(Stores.ROS2_JAZZY)
@@ -63,13 +63,7 @@ class RosGraph:
 
 
 def wait(predicate, timeout=10.0, what="condition"):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.02)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+    return wait_until(predicate, timeout, what)
 
 
 def odometry_cdr(x, y, yaw):
