@@ -45,10 +45,12 @@ BN_MOMENTUM = 0.01
 def _same_pad(x: torch.Tensor, kernel: int, stride: int) -> torch.Tensor:
     """TensorFlow SAME padding (extra pixel bottom/right) for a strided conv.
 
-    The input size is a Python int at trace time, so ONNX export records
-    constant pads.
+    ``int()`` makes the input size a Python number at trace time, so the ONNX
+    export records constant pads (with dynamic batch the tracer otherwise
+    computes them from the tensor's shape on every run) and ONNX Runtime folds
+    each Pad into its convolution (``hallnav.training.export``).
     """
-    h, w = x.shape[-2:]
+    h, w = int(x.shape[-2]), int(x.shape[-1])
     ph = max((math.ceil(h / stride) - 1) * stride + kernel - h, 0)
     pw = max((math.ceil(w / stride) - 1) * stride + kernel - w, 0)
     if ph == 0 and pw == 0:

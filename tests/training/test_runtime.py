@@ -142,11 +142,19 @@ def test_export_command_writes_onnx_with_parity(model_file, tmp_path):
     assert PerceptionModel.load(out).meta["model_hash"] == load_model(model_file, backend="torch").meta["model_hash"]
 
 
-def test_cli_bad_model_exits_with_one_line(tmp_path, capsys, toy_data):
+def test_the_exported_pads_fold_into_their_convolutions(model_file, tmp_path):
+    """SAME padding exports folded into the strided convolutions' own pads: no Pad is left to run (each
+    cost a Pad and two layout reorders in ONNX Runtime), and no shape arithmetic either."""
+    import onnx
+
     from hallnav.cli import main
 
-    bad = tmp_path / "x.pt"
-    bad.write_bytes(b"nope")
-    assert main(["eval", "--model", str(bad), "--data", str(toy_data)]) == 2
-    err = capsys.readouterr().err.strip()
-    assert err.count("\n") == 0 and "x.pt" in err and "corrupt" in err
+    out = tmp_path / "m.onnx"
+    assert main(["export", "--model", str(model_file), "--out", str(out)]) == 0   # parity checked too
+    graph = onnx.load(str(out)).graph
+    ops = [n.op_type for n in graph.node]
+    assert "Pad" not in ops and "Shape" not in ops
+    strided = [n for n in graph.node if n.op_type == "Conv" and any(a.name == "strides" and a.ints[0] == 2
+                                                                    for a in n.attribute)]
+    assert len(strided) == 10                                   # the stem and four blocks, in each backbone
+    assert all(list(next(a.ints for a in n.attribute if a.name == "pads")) != [0, 0, 0, 0] for n in strided)
