@@ -70,7 +70,8 @@ class Intake:
 
     def __init__(self, cfg: OffboardConfig, core: Missions, store: Store, inbox: Inbox):
         self.cfg, self.core, self.store, self.inbox = cfg, core, store, inbox
-        self._last_event: dict[str, tuple[int, int]] = {}   # robot -> (boot, seq) of its newest live event
+        # robot -> (boot, seq) of its newest live event, for the robots the core knows (``_remember``)
+        self._last_event: dict[str, tuple[int, int]] = {}
         # key -> its robot, for keys already checked and allowed: the name check (a regex) once per key,
         # not once per message. Bounded, so that hostile names cannot grow it; the config does not change.
         self._robot_of_key: dict[str, str] = {}
@@ -109,12 +110,23 @@ class Intake:
                     if message.boot and boot == message.boot and message.seq > seq + 1:
                         self.inbox.put(("replay", robot))   # a gap: ask the edge for what we missed
                     if message.boot != boot or message.seq > seq:
-                        self._last_event[robot] = (message.boot, message.seq)
+                        self._remember(robot, message.boot, message.seq)
                 else:
                     self.inbox.put(("event_refused", robot))
             else:
                 self.inbox.put((what, robot, message))
         return callback
+
+    def _remember(self, robot: str, boot: int, seq: int) -> None:
+        """Note ``robot``'s newest event; past twice ``max_robots`` names, drop those the core forgot.
+
+        Any valid name is admitted while there is room, and the core forgets silent robots, so a sender
+        cycling through names would otherwise grow this without end."""
+        self._last_event[robot] = (boot, seq)
+        if len(self._last_event) > 2 * self.cfg.max_robots:
+            known = self.core.robots   # the loop thread changes it: one lookup at a time, no iteration
+            for name in [n for n in list(self._last_event) if n not in known and n != robot]:
+                self._last_event.pop(name, None)
 
     def request(self, query: Any) -> None:
         payload = payload_bytes(query)

@@ -9,6 +9,7 @@ that may use it, so that "nothing arrived" means "denied", not "too early".
 from __future__ import annotations
 
 import json
+import queue
 import subprocess
 import sys
 import time
@@ -264,3 +265,31 @@ def test_declared_publishers_reach_their_readers(sessions, sender, key, reader, 
     finally:
         publisher.undeclare()
         sub.undeclare()
+
+
+def test_large_payloads_reach_the_offboard_as_bytes_not_in_a_senders_shared_memory(sessions):
+    """offboard.json5 turns shared memory off: a payload from a sender on the same host arrives as
+    plain bytes, so no sender's 16 MiB pool is mapped into (and counted in the memory of) the service.
+    The operator, on zenoh's default, shows that the sender did use shared memory for it."""
+    key, body = keys.status("r9"), bytes(range(256)) * 4096   # 1 MiB: far past zenoh's 3 KB threshold
+    got: dict[str, queue.Queue] = {"offboard": queue.Queue(), "operator": queue.Queue()}
+    subs = [sessions[role].declare_subscriber(
+        key, lambda s, q=q: q.put((s.payload.as_shm() is not None, payload_bytes(s)))) for role, q in got.items()]
+    seen: dict[str, list[tuple[bool, bytes]]] = {role: [] for role in got}
+    try:
+        deadline = time.monotonic() + 5.0
+        while time.monotonic() < deadline and not any(shm for shm, _ in seen["operator"]):
+            sessions["edge"].put(key, body)
+            time.sleep(0.1)
+            for role, q in got.items():
+                seen[role] += drain(q)
+        time.sleep(SETTLE_S)
+        for role, q in got.items():
+            seen[role] += drain(q)
+    finally:
+        for sub in subs:
+            sub.undeclare()
+    if not any(shm for shm, _ in seen["operator"]):
+        pytest.skip("zenoh used no shared memory on this host: nothing to keep out")
+    assert seen["offboard"] and all(data == body for _, data in seen["offboard"])
+    assert not any(shm for shm, _ in seen["offboard"])

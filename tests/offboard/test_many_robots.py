@@ -2,7 +2,8 @@
 
 Telemetry of robots that appear together is spread over the period, latency
 quantiles come from a window kept sorted, the inbox hands items over in order
-and wakes a waiting loop, and a key's robot name is checked once.
+and wakes a waiting loop, a key's robot name is checked once, and what the
+callbacks keep per robot does not outgrow the robots the core knows.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ import collections
 import random
 import threading
 import time
+from types import SimpleNamespace
 
 from hallnav.offboard.config import OffboardConfig
 from hallnav.offboard.effects import Now, Publish
@@ -19,6 +21,7 @@ from hallnav.offboard.mission import Missions
 from hallnav.offboard.store import Store
 from hallnav.offboard.telemetry import Window, percentile
 from hallnav.shared import keys
+from hallnav.shared.messages import Event
 
 T0 = Now(mono=1000.0, wall=1_700_000_000.0)
 
@@ -128,3 +131,42 @@ def test_the_remembered_keys_are_bounded(tmp_path):
     for i in range(KNOWN_KEYS + 100):
         assert intake.robot_of(keys.status(f"r{i}"), "status") == f"r{i}"
     assert len(intake._robot_of_key) == KNOWN_KEYS
+
+
+def _sample(key: str, payload: bytes) -> SimpleNamespace:
+    """What the intake reads of a Zenoh sample: its key and its payload's bytes."""
+    return SimpleNamespace(key_expr=key, payload=SimpleNamespace(to_bytes=lambda: payload))
+
+
+def test_event_numbers_are_kept_only_for_robots_the_core_still_knows(tmp_path, small_map):
+    """A sender cycling through valid names, each forgotten after forget_after_s, leaves no trace."""
+    cfg = OffboardConfig(map="unused", db=str(tmp_path / "o.db"), max_robots=5, forget_after_s=30.0)
+    store = Store(cfg.db)
+    try:
+        now = T0
+        core = Missions(cfg, small_map, store, now)
+        inbox = Inbox()
+        intake = Intake(cfg, core, store, inbox)
+        on_event = intake.message(Event, "event")
+
+        def event(robot: str, seq: int) -> None:
+            message = Event(robot=robot, t_ns=1, kind="paused", seq=seq, boot=7)
+            on_event(_sample(keys.event(robot), message.pack()))
+            core.on_event(message, now)   # the loop's part: the core hears of the robot
+
+        core.on_alive("r1", True, now)   # alive: never forgotten
+        event("r1", 1)
+        for i in range(300):
+            event(f"fake{i}", 1)
+            if i % 4 == 3:               # the table is full: time passes, the silent fakes are forgotten
+                now = now.after(cfg.forget_after_s + 1.0)
+                core.tick(now)
+        assert len(core.robots) <= cfg.max_robots
+        assert len(intake._last_event) <= 2 * cfg.max_robots + 1   # before: 301, one per name ever seen
+        assert intake._last_event["r1"] == (7, 1)
+        while inbox.pop() is not None:
+            pass
+        event("r1", 3)                   # r1's numbers survived: a gap is still seen and asked for
+        assert ("replay", "r1") in [inbox.pop() for _ in range(len(inbox))]
+    finally:
+        store.close()
