@@ -140,6 +140,10 @@ def open_session(path: Path, threads: int | None, meta_key: str = META_KEY, how:
     opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
     if threads:
         opts.intra_op_num_threads = threads
+    # No spin-waiting between operators: a spinning pool thread holds a core the
+    # loop, Zenoh and the camera need, and on a shared 2-core VM it made 2 threads
+    # slower than 1 (146 vs 127 ms a frame; not spinning: 112 ms, side by side).
+    opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
     try:
         session = ort.InferenceSession(str(path), opts, providers=_providers(ort))
     except Exception as exc:

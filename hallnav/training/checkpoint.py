@@ -79,11 +79,11 @@ def torch_net(ckpt: dict):
 
 def exported(path: str | Path) -> Path:
     """The ``.onnx`` export of checkpoint ``path``, made once and cached; a damaged entry is rebuilt."""
-    from hallnav.training.export import export_onnx
+    from hallnav.training.export import GRAPH, export_onnx
 
     ckpt = read_checkpoint(path)
     meta = ckpt["meta"]
-    target = cache_dir() / f"{meta['model_hash']}.onnx"
+    target = cache_dir() / f"{meta['model_hash']}.g{GRAPH}.onnx"
     if target.is_file():
         try:
             cached = PerceptionModel.load(target, threads=1).meta

@@ -26,6 +26,9 @@ from hallnav.shared.contract import INPUT_SIZE
 from hallnav.shared.modelfile import META_KEY, OUTPUTS
 
 OPSET = 17
+# What the graph looks like, beyond the weights: the export cache (checkpoint.exported) keeps one file per
+# model hash and GRAPH, so a change here is exported again. 2: SAME pads folded into the convolutions.
+GRAPH = 2
 
 
 def export_onnx(net, meta: dict, out: str | Path) -> Path:
@@ -47,7 +50,7 @@ def export_onnx(net, meta: dict, out: str | Path) -> Path:
                               dynamic_axes={n: {0: "batch"} for n in ("rgb", *OUTPUTS)},
                               do_constant_folding=True, dynamo=False)
         model = onnx.load(str(tmp))
-        _fold_pads(model)
+        fold_pads(model)
         entry = model.metadata_props.add()
         entry.key, entry.value = META_KEY, json.dumps(meta, sort_keys=True)
         onnx.checker.check_model(model)
@@ -55,7 +58,7 @@ def export_onnx(net, meta: dict, out: str | Path) -> Path:
     return out
 
 
-def _fold_pads(model) -> None:
+def fold_pads(model) -> None:
     """Fold each SAME Pad into the convolution after it, as that convolution's ``pads``.
 
     The tracer writes TF SAME padding as a Pad (its amounts from a chain of

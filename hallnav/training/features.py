@@ -166,6 +166,13 @@ class FeatureSource:
                                   dynamic_axes={k: {0: "n"} for k in ("rgb", "trunk_a", "trunk_b", "pooled")},
                                   opset_version=17,
                                   dynamo=False)
+            import onnx
+
+            from hallnav.training.export import fold_pads
+
+            trunk = onnx.load(str(path))
+            fold_pads(trunk)                      # plain convolutions: no Pad and layout reorders to run
+            onnx.save(trunk, str(path))
             opts = ort.SessionOptions()
             opts.intra_op_num_threads = 1
             for _ in range(max(1, self.cfg.threads)):

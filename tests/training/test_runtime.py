@@ -10,6 +10,7 @@ import pytest
 
 from hallnav.edge.inference import ModelError, PerceptionModel
 from hallnav.training.checkpoint import load_model
+from hallnav.training.export import GRAPH
 
 
 @pytest.fixture(scope="module")
@@ -45,7 +46,7 @@ def test_metadata_and_onnx_cache(model_file, cache):
     for key in ("map", "map_hash", "model_hash", "input_size", "hallway_ids", "created", "metrics"):
         assert key in m.meta
     assert m.meta["input_size"] == [640, 360]
-    cached = cache / f"{m.meta['model_hash']}.onnx"
+    cached = cache / f"{m.meta['model_hash']}.g{GRAPH}.onnx"
     assert cached.is_file()
     stamp = cached.stat().st_mtime_ns
     load_model(model_file)
@@ -57,7 +58,7 @@ def test_metadata_and_onnx_cache(model_file, cache):
 
 def test_onnx_file_loads_without_torch(model_file, cache, tmp_path):
     m = load_model(model_file)
-    onnx_path = cache / f"{m.meta['model_hash']}.onnx"
+    onnx_path = cache / f"{m.meta['model_hash']}.g{GRAPH}.onnx"
     code = (
         "import sys; sys.modules['torch'] = None\n"       # any 'import torch' now fails
         "import numpy as np\n"
