@@ -11,18 +11,19 @@ the loop timer's (hallnav.edge.timing), the same numbers EdgeStatus reports.
 from __future__ import annotations
 
 import math
-import os
 import platform
 import subprocess
 import sys
 import threading
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 from hallnav.edge import config as C
 from hallnav.edge.camera import CameraFrame, CameraSource, uyvy_to_rgb
+from hallnav.shared.cpu import machine_line
 from hallnav.shared.errors import CommandError
 
 TARGET_NON_INFERENCE_MS = 8.0   # with local planning (costmap, A*, pure pursuit) in the loop
@@ -149,6 +150,13 @@ def _time_astar(problems: list[tuple], python_every: int = 4) -> dict:
             "python_searches": len(slow), "ratio_p50": float(np.percentile(ratio, 50)) if ratio else 0.0}
 
 
+def _perception_name(source) -> str:
+    """The source and, for the network, the file it runs (``precision: auto`` may have picked the int8 one)."""
+    model = getattr(source, "model", None)
+    name = getattr(source, "name", "?")
+    return f"{name} ({Path(model.path).name})" if model is not None and hasattr(model, "path") else name
+
+
 @dataclass
 class BenchReport:
     data: dict
@@ -263,9 +271,8 @@ def run_bench(cfg: C.EdgeConfig, map_, frames: int = 100, convert: str = "decima
     uyvy = float(np.percentile(camera.convert_ms, 50))
     infer_p50 = summary["inference"]["p50_ms"]
     data = {
-        "frames": frames, "perception": getattr(source, "name", "?"), "convert": convert,
-        "machine": f"{platform.machine()}, {os.cpu_count()} CPUs, {platform.python_implementation()} "
-                   f"{platform.python_version()}",
+        "frames": frames, "perception": _perception_name(source), "convert": convert,
+        "machine": f"{machine_line()}; {platform.python_implementation()} {platform.python_version()}",
         "stages": summary,
         "non_inference_p50_ms": non_inference,
         "uyvy_p50_ms": uyvy,

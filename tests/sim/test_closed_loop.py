@@ -228,6 +228,7 @@ def test_bench_runs_over_real_zenoh(default_map):
         assert d["stages"][stage]["n"] == 15
     assert 0 < d["uyvy_p50_ms"] < 50
     assert "capture -> subscriber" in report.text()
+    assert "units:" in d["machine"] and "GFLOP/s" in d["machine"]   # the CPU's units and matmul ceiling
 
 
 def test_drifting_odometry_is_fused_with_wifi_and_the_markers(default_map):
