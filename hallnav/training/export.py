@@ -99,7 +99,7 @@ def fold_pads(model) -> None:
         value = constant(pad.input[2]) if len(pad.input) > 2 and pad.input[2] else 0
         mode = next((a.s for a in pad.attribute if a.name == "mode"), b"constant")
         if (amounts is None or value is None or float(value) != 0.0 or mode != b"constant"
-                or not users or any(u.op_type != "Conv" for u in users)):
+                or not users or any(u.op_type != "Conv" or u.input[0] != pad.output[0] for u in users)):
             continue
         half = len(amounts) // 2                            # [x1_begin, x2_begin, ..., x1_end, ...]
         if amounts[:2].any() or amounts[half:half + 2].any() or (amounts < 0).any():
