@@ -450,6 +450,7 @@ class Missions:
             return
         if m.state != state:
             log.info("%s: mission %s %s -> %s%s", r.name, m.id, m.state, state, f" ({reason})" if reason else "")
+            r.dirty.add("pose")   # a dashboard sees "arrived" (or "failed") with where the robot is then
         m.state = state
         if reason is not None:
             m.reason = clip(reason)

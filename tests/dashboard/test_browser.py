@@ -184,9 +184,15 @@ def test_the_page_shows_sends_and_estops_the_robot_and_a_read_only_page_cannot(s
         op.screenshot(path=str(artefacts / "dashboard-not-arrived.png"))
         pytest.fail(f"the mission to the library did not arrive\n{_logs(procs)}")
     expect(op.locator('dd[data-field="mission"]')).to_contain_text("arrived → library")
-    x1, y1 = _robot_xy(op)
     # The library is 0.6 along hallway 3, at (28.8, 0); without a metric pose the page draws its middle (27, 0).
-    assert abs(x1 - 28.8) < 2.5 and abs(y1) < 2.0, (x1, y1)
+    # The robot stops there; the page draws it there once a pose from after the stop comes (2 Hz, or with the
+    # mission's change), and the lockstep sim may run faster than the wall clock.
+    near_library = """() => { const r = document.querySelector('.robot[data-robot="r1"]');
+        return Math.abs(parseFloat(r.dataset.x) - 28.8) < 2.5 && Math.abs(parseFloat(r.dataset.y)) < 2.0; }"""
+    try:
+        op.wait_for_function(near_library, timeout=20_000)
+    except sync_api.TimeoutError:
+        pytest.fail(f"arrived, but the page draws the robot at {_robot_xy(op)}, not at the library (28.8, 0)")
     ro.wait_for_function("""() => { const m = window.hallnav.values['r1/mission'];
                                     return m && m.state === 'arrived'; }""", timeout=20_000)
     ro.screenshot(path=str(artefacts / "dashboard-read-only.png"))
