@@ -15,10 +15,13 @@ the edge's ``--record DIR`` all read and write this one format::
          "goal": [0.52, 0.43],               hallway goal point, x/width and y/height
          "pose": {...}, "meta": {...},       optional: where the frame was taken, lighting,
                                              pedestrians, source ...
-         "prediction": {...}, "command": {...}}   optional: what the robot saw and did (recordings);
+         "prediction": {...}, "command": {...},   optional: what the robot saw and did (recordings);
                                              prediction uses the Prediction message's names
                                              (hallway, hallway_conf, hallway_filtered,
                                              driveable, intersection, goal)
+         "dense": {...}}                     optional: class map, depth and object boxes
+                                             (paper B's tasks; dataset_dense.py)
+    DIR/dense/000000_classes.png, DIR/dense/000000_depth.png   only with "dense" (dataset_dense.py)
     DIR/manifest.json       {"format": "hallnav-dataset", "version": 1, "map", "map_hash",
                              "camera": CameraModel.to_dict(), "seed", "count",
                              "counts": {task: labelled frames}, "per_hallway": {"7": n},
@@ -54,7 +57,7 @@ VERSION = 1
 WIDTH, HEIGHT = INPUT_WIDTH, INPUT_HEIGHT
 JPEG_QUALITY = 95
 SOURCES = ("sim", "recorded", "labelme")
-OPTIONAL_FIELDS = ("pose", "meta", "prediction", "command")
+OPTIONAL_FIELDS = ("pose", "meta", "prediction", "command", "dense")  # dense: dataset_dense.py
 MANIFEST = "manifest.json"
 LABELS = "labels.jsonl"
 IMAGES = "images"
@@ -175,6 +178,10 @@ def validate_record(rec: Any, index: int, where: str = "") -> None:
     for name in OPTIONAL_FIELDS:
         if name in rec and rec[name] is not None and not isinstance(rec[name], dict):
             raise DatasetError(f"{prefix}field {name!r} is {type(rec[name]).__name__}, expected an object or null")
+    if rec.get("dense") is not None:
+        from hallnav.shared.dataset_dense import validate_dense
+
+        validate_dense(rec["dense"], where)
 
 
 def image_name(index: int) -> str:

@@ -2,7 +2,8 @@
 
 What ``hallnav dataset check`` runs: everything ``read_dataset`` checks, plus
 the manifest's tallies against the labels, every image file (decoded, with
-``images``), and, given the map, that the dataset was made for it. The
+``images``), the optional dense labels' files and manifest tallies
+(dataset_dense.py), and, given the map, that the dataset was made for it. The
 ``Summary`` it returns (label coverage, intersection classes, per-hallway
 balance) is what the command prints.
 """
@@ -107,8 +108,11 @@ def check_dataset(root: str | Path, images: bool = True, map_: Any = None) -> Su
             CameraModel.from_dict(cam)
         except (ValueError, TypeError) as exc:
             raise DatasetError(f"{mpath}: field 'camera': {exc}") from None
+    _check_dense_tallies(ds)
     seen = set()
     for i, r in enumerate(ds.records):
+        if r.get("dense"):
+            _check_dense_files(ds, i, images)
         if r["image"] in seen:
             raise DatasetError(f"{ds.root / LABELS}:{i + 1}: field 'image' {r['image']!r} used by an earlier frame")
         seen.add(r["image"])
@@ -123,6 +127,44 @@ def check_dataset(root: str | Path, images: bool = True, map_: Any = None) -> Su
     return s
 
 
+def _check_dense_tallies(ds: Dataset) -> None:
+    """The manifest's ``dense`` section (dataset_dense.py) against the records; absent when no frame has any."""
+    from hallnav.shared.dataset_dense import DENSE, class_names_table
+
+    mpath = ds.root / MANIFEST
+    frames = sum(1 for r in ds.records if r.get(DENSE))
+    objects = sum(len(r[DENSE].get("objects") or ()) for r in ds.records if r.get(DENSE))
+    md = ds.manifest.get(DENSE)
+    if md is None:
+        if frames:
+            raise DatasetError(f"{mpath}: no 'dense' section but {frames} frames have dense labels")
+        return
+    if not isinstance(md, dict):
+        raise DatasetError(f"{mpath}: field 'dense' is {type(md).__name__}, expected an object")
+    for key, want in class_names_table().items():
+        if md.get(key) != want:
+            raise DatasetError(f"{mpath}: dense.{key} is {md.get(key)!r}, expected {want!r} (this version's classes)")
+    for key, actual in (("frames", frames), ("objects", objects)):
+        if md.get(key) != actual:
+            raise DatasetError(f"{mpath}: dense.{key} is {md.get(key)!r} but the labels have {actual}")
+
+
+def _check_dense_files(ds: Dataset, i: int, decode: bool) -> None:
+    """Frame ``i``'s class map and depth files exist (and, with ``decode``, decode to a valid size)."""
+    where = f"{ds.root / LABELS}:{i + 1}"
+    dense = ds.records[i]["dense"]
+    for key in ("classes", "depth"):
+        if dense.get(key) is None:
+            continue
+        if decode:
+            try:
+                ds.load_classes(i) if key == "classes" else ds.load_depth(i)
+            except DatasetError as exc:
+                raise DatasetError(f"{where}: field 'dense.{key}': {exc}") from None
+        elif not (ds.root / dense[key]).is_file():
+            raise DatasetError(f"{where}: field 'dense.{key}': {ds.root / dense[key]} missing")
+
+
 def format_summary(s: Summary) -> str:
     """Human-readable report: coverage, intersection classes, a per-hallway table."""
     m = s.manifest
@@ -135,6 +177,10 @@ def format_summary(s: Summary) -> str:
     ]
     if s.driveable_mean is not None:
         lines.append(f"driveable: mean boundary at {s.driveable_mean:.2f} of the image height")
+    dense = m.get("dense")
+    if isinstance(dense, dict):
+        lines.append(f"dense labels: {dense.get('frames')} frames ({_pct(dense.get('frames') or 0, s.count)}), "
+                     f"{dense.get('objects')} object boxes; classes {', '.join(map(str, dense.get('classes') or []))}")
     if s.unlabelled_hallway:
         lines.append(f"frames without a hallway label: {s.unlabelled_hallway}")
     if s.per_hallway:

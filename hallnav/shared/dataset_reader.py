@@ -4,7 +4,9 @@ The one reader of hallnav's dataset format (dataset.py describes the folder):
 a folder without a manifest (its writer did not finish), a manifest of another
 format, or a labels.jsonl record that breaks the format is refused with one
 ``DatasetError`` line naming the file, line and field. ``iter_label_arrays``
-turns the records into dense arrays for quick analysis.
+turns the records into dense arrays for quick analysis. A frame's optional
+class map, depth and boxes (dataset_dense.py) are read only when asked for
+(``Dataset.load_classes``, ``load_walkable``, ``load_depth``, ``objects``).
 """
 
 from __future__ import annotations
@@ -46,6 +48,47 @@ class Dataset:
     def load_image(self, i: int) -> np.ndarray:
         """Frame ``i`` as (360, 640, 3) uint8 RGB."""
         return load_image_file(self.root / self.records[i]["image"])
+
+    def dense(self, i: int) -> dict[str, Any] | None:
+        """Frame ``i``'s ``dense`` field (dataset_dense.py), or None when it has none."""
+        return self.records[i].get("dense")
+
+    def load_classes(self, i: int, frame_size: bool = False) -> np.ndarray | None:
+        """Frame ``i``'s uint8 class map (IDs of contract.SEG_CLASSES), None when it has none; at its stored
+        size, or with ``frame_size`` repeated up to 640x360."""
+        from hallnav.shared.dataset_dense import decode_classes, to_frame_size
+
+        classes = self._dense_file(i, "classes", decode_classes)
+        return to_frame_size(classes) if classes is not None and frame_size else classes
+
+    def load_walkable(self, i: int, frame_size: bool = False) -> np.ndarray | None:
+        """Frame ``i``'s walkable mask (bool, from its class map), None when it has no class map."""
+        from hallnav.shared.dataset_dense import walkable_mask
+
+        classes = self.load_classes(i, frame_size)
+        return walkable_mask(classes) if classes is not None else None
+
+    def load_depth(self, i: int, frame_size: bool = False) -> np.ndarray | None:
+        """Frame ``i``'s depth in metres (float32, NaN where none), None when it has none."""
+        from hallnav.shared.dataset_dense import decode_depth, to_frame_size
+
+        depth = self._dense_file(i, "depth", decode_depth)
+        return to_frame_size(depth) if depth is not None and frame_size else depth
+
+    def objects(self, i: int) -> list[dict[str, Any]]:
+        """Frame ``i``'s object boxes (dataset_dense.py); empty when it has none."""
+        return list((self.dense(i) or {}).get("objects") or [])
+
+    def _dense_file(self, i: int, key: str, decode: Any) -> np.ndarray | None:
+        name = (self.dense(i) or {}).get(key)
+        if name is None:
+            return None
+        path = self.root / name
+        try:
+            data = path.read_bytes()
+        except OSError:
+            raise DatasetError(f"{path}: {key} file of frame {i} missing or unreadable") from None
+        return decode(data, str(path))
 
     @property
     def camera(self) -> Any:

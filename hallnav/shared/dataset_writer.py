@@ -4,7 +4,8 @@ The writer of hallnav's dataset format (dataset.py describes the folder): every
 frame's JPEG and labels.jsonl line go into ``DIR.partial``; closing it without an
 error writes the manifest last and renames the folder to ``DIR``, so a crash
 never leaves a folder that looks complete. The simulator, the LabelMe importer
-and the edge's ``--record DIR`` all write through it.
+and the edge's ``--record DIR`` all write through it; a frame's optional dense
+labels (dataset_dense.py) go to ``DIR/dense/``.
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ from hallnav.shared.dataset import (
     image_name,
     normalise_labels,
 )
+from hallnav.shared.dataset_dense import DENSE, EncodedDense, class_names_table, dense_file_names
 
 
 def _json_line(obj: Any) -> str:
@@ -101,6 +103,8 @@ class DatasetWriter:
         self.count = 0
         self.counts = Counter({t: 0 for t in TASKS})
         self.per_hallway: Counter = Counter()
+        self.dense_frames = 0  # frames with dense labels, and their objects: the manifest's "dense" tallies
+        self.dense_objects = 0
         self._labels: TextIO | None = None
         self._closed = False
 
@@ -165,6 +169,8 @@ class DatasetWriter:
             "per_hallway": {str(k): self.per_hallway[k] for k in sorted(self.per_hallway)},
             "created": _created_stamp(),
             **_jsonable(self.extra),
+            **({DENSE: {**class_names_table(), "frames": self.dense_frames, "objects": self.dense_objects}}
+               if self.dense_frames else {}),
         }
 
     # -- frames
@@ -173,7 +179,8 @@ class DatasetWriter:
             meta: Mapping[str, Any] | None = None, **optional: Any) -> int:
         """Append one frame (RGB uint8 640x360) with its labels; returns its index.
 
-        ``optional`` takes ``pose``, ``prediction`` and ``command`` (recordings).
+        ``optional`` takes ``pose``, ``prediction`` and ``command`` (recordings)
+        and ``dense`` (an ``EncodedDense`` of dataset_dense.py).
         """
         return self.add_encoded(encode_jpeg(rgb), labels, meta, **optional)
 
@@ -192,8 +199,11 @@ class DatasetWriter:
                 rec[name] = _jsonable(dict(optional[name]))
         if meta:
             rec["meta"] = _jsonable(dict(meta))
+        files = self._dense_fields(rec, index, optional.get("dense"))
         line = _json_line(rec)  # before writing anything: a bad record leaves no orphan image
         (self.partial / rec["image"]).write_bytes(jpeg)
+        for name, data in files.items():
+            (self.partial / name).write_bytes(data)
         self._labels.write(line + "\n")
         self.count += 1
         for t in TASKS:
@@ -201,3 +211,28 @@ class DatasetWriter:
         if rec["hallway"] is not None:
             self.per_hallway[rec["hallway"]] += 1
         return index
+
+    def _dense_fields(self, rec: dict[str, Any], index: int, dense: Any) -> dict[str, bytes]:
+        """Put a frame's dense labels into ``rec``; returns the files to write (name -> bytes)."""
+        if dense is None:
+            return {}
+        if not isinstance(dense, EncodedDense):
+            raise DatasetError(f"record field 'dense' is {type(dense).__name__}, expected an EncodedDense "
+                               f"(hallnav.shared.dataset_dense.encode_dense)")
+        names = dense_file_names(index)
+        files: dict[str, bytes] = {}
+        field: dict[str, Any] = {}
+        for key, data in (("classes", dense.classes_png), ("depth", dense.depth_png)):
+            if data is not None:
+                field[key] = names[key]
+                files[names[key]] = data
+        if dense.objects is not None:
+            field["objects"] = dense.objects
+        if not field:
+            return {}
+        if files:
+            (self.partial / DENSE).mkdir(exist_ok=True)
+        rec[DENSE] = field
+        self.dense_frames += 1
+        self.dense_objects += len(dense.objects or ())
+        return files

@@ -23,7 +23,11 @@ same is a *plan* of poses, drawn from the seed alone (``plan_samples``):
   first one close and near the centre line so that it occludes the boundary;
 * every frame draws its own lighting (``Lighting.random``);
 * each frame's ``pose`` says where it was taken: x, y, theta, and for paper
-  B's positioning the directed hallway, metres along it and its block.
+  B's positioning the directed hallway, metres along it and its block;
+* with ``dense`` (``--dense-labels``) each frame also gets paper B's dense
+  labels (render_labels.DenseLabels, stored as dataset_dense.py describes):
+  the class map at 640x360, the depth at 320x180 (``DEPTH_STEP``) and the
+  object boxes. Without it the dataset is byte for byte what it was.
 
 Each frame has its own random generator derived from ``(seed, index)``, so the
 output does not depend on the number of workers and the same seed gives the
@@ -43,6 +47,7 @@ from typing import Any
 import numpy as np
 
 from hallnav.shared.dataset import encode_jpeg
+from hallnav.shared.dataset_dense import EncodedDense, encode_dense
 from hallnav.shared.dataset_writer import DatasetWriter
 from hallnav.shared.progress import Progress
 
@@ -51,6 +56,7 @@ MAX_HEADING_DEG = 30.0          # paper A: images more than 30 degrees off-axis 
 APPROACH_BEFORE_M = 1.2         # approach zone: this far before the marker ...
 APPROACH_AFTER_M = 0.8          # ... to this far past it ("slightly after that location")
 APPROACH_SHARE = 0.35
+DEPTH_STEP = 2                  # dense labels: the depth image keeps every 2nd row and column (320x180)
 
 
 @dataclass(frozen=True)
@@ -229,6 +235,14 @@ class FrameMaker:
 
     def make(self, spec: SampleSpec) -> tuple[np.ndarray, dict, dict, dict]:
         """(rgb, labels, meta, pose) of one planned frame."""
+        return self._make(spec, False)[:4]
+
+    def make_dense(self, spec: SampleSpec) -> tuple[np.ndarray, dict, dict, dict, Any]:
+        """(rgb, labels, meta, pose, dense) of one planned frame: ``make``'s, the same bytes, and its
+        ``render_labels.DenseLabels``."""
+        return self._make(spec, True)
+
+    def _make(self, spec: SampleSpec, dense: bool) -> tuple[np.ndarray, dict, dict, dict, Any]:
         from hallnav.sim.lighting import Lighting
 
         rng = np.random.default_rng(spec.seed)
@@ -242,7 +256,7 @@ class FrameMaker:
         sky_cache = getattr(self.renderer, "_sky_cache", None)
         if isinstance(sky_cache, dict):
             sky_cache.clear()
-        frame = self.renderer.render(pose, obstacles=obstacles, lighting=lighting, rng=rng)
+        frame = self.renderer.render(pose, obstacles=obstacles, lighting=lighting, rng=rng, with_dense=dense)
         labels = labels_dict(frame.labels)
         meta = {
             "source": "sim",
@@ -254,7 +268,8 @@ class FrameMaker:
             "furniture": sum(1 for o in obstacles if _kind(o) != "pedestrian"),
             "lighting": _plain(lighting),
         }
-        return frame.rgb, labels, meta, {**_pose_dict(pose), **self.where(pose, labels["hallway"], spec)}
+        where = {**_pose_dict(pose), **self.where(pose, labels["hallway"], spec)}
+        return frame.rgb, labels, meta, where, frame.dense
 
     def where(self, pose, hallway: int | None, spec: SampleSpec) -> dict:
         """Paper B's positioning labels: the directed hallway, metres along it and the block (``Map.blocks``)."""
@@ -285,6 +300,11 @@ def _pose_dict(pose: Any) -> dict:
     return {"x": round(x, 4), "y": round(y, 4), "theta": round(theta, 5)}
 
 
+def encode_frame_dense(dense: Any) -> EncodedDense:
+    """A frame's ``DenseLabels`` as the dataset stores them (depth every ``DEPTH_STEP``-th pixel)."""
+    return encode_dense(dense.classes, dense.depth[::DEPTH_STEP, ::DEPTH_STEP], dense.objects)
+
+
 def labels_dict(labels: Any) -> dict:
     """The renderer's ``Labels`` (goal already normalised) as the dataset's label dict."""
     driveable, goal = labels.driveable, labels.goal
@@ -300,15 +320,19 @@ def labels_dict(labels: Any) -> dict:
 
 _WORKER: FrameMaker | None = None
 _WORKER_ERROR: BaseException | None = None
+_WORKER_DENSE = False
 
 
-def _worker_init(map_path: str, seed: int, camera: dict | None, single_thread: bool = False) -> None:
+def _worker_init(map_path: str, seed: int, camera: dict | None, single_thread: bool = False,
+                 dense: bool = False) -> None:
     """Build this process's world and renderer; a failure is kept and raised by the first task.
 
     (An initializer that raises makes multiprocessing.Pool respawn workers forever.)
     """
-    global _WORKER, _WORKER_ERROR
+    global _WORKER, _WORKER_ERROR, _WORKER_DENSE
     from hallnav.shared.camera import CameraModel
+
+    _WORKER_DENSE = dense
 
     if single_thread:  # K processes x OpenCV's own thread pool would oversubscribe the cores
         import cv2
@@ -321,35 +345,42 @@ def _worker_init(map_path: str, seed: int, camera: dict | None, single_thread: b
         _WORKER, _WORKER_ERROR = None, exc
 
 
-def _worker_make(spec: SampleSpec) -> tuple[bytes, dict, dict, dict]:
+def _encoded(maker: FrameMaker, spec: SampleSpec, dense: bool) -> tuple[bytes, dict, dict, dict, Any]:
+    if not dense:
+        rgb, labels, meta, pose = maker.make(spec)
+        return encode_jpeg(rgb), labels, meta, pose, None
+    rgb, labels, meta, pose, frame_dense = maker.make_dense(spec)
+    return encode_jpeg(rgb), labels, meta, pose, encode_frame_dense(frame_dense)
+
+
+def _worker_make(spec: SampleSpec) -> tuple[bytes, dict, dict, dict, Any]:
     if _WORKER is None:
         raise _WORKER_ERROR or RuntimeError("frame worker not initialised")
-    rgb, labels, meta, pose = _WORKER.make(spec)
-    return encode_jpeg(rgb), labels, meta, pose
+    return _encoded(_WORKER, spec, _WORKER_DENSE)
 
 
 def make_frames(map_path: str | Path, seed: int, specs: list[SampleSpec], workers: int = 1,
-                camera: Any = None) -> Iterator[tuple[bytes, dict, dict, dict]]:
-    """Encoded frames in spec order, rendered by ``workers`` processes (1 = in this process)."""
+                camera: Any = None, dense: bool = False) -> Iterator[tuple[bytes, dict, dict, dict, Any]]:
+    """(jpeg, labels, meta, pose, dense) in spec order, rendered by ``workers`` processes (1 = in this
+    process); dense is an ``EncodedDense`` with ``dense``, else None."""
     cam = camera.to_dict() if camera is not None else None
     if workers <= 1:
         maker = FrameMaker(map_path, seed, camera)
         for spec in specs:
-            rgb, labels, meta, pose = maker.make(spec)
-            yield encode_jpeg(rgb), labels, meta, pose
+            yield _encoded(maker, spec, dense)
         return
     # "spawn", not "fork": a parent that has already used OpenCV has a thread pool that a
     # forked child inherits half of, and cv2 calls in the child can then hang forever.
     ctx = multiprocessing.get_context("spawn")
-    with ctx.Pool(workers, initializer=_worker_init, initargs=(str(map_path), seed, cam, True)) as pool:
+    with ctx.Pool(workers, initializer=_worker_init, initargs=(str(map_path), seed, cam, True, dense)) as pool:
         # imap keeps spec order whatever worker finishes first: the output is worker-count independent.
         yield from pool.imap(_worker_make, specs, chunksize=4)
 
 
 def generate(map_path: str | Path, out: str | Path, n: int, seed: int, pedestrians_share: float = 0.5,
              approach_share: float = APPROACH_SHARE, workers: int = 1, overwrite: bool = False,
-             progress: bool = True, camera: Any = None) -> tuple[Path, float]:
-    """Render and write a dataset; returns (folder, frames per second)."""
+             progress: bool = True, camera: Any = None, dense: bool = False) -> tuple[Path, float]:
+    """Render and write a dataset (with ``dense``, with dense labels too); returns (folder, frames per second)."""
     from hallnav.shared.camera import CameraModel
     from hallnav.shared.mapfile import load_map
 
@@ -362,8 +393,8 @@ def generate(map_path: str | Path, out: str | Path, n: int, seed: int, pedestria
     t0 = time.monotonic()
     with DatasetWriter(out, map=map_, camera=camera, seed=seed, source="sim", overwrite=overwrite,
                        extra=extra) as writer:
-        for jpeg, labels, meta, pose in make_frames(map_path, seed, specs, workers, camera):
-            writer.add_encoded(jpeg, labels, meta, pose=pose)
+        for jpeg, labels, meta, pose, frame_dense in make_frames(map_path, seed, specs, workers, camera, dense):
+            writer.add_encoded(jpeg, labels, meta, pose=pose, dense=frame_dense)
             if bar:
                 bar.update()
     if bar:

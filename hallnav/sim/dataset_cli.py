@@ -2,6 +2,7 @@
 
 Usage:
     hallnav dataset generate --map deploy/maps/default.yaml --n 6000 --seed 1 --out data/sim --workers 2
+    hallnav dataset generate --n 600 --seed 1 --out data/sim-dense --dense-labels   # + class map, depth, boxes
     hallnav dataset check data/sim
     hallnav dataset show data/sim --index 12 -o frame12.png
     hallnav dataset show data/sim --index 12 --birdseye -o frame12.png
@@ -9,7 +10,8 @@ Usage:
     hallnav dataset wifi --n 20000 --seed 1 --out data/wifi                # RSSI windows (sim/wifi.py)
 
 The format (DIR/images/*.jpg, DIR/labels.jsonl, DIR/manifest.json) is described
-in hallnav/shared/dataset.py and the README. Every command exits non-zero with
+in hallnav/shared/dataset.py and docs/your-building.md; the optional dense labels
+(DIR/dense/*.png and each record's "dense" field) in hallnav/shared/dataset_dense.py. Every command exits non-zero with
 one line naming the bad file, record or field.
 """
 
@@ -49,6 +51,9 @@ def register(groups: dict) -> None:
                    help="share of frames near an intersection marker, 0..1 (default 0.35)")
     p.add_argument("--workers", type=int, default=1, metavar="K", help="render processes (default 1)")
     p.add_argument("--overwrite", action="store_true", help="replace OUT if it exists")
+    p.add_argument("--dense-labels", action="store_true",
+                   help="also write paper B's labels: per-pixel class map (640x360 PNG), depth (320x180 PNG, "
+                        "mm) and object boxes with class and distance (hallnav/shared/dataset_dense.py)")
     p.set_defaults(func=cmd_generate)
 
     p = sub.add_parser(
@@ -66,13 +71,17 @@ def register(groups: dict) -> None:
         "show", help="draw one frame with its labels (paper A Fig. 3/5)", formatter_class=fmt,
         description=("Draw frame K with its labels: driveable boundary (yellow), goal (magenta dot),\n"
                      "hallway ID and intersection flag (magenta text); --birdseye adds the boundary\n"
-                     "projected onto the floor in the robot frame.\n\n"
+                     "projected onto the floor in the robot frame. A frame with dense labels also gets\n"
+                     "its walkable mask (green tint; --classes: every class in its colour) and its\n"
+                     "object boxes with class and distance.\n\n"
                      "example:\n  hallnav dataset show data/sim --index 12 --birdseye -o frame12.png"))
     p.add_argument("dir", type=Path, help="dataset folder")
     p.add_argument("--index", type=int, default=0, metavar="K", help="frame index (default 0)")
     p.add_argument("--birdseye", action="store_true", help="add a bird's-eye panel of the projected boundary")
     p.add_argument("--prediction", action="store_true",
                    help="draw the frame's recorded prediction (edge --record) instead of its labels")
+    p.add_argument("--classes", action="store_true",
+                   help="tint every class of the class map, not only the walkable floor")
     p.add_argument("-o", "--output", type=Path, required=True, help="image to write (.png or .jpg)")
     p.set_defaults(func=cmd_show)
 
@@ -85,6 +94,8 @@ def register(groups: dict) -> None:
     p.add_argument("--out", required=True, help="dataset folder to create")
     p.add_argument("--workers", type=int, default=1, help="render processes (default 1)")
     p.add_argument("--overwrite", action="store_true", help="replace OUT if it exists")
+    p.add_argument("--dense-labels", action="store_true",
+                   help="also write the class map, depth and object boxes (as generate --dense-labels)")
     p.set_defaults(func=cmd_generate_test)
 
     wifi.register(groups)  # hallnav dataset wifi: RSSI windows (hallnav/sim/wifi.py)
@@ -120,7 +131,7 @@ def cmd_generate(args: argparse.Namespace) -> int:
 
     try:
         out, rate = generate(map_path, args.out, args.n, args.seed, args.pedestrians_share,
-                             args.approach_share, args.workers, args.overwrite)
+                             args.approach_share, args.workers, args.overwrite, dense=args.dense_labels)
     except (DatasetError, WorldError) as exc:
         raise CommandError(str(exc)) from None
     print(f"wrote {args.n} frames to {out} ({rate:.1f} frames/s with {args.workers} worker(s))")
@@ -158,7 +169,8 @@ def cmd_show(args: argparse.Namespace) -> int:
         if not 0 <= args.index < len(ds):
             raise CommandError(f"--index {args.index} out of range: {args.dir} has frames 0..{len(ds) - 1}", 2)
         img = draw_record(ds.load_image(args.index), ds.records[args.index], ds.camera, birdseye=args.birdseye,
-                          prediction=args.prediction)
+                          prediction=args.prediction, classes=ds.load_classes(args.index, frame_size=True),
+                          objects=ds.objects(args.index), all_classes=args.classes)
     except (DatasetError, ValueError) as exc:
         raise CommandError(f"{args.dir}: {exc}" if not isinstance(exc, DatasetError) else str(exc)) from None
     import cv2
@@ -174,7 +186,7 @@ def cmd_generate_test(args: argparse.Namespace) -> int:
 
     try:
         out, fps = generate_heldout(_map_path(args.map), args.out, args.n, args.seed, args.world_seed,
-                                    args.workers, args.overwrite)
+                                    args.workers, args.overwrite, dense=args.dense_labels)
     except (DatasetError, ValueError) as exc:
         raise CommandError(str(exc), 2) from None
     print(f"wrote {args.n} frames to {out} (world seed {args.world_seed}, pose seed {args.seed}, "

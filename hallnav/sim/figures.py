@@ -13,7 +13,10 @@ magenta. ``draw_birdseye``: the same boundary projected onto the floor with
 the camera's ground homography, in the robot frame (x forward = up, y left =
 left), with the robot, the camera's field of view, the free-space polygon and
 range rings. The edge and the README reuse both for predictions (pass the
-network's outputs instead of labels). Images are RGB uint8.
+network's outputs instead of labels). ``draw_dense``: a frame's dense labels
+(hallnav/shared/dataset_dense.py), the walkable mask as a green tint (or every
+class in its ``CLASS_COLOURS`` colour) and each object's box with its class
+and distance. Images are RGB uint8.
 """
 
 from __future__ import annotations
@@ -30,6 +33,10 @@ GREEN = (60, 200, 90)
 GREY = (150, 150, 150)
 DARK = (25, 25, 30)
 WHITE = (240, 240, 240)
+# One colour per class of contract.SEG_CLASSES, in its order; unlabelled pixels stay untinted.
+CLASS_COLOURS = ((120, 170, 240), GREEN, (175, 160, 40), (150, 140, 170), (235, 60, 60), (245, 150, 30),
+                 (40, 170, 245), (190, 90, 220), (250, 250, 250))
+TINT_ALPHA = 0.4
 
 
 def boundary_pixels(driveable: Sequence[float], width: int = 640, height: int = 360) -> tuple[np.ndarray, np.ndarray]:
@@ -193,11 +200,57 @@ def prediction_fields(pred: dict) -> tuple[Any, Any, Any, Any, Any]:
     return d, pred.get("goal"), hallway, pred.get("intersection"), conf
 
 
+def draw_dense(rgb: np.ndarray, classes: np.ndarray | None = None, objects: Sequence[dict] | None = None,
+               all_classes: bool = False) -> np.ndarray:
+    """A copy of ``rgb`` with a frame's dense labels: the walkable pixels of ``classes`` (a class map at the
+    image's size) tinted green, or with ``all_classes`` every class tinted in its colour; each object's box,
+    class, distance and ground-contact point."""
+    import cv2
+
+    from hallnav.shared.contract import OBJECT_CLASSES, SEG_CLASSES
+    from hallnav.shared.dataset_dense import walkable_mask
+
+    img = np.ascontiguousarray(np.asarray(rgb, np.uint8).copy())
+    if classes is not None:
+        classes = np.asarray(classes)
+        if classes.shape != img.shape[:2]:
+            raise ValueError(f"class map is {classes.shape}, the image {img.shape[:2]}")
+        palette = np.zeros((256, 3), np.uint8)
+        palette[: len(CLASS_COLOURS)] = CLASS_COLOURS
+        tint = walkable_mask(classes) if not all_classes else classes < len(SEG_CLASSES)
+        blend = cv2.addWeighted(palette[classes], TINT_ALPHA, img, 1.0 - TINT_ALPHA, 0.0)
+        np.copyto(img, blend, where=tint[..., None])
+    def colour_of(obj: dict) -> tuple[int, int, int]:
+        return CLASS_COLOURS[SEG_CLASSES.index(obj["class"])] if obj["class"] in OBJECT_CLASSES else WHITE
+
+    for obj in objects or ():
+        x0, y0, x1, y1 = (int(v) for v in obj["box"])
+        cv2.rectangle(img, (x0, y0), (x1 - 1, y1 - 1), DARK, 3)
+        cv2.rectangle(img, (x0, y0), (x1 - 1, y1 - 1), colour_of(obj), 1)
+    for obj in objects or ():  # the names after all the boxes, so no box crosses one
+        x0, y0, x1, y1 = (int(v) for v in obj["box"])
+        colour = colour_of(obj)
+        text = obj["class"] + (f" {obj['distance_m']:.1f} m" if obj.get("distance_m") is not None else "")
+        tw, th = _text_size(text, 0.4, 1)
+        ty = y0 - 3 if y0 >= th + 6 else y1 + th + 3  # above the box, or below it when that is off the image
+        cv2.rectangle(img, (x0, ty - th - 3), (x0 + tw + 4, ty + 3), colour, -1)
+        cv2.putText(img, text, (x0 + 2, ty), cv2.FONT_HERSHEY_SIMPLEX, 0.4, DARK, 1, cv2.LINE_AA)
+        contact = obj.get("contact")
+        if contact is not None and 0 <= contact[0] < img.shape[1] and 0 <= contact[1] < img.shape[0]:
+            c = (int(round((contact[0] - 0.5) * 16)), int(round((contact[1] - 0.5) * 16)))
+            cv2.circle(img, c, 4 * 16, DARK, -1, cv2.LINE_AA, shift=4)
+            cv2.circle(img, c, 3 * 16, colour, -1, cv2.LINE_AA, shift=4)
+    return img
+
+
 def draw_record(rgb: np.ndarray, record: dict, camera: Any, birdseye: bool = False,
-                prediction: bool = False) -> np.ndarray:
+                prediction: bool = False, classes: np.ndarray | None = None, objects: Sequence[dict] | None = None,
+                all_classes: bool = False) -> np.ndarray:
     """One dataset record drawn with its labels (or, with ``prediction``, what the robot predicted).
 
-    With ``birdseye`` the top view sits to the right of the image.
+    ``classes`` (the frame's class map, at the image's size) and ``objects``
+    (its boxes) add its dense labels (``draw_dense``), under the paper A labels;
+    with ``birdseye`` the top view sits to the right of the image.
     """
     if prediction:
         if not isinstance(record.get("prediction"), dict):
@@ -206,6 +259,8 @@ def draw_record(rgb: np.ndarray, record: dict, camera: Any, birdseye: bool = Fal
     else:
         drive, goal, hallway, inter, conf = (record.get("driveable"), record.get("goal"), record.get("hallway"),
                                              record.get("intersection"), None)
+    if not prediction and (classes is not None or objects):
+        rgb = draw_dense(rgb, classes, objects, all_classes)
     over = draw_overlay(rgb, drive, goal, hallway, inter, conf)
     index = record.get("index")
     if index is not None:

@@ -19,8 +19,9 @@ from pathlib import Path
 
 
 def generate_heldout(map_path: str | Path, out: str | Path, n: int, seed: int, world_seed: int = 0,
-                     workers: int = 1, overwrite: bool = False) -> tuple[Path, float]:
-    """Render ``n`` frames of world ``world_seed`` at poses drawn from ``seed``; returns (folder, fps)."""
+                     workers: int = 1, overwrite: bool = False, dense: bool = False) -> tuple[Path, float]:
+    """Render ``n`` frames of world ``world_seed`` at poses drawn from ``seed`` (with ``dense``, with dense
+    labels too, as ``hallnav dataset generate --dense-labels``); returns (folder, fps)."""
     from hallnav.shared.camera import CameraModel
     from hallnav.shared.dataset_writer import DatasetWriter
     from hallnav.shared.mapfile import load_map
@@ -36,7 +37,7 @@ def generate_heldout(map_path: str | Path, out: str | Path, n: int, seed: int, w
     with Progress(n, f"generate {Path(out).name}", unit="frames") as bar, \
             DatasetWriter(out, map=map_, camera=camera, seed=seed, source="sim", overwrite=overwrite,
                           extra=extra) as writer:
-        for jpeg, labels, meta, pose in make_frames(map_path, world_seed, specs, workers, camera):
-            writer.add_encoded(jpeg, labels, meta, pose=pose)
+        for jpeg, labels, meta, pose, frame_dense in make_frames(map_path, world_seed, specs, workers, camera, dense):
+            writer.add_encoded(jpeg, labels, meta, pose=pose, dense=frame_dense)
             bar.update()
     return Path(out), n / max(time.monotonic() - t0, 1e-9)

@@ -29,7 +29,7 @@ from hallnav.shared.camera import CameraModel
 from hallnav.sim import textures as tx
 from hallnav.sim.lighting import Lighting, colour_gains
 from hallnav.sim.render_actors import ActorPainter, SceneDepth
-from hallnav.sim.render_labels import Labeller, Labels
+from hallnav.sim.render_labels import DenseLabels, Labeller, Labels
 from hallnav.sim.render_rays import N_BINS, RayTables
 from hallnav.sim.world import CEIL_RES_M, RES_M, SEM_WALL, SHADOW_RES_M, PoseInfo, World
 
@@ -44,6 +44,8 @@ class Frame:
     pose: tuple[float, float, float]
     truth: PoseInfo | None = None
     depth: np.ndarray | None = field(default=None, repr=False)  # (H, W) float32 horizontal metres; inf = sky
+    instances: np.ndarray | None = field(default=None, repr=False)  # (H, W) uint16: 1 + index in obstacles; 0
+    dense: DenseLabels | None = field(default=None, repr=False)  # class map, depth, boxes (render_labels.py)
 
 
 class Renderer(RayTables, Labeller, ActorPainter):
@@ -63,12 +65,14 @@ class Renderer(RayTables, Labeller, ActorPainter):
     # -- main entry --------------------------------------------------------------
 
     def render(self, pose, obstacles=(), lighting: Lighting | None = None, rng: np.random.Generator | None = None,
-               with_semantic: bool = True, with_depth: bool = False) -> Frame:
+               with_semantic: bool = True, with_depth: bool = False, with_dense: bool = False) -> Frame:
         """Render and label the frame seen from ``pose`` (x, y, theta: world metres, rad CCW from +x).
 
         ``obstacles``: pedestrians / furniture (anything with xy, radius, height,
         kind). ``rng`` drives the sensor noise; None derives it from the pose, so
-        the same pose and lighting always give the same bytes.
+        the same pose and lighting always give the same bytes. ``with_dense``
+        adds the depth, the actors' instance map and the dense labels (class
+        map, depth, object boxes); the colours and labels stay the same bytes.
         """
         import cv2
 
@@ -178,8 +182,11 @@ class Renderer(RayTables, Labeller, ActorPainter):
                            b.over, b.over_dirty)
 
         self._paint_rails(rgb, sem, shade, scene, cam_xy, dirs, (c, s), D)
-        # Actors, far to near, depth-tested against the scene.
-        self._paint_actors(rgb, sem, scene, shade, (x, y, th), obstacles, tw, hgt_bin)
+        # Actors, far to near, depth-tested against the scene; the instance map says which actor each pixel is.
+        ids = np.zeros((H, W), np.uint16) if with_dense else None
+        if ids is not None:
+            obstacles = list(obstacles)
+        self._paint_actors(rgb, sem, scene, shade, (x, y, th), obstacles, tw, hgt_bin, ids)
 
         # Light and sensor: per-pixel shade x vignette x colour temperature x brightness, plus noise.
         gains = colour_gains(lighting.colour_temperature_k) * np.float32(lighting.brightness)
@@ -193,8 +200,9 @@ class Renderer(RayTables, Labeller, ActorPainter):
         out = cv2.convertScaleAbs(np.maximum(img, 0.0, out=img))  # rounds and saturates to uint8
 
         labels, info = self._labels((x, y, th), sem)
-        depth = scene.full() if with_depth else None
-        return Frame(out, sem if with_semantic else None, labels, (x, y, th), info, depth)
+        depth = scene.full() if with_depth or with_dense else None
+        dense = self._dense_labels((x, y, th), sem, ids, depth, obstacles) if ids is not None else None
+        return Frame(out, sem if with_semantic else None, labels, (x, y, th), info, depth, ids, dense)
 
     def _per_pixel(self, per_bin: np.ndarray, out: np.ndarray) -> np.ndarray:
         """The (H, W) image of a per-bin float32 table: each pixel takes its bearing bin's value."""

@@ -66,11 +66,14 @@ class SceneDepth:
 class ActorPainter:
     """Pedestrians and furniture, far to near, over a frame's colour, semantic, shade and depth."""
 
-    def _paint_actors(self, rgb, sem, scene: SceneDepth, shade, pose, obstacles, tw, hgt_bin) -> None:
+    def _paint_actors(self, rgb, sem, scene: SceneDepth, shade, pose, obstacles, tw, hgt_bin, ids=None) -> None:
+        """``ids``: None, or an (H, W) uint16 instance map that gets 1 + each actor's index in ``obstacles``
+        (a sequence then) wherever the actor is drawn."""
+        number = {id(ob): k for k, ob in enumerate(obstacles, 1)} if ids is not None else {}
         items = self._visible_actors(pose, obstacles, tw, hgt_bin)
         for (_, ob, px, py), sl in zip(items, self._actor_boxes(items)):
             if sl is not None:
-                self._paint_actor(rgb, sem, scene, shade, pose, ob, px, py, sl)
+                self._paint_actor(rgb, sem, scene, shade, pose, ob, px, py, sl, ids, number.get(id(ob), 0))
 
     def _visible_actors(self, pose, obstacles, tw, hgt_bin) -> list:
         """(distance, actor, robot-frame x, y) of the actors that can show, farthest first.
@@ -140,7 +143,7 @@ class ActorPainter:
             boxes.append((slice(v0, v1), slice(u0, u1)) if u0 < u1 and v0 < v1 else None)
         return boxes
 
-    def _paint_actor(self, rgb, sem, scene: SceneDepth, shade, pose, ob, px, py, sl) -> None:
+    def _paint_actor(self, rgb, sem, scene: SceneDepth, shade, pose, ob, px, py, sl, ids=None, ident=0) -> None:
         import cv2
 
         th = pose[2]
@@ -202,9 +205,13 @@ class ActorPainter:
             if under is not None and under.any():
                 np.multiply(region_shade, 0.45, out=region_shade, where=under)  # shade under furniture
                 np.copyto(region_sem, SEM_OBJECT, where=under)  # not driveable either
+                if ids is not None:
+                    np.copyto(ids[sl], np.uint16(ident), where=under)
                 scene.override(under, t, sl)
         cyl = np.float32(0.65) + np.float32(0.35) * np.sqrt(np.clip(1 - rel * rel, 0, 1))
         np.copyto(rgb[sl], colour, where=mask[..., None])
         np.copyto(region_shade, cyl, where=mask)
         np.copyto(region_sem, sem_class, where=mask)
+        if ids is not None:
+            np.copyto(ids[sl], np.uint16(ident), where=mask)
         scene.override(mask, t, sl)

@@ -17,6 +17,15 @@ its semantic buffer; it uses the renderer's ``world``, ``camera`` and
   intersection, or, on a curved hallway whose end is hidden, the farthest
   centreline point still in line of sight. Obstacles do not move it (paper A
   §3.4). None when there is no hallway or the point is behind/outside the image.
+
+With ``Renderer.render(..., with_dense=True)`` a frame also gets paper B's
+dense labels (``DenseLabels``, stored as dataset_dense.py describes): the
+per-pixel class (contract.SEG_CLASSES) of the same semantic buffer, each
+actor's pixels taking its own kind (person, table, chair, pillar); the
+horizontal depth of every pixel; and a box per visible actor with its class,
+the point where its cylinder meets the floor nearest the camera, and that
+point's distance. The class map's floor pixels are exactly the driveable
+label's, so the two never disagree.
 """
 
 from __future__ import annotations
@@ -26,8 +35,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hallnav.shared.contract import NUM_COLUMNS
-from hallnav.sim.world import SEM_FLOOR, PoseInfo
+from hallnav.shared.contract import NUM_COLUMNS, OBJECT_CLASSES, SEG_CLASSES
+from hallnav.sim.world import SEM_FLOOR, SEM_GRASS, SEM_OBJECT, SEM_PERSON, SEM_SKY, SEM_WALL, PoseInfo
+
+_CLASS = {name: i for i, name in enumerate(SEG_CLASSES)}
+# The renderer's semantic buffer -> class IDs; actors' pixels are then given their own kind.
+_SEM_TO_CLASS = np.zeros(256, np.uint8)
+for _sem, _name in ((SEM_SKY, "sky"), (SEM_FLOOR, "floor"), (SEM_GRASS, "grass"), (SEM_WALL, "wall"),
+                    (SEM_PERSON, "person"), (SEM_OBJECT, "obstacle")):
+    _SEM_TO_CLASS[_sem] = _CLASS[_name]
 
 
 @dataclass
@@ -36,6 +52,21 @@ class Labels:
     driveable: np.ndarray | None  # (64,) float32 fractions of image height
     intersection: int | None
     goal: tuple[float, float] | None  # (u, v) normalised to [0, 1]
+
+
+@dataclass
+class DenseLabels:
+    """Paper B's labels of a frame (module docstring; the stored form is dataset_dense.py's)."""
+
+    classes: np.ndarray  # (H, W) uint8 IDs of contract.SEG_CLASSES
+    depth: np.ndarray  # (H, W) float32 horizontal metres from the camera; inf = none (sky)
+    objects: list[dict]  # class, box [x0, y0, x1, y1] (pixel edges), contact, ground, distance_m, pixels
+
+
+def object_class(ob) -> str:
+    """The box class of an actor: its kind when that is one of contract.OBJECT_CLASSES, else "obstacle"."""
+    kind = str(getattr(ob, "kind", "person"))
+    return kind if kind in OBJECT_CLASSES else "obstacle"
 
 
 class Labeller:
@@ -50,6 +81,37 @@ class Labeller:
         driveable = (n[: slices * NUM_COLUMNS].reshape(NUM_COLUMNS, slices).min(axis=1) / H).astype(np.float32)
         goal = self.goal_point(pose, info) if info.hallway is not None else None
         return Labels(info.hallway, driveable, info.intersection, goal), info
+
+    def _dense_labels(self, pose, sem: np.ndarray, ids: np.ndarray, depth: np.ndarray, obstacles) -> DenseLabels:
+        """Class map, depth and boxes from the semantic buffer, the instance map (1 + index in ``obstacles``)
+        and the depth of one rendered frame."""
+        classes = _SEM_TO_CLASS[sem]
+        drawn = np.flatnonzero(np.bincount(ids.ravel(), minlength=len(obstacles) + 1)[1:])
+        if len(drawn):
+            lut = np.zeros(len(obstacles) + 1, np.uint8)
+            lut[drawn + 1] = [_CLASS[object_class(obstacles[k])] for k in drawn]
+            np.copyto(classes, lut[ids], where=ids > 0)
+        objects = [self._object_box(pose, obstacles[k], ids == k + 1) for k in drawn]
+        return DenseLabels(classes, depth, objects)
+
+    def _object_box(self, pose, ob, pixels: np.ndarray) -> dict:
+        """One actor's box (its drawn pixels) and the floor point of its cylinder nearest the camera."""
+        import cv2
+
+        x0, y0, w, h = cv2.boundingRect(pixels.view(np.uint8))
+        x, y, th = pose
+        cam = self.camera
+        c, s = math.cos(th), math.sin(th)
+        dx, dy = float(ob.xy[0]) - x, float(ob.xy[1]) - y
+        px, py = c * dx + s * dy, -s * dx + c * dy  # the actor's centre, robot frame
+        qx, qy = px - cam.forward_offset_m, py  # ... from the camera
+        dist = math.hypot(qx, qy)
+        r = min(float(ob.radius), dist)
+        gx, gy = px - r * qx / max(dist, 1e-9), py - r * qy / max(dist, 1e-9)
+        u, v = cam.ground_to_pixel(gx, gy)
+        contact = [float(u) + 0.5, float(v) + 0.5] if np.isfinite(u) and np.isfinite(v) else None
+        return {"class": object_class(ob), "box": [x0, y0, x0 + w, y0 + h], "contact": contact,
+                "ground": [gx, gy], "distance_m": dist - r, "pixels": int(np.count_nonzero(pixels))}
 
     def goal_point(self, pose, info: PoseInfo | None = None):
         """Normalised image point of the hallway's far end (module docstring), or None."""

@@ -25,6 +25,22 @@ whether the robot has reached the intersection marker. In LabelMe:
   360; each 10-px slice takes the **minimum** of its ten columns
   (``hallnav.shared.dataset.driveable_from_mask``), so a thin obstacle inside a
   slice is never labelled free.
+* **classes** (paper B's walkable-surface segmentation, optional): polygons
+  or rectangles labelled with a class of ``contract.SEG_CLASSES`` (``floor``
+  or ``walkable``, ``grass``, ``wall``, ``sky``, ``person``, ``table``,
+  ``chair``, ``pillar``, ``obstacle``; ``ALIASES`` lists a few more names)
+  give the frame a class map (dataset_dense.py), rasterised like the driveable
+  polygons: the floor first (``driveable``/``free`` shapes are floor too),
+  then sky, grass and wall, then the objects, each group in file order, so an
+  object drawn inside the floor polygon cuts it whatever the order; the
+  exclusion shapes then turn what is still floor under them into unlabelled
+  (255), as are pixels no shape covers. Each person/table/chair/pillar/obstacle
+  shape is also an object box (its pixels' bounding box; no distance: a hand
+  label has none). The driveable label is then the class map's walkable
+  mask, which is the rule above for a frame labelled with paper A's names
+  only. A frame gets a class map only when a shape uses a class name beyond
+  paper A's (``driveable``, ``free``, ``not_driveable``, ``exclude``,
+  ``obstacle``), so a file labelled for paper A imports exactly as before.
 * **goal**: one point labelled ``goal``, stored as (x/width, y/height).
 * **hallway**: an image flag ``hallway:12`` (or ``hallway_12``) set to true, or
   a shape labelled ``hallway:12``; it must be a directed ID of the map.
@@ -53,12 +69,20 @@ from typing import Any
 
 import numpy as np
 
+from hallnav.shared.contract import OBJECT_CLASSES, SEG_CLASSES, SEG_UNLABELLED
 from hallnav.shared.dataset import HEIGHT, WIDTH, decode_image, driveable_from_mask
+from hallnav.shared.dataset_dense import CLASS_ID, EncodedDense, encode_dense, walkable_mask
 from hallnav.shared.dataset_writer import DatasetWriter
 
 DRIVEABLE_LABELS = {"driveable", "drivable", "free"}
 EXCLUDE_LABELS = {"not_driveable", "exclude", "obstacle"}
 GOAL_LABELS = {"goal"}
+# Label names of the class map's classes beyond the classes' own names (contract.SEG_CLASSES).
+ALIASES = {"walkable": "floor", "ceiling": "sky", "other": "sky", "pedestrian": "person",
+           "people": "person", "desk": "table", "column": "pillar", "hedge": "wall"}
+# Painting order of the class map: floor first, then sky, grass and wall, then the objects on top.
+_RANK = {**{c: 1 for c in SEG_CLASSES}, "floor": 0, **{c: 2 for c in OBJECT_CLASSES}}
+_CUT = "exclude"  # the exclusion shapes' entry in the area list
 _HALLWAY_RE = re.compile(r"^hallway[:_ ]?(\d+)$")
 ASPECT_TOLERANCE = 0.02
 SNAP_PX = 4.0  # at 640x360: polygon points this close to a border are put on it
@@ -192,8 +216,8 @@ def _intersection(doc: dict, path: Path) -> int | None:
     return None
 
 
-def convert(doc: Any, path: str | Path, map_: Any = None) -> tuple[np.ndarray, dict, dict]:
-    """One parsed LabelMe document -> (rgb 640x360, labels dict, meta)."""
+def convert_dense(doc: Any, path: str | Path, map_: Any = None) -> tuple[np.ndarray, dict, dict, EncodedDense | None]:
+    """One parsed LabelMe document -> (rgb 640x360, labels dict, meta, dense labels or None)."""
     import cv2
 
     path = Path(path)
@@ -212,15 +236,20 @@ def convert(doc: Any, path: str | Path, map_: Any = None) -> tuple[np.ndarray, d
         rgb = cv2.resize(rgb, (WIDTH, HEIGHT), interpolation=cv2.INTER_AREA)
 
     free, cut, goals = [], [], []
+    areas: list[tuple[str, np.ndarray]] = []  # (class or _CUT, polygon at 640x360), in file order
     for k, shape in enumerate(shapes):
         if not isinstance(shape, dict):
             raise LabelmeError(f"{path}: shape {k} is {type(shape).__name__}, expected an object")
         label = str(shape.get("label", "")).strip().lower()
         where = f"{path}: shape {k} ({shape.get('label')!r})"
+        cls = "floor" if label in DRIVEABLE_LABELS else ALIASES.get(label, label)
+        if label in DRIVEABLE_LABELS or label in EXCLUDE_LABELS or cls in CLASS_ID:
+            poly = snap_to_border(_area_polygon(shape, where) * (sx, sy))
+            areas.append((cls if cls in CLASS_ID else _CUT, poly))
         if label in DRIVEABLE_LABELS:
-            free.append(snap_to_border(_area_polygon(shape, where) * (sx, sy)))
+            free.append(poly)
         elif label in EXCLUDE_LABELS:
-            cut.append(snap_to_border(_area_polygon(shape, where) * (sx, sy)))
+            cut.append(poly)
         elif label in GOAL_LABELS:
             pts = _shape_points(shape, where)
             if (shape.get("shape_type") or "point") != "point" or len(pts) != 1:
@@ -230,8 +259,15 @@ def convert(doc: Any, path: str | Path, map_: Any = None) -> tuple[np.ndarray, d
     if len(goals) > 1:
         raise LabelmeError(f"{path}: {len(goals)} points labelled 'goal', expected one")
 
-    driveable = None
-    if free:
+    segmented = any(ALIASES.get(lab, lab) in CLASS_ID and lab not in DRIVEABLE_LABELS | EXCLUDE_LABELS
+                    for lab in (str(sh.get("label", "")).strip().lower() for sh in shapes))
+    dense, driveable = None, None
+    if segmented:
+        classes, objects = class_map(areas, WIDTH, HEIGHT)
+        dense = encode_dense(classes=classes, objects=objects)
+        if any(cls == "floor" for cls, _ in areas):
+            driveable = driveable_from_mask(walkable_mask(classes))
+    elif free:
         mask = polygon_mask(free, WIDTH, HEIGHT)
         if cut:
             mask &= ~polygon_mask(cut, WIDTH, HEIGHT)
@@ -246,11 +282,37 @@ def convert(doc: Any, path: str | Path, map_: Any = None) -> tuple[np.ndarray, d
     labels = {"hallway": _hallway(doc, shapes, path, map_), "driveable": driveable,
               "intersection": _intersection(doc, path), "goal": goal}
     meta = {"source": "labelme", "file": path.name, "original_size": [w0, h0]}
-    return rgb, labels, meta
+    return rgb, labels, meta, dense
 
 
-def convert_file(path: str | Path, map_: Any = None) -> tuple[np.ndarray, dict, dict]:
-    """Read and convert one LabelMe JSON file."""
+def convert(doc: Any, path: str | Path, map_: Any = None) -> tuple[np.ndarray, dict, dict]:
+    """One parsed LabelMe document -> (rgb 640x360, labels dict, meta)."""
+    return convert_dense(doc, path, map_)[:3]
+
+
+def class_map(areas: Iterable[tuple[str, np.ndarray]], width: int = WIDTH,
+              height: int = HEIGHT) -> tuple[np.ndarray, list[dict]]:
+    """(uint8 class map, object boxes) of (class name or "exclude", polygon) areas (module docstring)."""
+    areas = list(areas)
+    classes = np.full((height, width), SEG_UNLABELLED, np.uint8)
+    objects = []
+    order = sorted((k for k, (cls, _) in enumerate(areas) if cls != _CUT), key=lambda k: (_RANK[areas[k][0]], k))
+    for k in order:
+        cls, poly = areas[k]
+        mask = polygon_mask([poly], width, height)
+        classes[mask] = CLASS_ID[cls]
+        if cls in OBJECT_CLASSES and mask.any():
+            rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+            objects.append({"class": cls, "box": [int(cols[0]), int(rows[0]), int(cols[-1]) + 1, int(rows[-1]) + 1],
+                            "pixels": int(mask.sum())})
+    cuts = [poly for cls, poly in areas if cls == _CUT]
+    if cuts:
+        classes[polygon_mask(cuts, width, height) & walkable_mask(classes)] = SEG_UNLABELLED
+    return classes, objects
+
+
+def read_labelme(path: str | Path) -> Any:
+    """The parsed JSON of one LabelMe file."""
     path = Path(path)
     try:
         doc = json.loads(path.read_text(encoding="utf-8"))
@@ -260,7 +322,12 @@ def convert_file(path: str | Path, map_: Any = None) -> tuple[np.ndarray, dict, 
         raise LabelmeError(f"{path}: not UTF-8 JSON") from None
     except json.JSONDecodeError as exc:
         raise LabelmeError(f"{path}: not valid JSON ({exc.msg}, line {exc.lineno})") from None
-    return convert(doc, path, map_)
+    return doc
+
+
+def convert_file(path: str | Path, map_: Any = None) -> tuple[np.ndarray, dict, dict]:
+    """Read and convert one LabelMe JSON file."""
+    return convert(read_labelme(path), path, map_)
 
 
 def collect_inputs(inputs: Iterable[str | Path]) -> list[Path]:
@@ -302,8 +369,8 @@ def import_labelme(inputs: Iterable[str | Path], out: str | Path, map_path: str 
     try:
         with writer:
             for f in files:
-                rgb, labels, meta = convert_file(f, map_)
-                writer.add(rgb, labels, meta)
+                rgb, labels, meta, dense = convert_dense(read_labelme(f), f, map_)
+                writer.add(rgb, labels, meta, dense=dense)
     except Exception:
         shutil.rmtree(writer.partial, ignore_errors=True)
         raise

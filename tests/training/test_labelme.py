@@ -10,9 +10,11 @@ import numpy as np
 import pytest
 
 from hallnav.cli import main
+from hallnav.shared.dataset_check import check_dataset
+from hallnav.shared.dataset_dense import CLASS_ID, decode_classes, walkable_mask
 from hallnav.shared.dataset_reader import read_dataset
 from hallnav.shared.mapfile import load_map
-from hallnav.training.labelme import LabelmeError, convert, convert_file, polygon_mask
+from hallnav.training.labelme import LabelmeError, convert, convert_dense, convert_file, polygon_mask
 
 
 def _png(w: int, h: int, value: int = 100) -> bytes:
@@ -146,3 +148,62 @@ def test_import_missing_input(tmp_path, capsys):
     assert main(["dataset", "import-labelme", "--out", str(tmp_path / "o"), str(tmp_path / "nope")]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "nope: no such file or folder" in err
+
+
+def _rect(label: str, x0: float, y0: float, x1: float, y1: float) -> dict:
+    return _poly(label, [(x0, y0), (x1, y1)], kind="rectangle")
+
+
+def _segmented_doc() -> dict:
+    # A person drawn before the floor it stands on, a wall above, a table cut out with "obstacle", a stairwell
+    # cut out with "not_driveable"; nothing covers the top 40 rows.
+    return _doc([_rect("person", 300, 120, 340, 300), _poly("walkable", [(0, 180), (640, 180), (640, 360), (0, 360)]),
+                 _rect("wall", 0, 40, 640, 180), _rect("not_driveable", 500, 250, 560, 360),
+                 _rect("obstacle", 100, 200, 140, 330), _rect("Chair", 420, 220, 450, 290)],
+                {"hallway:4": True})
+
+
+def test_class_polygons_make_the_class_map_boxes_and_driveable(tmp_path):
+    _, labels, meta, dense = convert_dense(_segmented_doc(), tmp_path / "seg.json")
+    classes = decode_classes(dense.classes_png)
+    assert classes.shape == (360, 640) and dense.depth_png is None
+    assert (classes[:40] == 255).all()                                    # no shape: unlabelled
+    assert (classes[40:180, :300] == CLASS_ID["wall"]).all()
+    assert (classes[120:300, 300:340] == CLASS_ID["person"]).all()        # over the floor drawn after it
+    assert (classes[300:, 300:340] == CLASS_ID["floor"]).all()
+    assert (classes[250:, 500:560] == 255).all()                          # floor cut out: not walkable, no class
+    assert (classes[200:330, 100:140] == CLASS_ID["obstacle"]).all() and (classes[220:290, 420:450] == 6).all()
+    assert [(o["class"], o["box"]) for o in dense.objects] == [
+        ("person", [300, 120, 340, 300]), ("obstacle", [100, 200, 140, 330]), ("chair", [420, 220, 450, 290])]
+    assert all(o["distance_m"] is None and o["contact"] is None for o in dense.objects)
+    # The driveable label is the walkable mask's: cut by the person, table, chair and stairwell.
+    d = np.array(labels["driveable"])
+    assert np.allclose(d[30:34], 60 / 360) and np.allclose(d[10:14], 30 / 360) and np.allclose(d[42:45], 70 / 360)
+    assert np.allclose(d[50:56], 0.0) and np.allclose(d[:10], 0.5) and np.allclose(d[60:], 0.5)
+    walk = walkable_mask(classes)
+    assert walk[359].sum() == 640 - 60 and walk[250].sum() == 640 - 40 - 40 - 30 - 60
+
+
+def test_files_labelled_for_paper_a_only_get_no_class_map(tmp_path):
+    doc = _doc([_poly("driveable", [(0, 180), (640, 180), (640, 360), (0, 360)]),
+                _rect("obstacle", 100, 200, 140, 330), _rect("not_driveable", 500, 250, 560, 360)])
+    _, labels, _, dense = convert_dense(doc, tmp_path / "a.json")
+    assert dense is None
+    assert np.array_equal(labels["driveable"], convert(doc, tmp_path / "a.json")[1]["driveable"])
+    assert np.allclose(np.array(labels["driveable"])[10:14], 30 / 360)
+    with pytest.raises(LabelmeError, match=r"shape 0 \('person'\): shape_type 'point' for an area"):
+        convert(_doc([_poly("person", [(1, 1)], "point")]), tmp_path / "p.json")
+
+
+def test_import_command_writes_the_class_maps(tmp_path, small_map_path):
+    src = tmp_path / "labelme"
+    src.mkdir()
+    (src / "a.json").write_text(json.dumps(_segmented_doc()))
+    (src / "b.json").write_text(json.dumps(_doc([_poly("driveable", [(0, 200), (640, 200), (640, 360), (0, 360)])])))
+    out = tmp_path / "real"
+    assert main(["dataset", "import-labelme", "--map", str(small_map_path), "--out", str(out), str(src)]) == 0
+    ds = read_dataset(out)
+    assert ds.load_classes(0)[200, 320] == CLASS_ID["person"] and ds.load_classes(1) is None
+    assert [o["class"] for o in ds.objects(0)] == ["person", "obstacle", "chair"] and ds.load_depth(0) is None
+    assert ds.manifest["dense"]["frames"] == 1 and ds.manifest["dense"]["objects"] == 3
+    check_dataset(out)
