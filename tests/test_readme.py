@@ -24,7 +24,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-DOCS = ("README.md", "docs/robot-bringup.md", "docs/your-building.md", "docs/dashboard.md")
+DOCS = ("README.md", "docs/robot-bringup.md", "docs/your-building.md", "docs/dashboard.md", "docs/guidance.md")
 BIN = Path(sys.executable).parent
 ENV = {**os.environ, "PATH": f"{BIN}{os.pathsep}{os.environ.get('PATH', '')}"}
 ENV.pop("HALLNAV_PROFILE", None)  # the lines say what they mean; the caller's default must not change them

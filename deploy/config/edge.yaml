@@ -154,4 +154,19 @@ edge:
     deadline_ms: null                  # warn above this; null: one period
     status_hz: 5
 
+  guide:                               # guide mode (paper B): walking pace, distances in steps, a voice
+    enabled: false
+    walking_speed_mps: 0.45            # caps route following and teleop (paper B's robot: 45 cm/s)
+    step_m: 0.4                        # one step: distances are spoken in these
+    voice: none                        # none (publish only) | espeak (the speaker) | wav (files in wav_dir)
+    wav_dir: ""
+    espeak_voice: en                   # espeak-ng --voices lists them
+    words_per_min: 160
+    muted: false                       # also: hallnav mute r1 / hallnav unmute r1
+    min_interval_s: 1.5                # between two announcements; a stop does not wait
+    repeat_s: 8.0                      # the same words not again within this
+    change_steps: 2                    # a distance is news when it changed by this many steps
+    obstacle_steps: 8                  # obstacles nearer than this are announced
+    turn_notice_steps: 8               # "turning left in 5 steps" from this near
+
   offboard_link_policy: stop           # stop | finish_hallway

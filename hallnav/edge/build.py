@@ -29,6 +29,7 @@ class Parts:
     drive: Drive
     model_hash: str
     fixes: Any = None  # hallnav.edge.fixes.Fixes, where positioning models are configured
+    voice: Any = None  # hallnav.edge.guide.voice.EspeakVoice, where guide mode speaks
 
 
 log = logging.getLogger(__name__)
@@ -92,7 +93,21 @@ def make_parts(cfg: C.EdgeConfig, map_: Map, publish_cmd_vel: Callable[[bytes], 
     if source is None:
         source = make_source(cfg, map_)
     drive = make_drive(cfg, sim, publish_cmd_vel, publish_ros2)
-    return Parts(sim, camera, source, drive, getattr(source, "model_hash", "none"), make_fixes(cfg, map_))
+    return Parts(sim, camera, source, drive, getattr(source, "model_hash", "none"), make_fixes(cfg, map_),
+                 make_voice(cfg))
+
+
+def make_voice(cfg: C.EdgeConfig):
+    """The guide's voice (None where guide mode is off or silent); a missing espeak-ng is one line."""
+    g = cfg.guide
+    if not g.enabled or g.voice == "none":
+        return None
+    from hallnav.edge.guide.voice import EspeakVoice, VoiceError
+
+    try:
+        return EspeakVoice(g.espeak_voice, g.words_per_min, g.wav_dir if g.voice == "wav" else None)
+    except VoiceError as exc:
+        raise CommandError(f"guide: {exc}", 2) from None
 
 
 def make_fixes(cfg: C.EdgeConfig, map_: Map):

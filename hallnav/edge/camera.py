@@ -19,6 +19,7 @@ for tests and the benchmark; can be stalled on purpose).
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 from collections.abc import Callable
@@ -503,7 +504,30 @@ class SimCamera(CameraSource):
         self.seq += 1
         self.frames += 1
         return CameraFrame(rgb, t_ns, self.seq, labels=frame.labels, pose=frame.pose, convert_ms=convert_ms,
-                           extra={"truth": frame.truth})
+                           extra={"truth": frame.truth, "objects": self._objects(frame.pose)})
+
+    def _objects(self, pose) -> tuple:
+        """The people and furniture whose near side stands on the floor in view: ``NamedObstacle``s (what
+        a detector names; ground truth, so sim_oracle perception can hand them on). Hidden ones too:
+        the guide checks each against the driveable boundary."""
+        from hallnav.edge.guide.steps import NamedObstacle
+
+        obstacles = self.sim.crowd.obstacles()
+        if pose is None or not obstacles:
+            return ()
+        x, y, th = pose
+        c, s = math.cos(th), math.sin(th)
+        xy = np.array([o.xy for o in obstacles], float) - (x, y)
+        local = np.stack([xy[:, 0] * c + xy[:, 1] * s, -xy[:, 0] * s + xy[:, 1] * c], axis=1)
+        d = np.maximum(np.hypot(local[:, 0], local[:, 1]), 1e-6)
+        radius = np.array([o.radius for o in obstacles], float)
+        contact = local * np.clip(1.0 - radius / d, 0.0, 1.0)[:, None]   # its side facing the camera
+        cam = self.sim.renderer.camera
+        u, v = cam.ground_to_pixel(contact[:, 0], contact[:, 1])
+        with np.errstate(invalid="ignore"):
+            seen = (u >= 0) & (u < cam.width) & (v >= 0) & (v < cam.height)
+        return tuple(NamedObstacle(obstacles[i].kind, float(contact[i, 0]), float(contact[i, 1]))
+                     for i in np.flatnonzero(seen))
 
     @property
     def stats(self) -> dict:

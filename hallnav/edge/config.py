@@ -12,25 +12,17 @@ example of every section.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from hallnav.edge.guide.config import GuideConfig
 from hallnav.shared import keys, paths
 from hallnav.shared.config import Registry, load_config
+from hallnav.shared.config import non_negative as _non_negative
+from hallnav.shared.config import positive as _positive
 from hallnav.shared.session import SessionConfig
 
 LINK_POLICIES = ("stop", "finish_hallway")
-
-
-def _positive(name: str, value: float) -> None:
-    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-        raise ValueError(f"{name} must be > 0, got {value!r}")
-
-
-def _non_negative(name: str, value: float) -> None:
-    if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-        raise ValueError(f"{name} must be >= 0, got {value!r}")
 
 
 # --- camera -------------------------------------------------------------------
@@ -547,6 +539,7 @@ class EdgeConfig:
     drive: DriveConfig = field(default_factory=SimDriveConfig)
     sim: SimConfig = field(default_factory=SimConfig)
     loop: LoopConfig = field(default_factory=LoopConfig)
+    guide: GuideConfig = field(default_factory=GuideConfig)
     offboard_link_policy: str = "stop"
 
     def __post_init__(self) -> None:
@@ -564,7 +557,7 @@ class EdgeConfig:
 
 
 EDGE_PATHS = ("map", "perception.model", "zenoh.config_file", "positioning.scene_model",
-              "positioning.wifi_model")
+              "positioning.wifi_model", "guide.wav_dir")
 
 
 def load_edge_config(path: str | Path | None = None, overrides: dict | None = None) -> EdgeConfig:

@@ -37,7 +37,7 @@ import numpy as np
 
 from hallnav.edge.config import ControlConfig, PositioningConfig
 from hallnav.edge.positioning import AlongFilter, AlongPose
-from hallnav.shared.mapfile import Map
+from hallnav.shared.mapfile import Map, MapError
 
 # --- obstacle memory ---------------------------------------------------------------
 
@@ -485,6 +485,29 @@ class RouteExecutor:
         if self.phase != FOLLOW or step is None or self.index != len(self.steps) - 1 or step.stop_at is None:
             return None
         return step.stop_at * self._length(step) - self._along(odometry_m)
+
+    def next_manoeuvre(self, odometry_m: float) -> tuple[str, float] | None:
+        """What comes next and how many metres ahead: the turn at this hallway's end (``left`` / ``right``
+        / ``back`` / ``straight``) or ``arrive`` at the route's stop. While following, only where the
+        position along the hallway is known (``pose``); while approaching the intersection, from the
+        approach; None otherwise."""
+        if self.phase not in (FOLLOW, APPROACH) or self.index >= len(self.steps):
+            return None
+        step = self.steps[self.index]
+        if self.phase == APPROACH:
+            to_end = self._approach_m - (odometry_m - self._approach_from)
+        elif self.pose() is None:
+            return None
+        else:
+            to_end = self._length(step) - self._along(odometry_m)
+        if self.index == len(self.steps) - 1:
+            stop = self.short_of_stop(odometry_m)
+            return "arrive", max(0.0, stop if stop is not None else to_end)
+        try:
+            turn = self.map.turn_between(step.hallway, self.steps[self.index + 1].hallway)
+        except MapError:   # a U-turn into the same hallway's other direction at a dead end
+            turn = "back"
+        return turn, max(0.0, to_end)
 
     def arrive_short(self, odometry_m: float, why: str) -> list[tuple[str, str]]:
         """End the route this short of its stop point (within the stop tolerance, the way blocked)."""

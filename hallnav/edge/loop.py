@@ -2,6 +2,7 @@
 
     frame = camera.read(timeout) -> perception -> filters + projection
           -> costmap -> commands -> route executor -> A* + pure pursuit -> safety -> limits -> drive
+          -> guide (steps, announcements, voice; guide mode only)
           -> publish (prediction, status, events)
 
 ``EdgeLoop.step()`` runs one iteration; the node (hallnav.edge.node) wraps it
@@ -32,6 +33,7 @@ import numpy as np
 from hallnav.edge.config import EdgeConfig
 from hallnav.edge.control import ControlInputs, Intent, ObstacleMemory, RouteExecutor
 from hallnav.edge.drive import Drive, VelocityLimiter
+from hallnav.edge.guide.stage import GuideStage
 from hallnav.edge.perception import InferenceWorker, Perceived, PerceptionPipeline
 from hallnav.edge.pursuit import LocalController
 from hallnav.edge.safety import ESTOP, STOP, Safety
@@ -49,6 +51,8 @@ class Outbox(Protocol):
     def prediction(self, msg: M.Prediction) -> None: ...
     def status(self, msg: M.EdgeStatus) -> None: ...
     def event(self, msg: M.Event) -> None: ...
+    def guide(self, msg: M.GuideSteps) -> None: ...
+    def announce(self, msg: M.Announcement) -> None: ...
 
 
 class FixSource(Protocol):
@@ -66,6 +70,8 @@ class ListOutbox:
         self.predictions: list[M.Prediction] = []
         self.statuses: list[M.EdgeStatus] = []
         self.events: list[M.Event] = []
+        self.guides: list[M.GuideSteps] = []
+        self.announcements: list[M.Announcement] = []
 
     def prediction(self, msg: M.Prediction) -> None:
         if self.keep_predictions:
@@ -76,6 +82,13 @@ class ListOutbox:
 
     def event(self, msg: M.Event) -> None:
         self.events.append(msg)
+
+    def guide(self, msg: M.GuideSteps) -> None:
+        if self.keep_predictions:
+            self.guides.append(msg)
+
+    def announce(self, msg: M.Announcement) -> None:
+        self.announcements.append(msg)
 
 
 @dataclass
@@ -101,7 +114,7 @@ class EdgeLoop:
     def __init__(self, cfg: EdgeConfig, map_: Map, camera, source, drive: Drive, outbox: Outbox,
                  lockstep: bool = False, model_hash: str = "none", recorder=None,
                  on_iteration: Callable[[], object] | None = None, inline_inference: bool | None = None,
-                 fix_source: FixSource | None = None) -> None:
+                 fix_source: FixSource | None = None, voice=None) -> None:
         self.cfg = cfg
         self.map = map_
         self.map_hash = map_.hash
@@ -132,6 +145,9 @@ class EdgeLoop:
                                      near_unseen_s=cfg.perception.near_unseen_s,
                                      radius_m=cfg.planner.costmap_size_m / 2.0, cell_m=cfg.planner.resolution_m)
         self.obstacles = np.zeros((0, 2))
+        self.guide = GuideStage(cfg.guide, cfg.robot, map_, cfg.geometry.forward_offset_m, voice) \
+            if cfg.guide.enabled else None
+        self.walking_mps = cfg.guide.walking_speed_mps if cfg.guide.enabled else math.inf
         # Inline: inference on the loop thread (lockstep, benchmark). Otherwise a
         # worker thread, so a hung model is a stale-perception stop, not a hung loop.
         self.inline = lockstep if inline_inference is None else inline_inference
@@ -209,6 +225,14 @@ class EdgeLoop:
                 self.collisions += 1
                 events.append(("collision", f"hit {feedback.what or 'something'}"))
             self._touching = touching
+        if self.guide is not None:
+            with timer.stage("guide"):
+                guide, said = self.guide.frame(self.now(), perceived, self.obstacles, decision, self._moving(),
+                                               events, self.executor, self.drive.odometry_m)
+                if guide is not None:
+                    self.outbox.guide(guide)
+                for line in said:
+                    self.outbox.announce(line)
         with timer.stage("publish"):
             if perceived is not None:
                 self.e2e_ms = (time.time_ns() - perceived.t_capture_ns) / 1e6
@@ -335,12 +359,17 @@ class EdgeLoop:
             if ex.cancel():
                 return True, "", [("canceled", f"by {cmd.sender or 'operator'}")]
             return False, "no route to cancel", []
+        if kind in ("mute", "unmute"):
+            if self.guide is None:
+                return False, "guide mode is off (edge.guide.enabled: false): nothing speaks", []
+            self.guide.set_muted(kind == "mute")
+            return True, "", []
         if kind == "teleop":
             if sf.estop.active:
                 return False, "e-stopped: send reset first", []
             if ex.active and not ex.paused:
                 ex.pause()
-            sf.teleop.update(cmd.teleop_v, cmd.teleop_w, cmd.deadman, self.now())
+            sf.teleop.update(min(cmd.teleop_v, self.walking_mps), cmd.teleop_w, cmd.deadman, self.now())
             return True, "" if cmd.deadman else "deadman released: stopping", []
         return False, f"unknown command kind {kind!r}", []
 
@@ -383,7 +412,8 @@ class EdgeLoop:
                     g = self.cfg.control.goal_weight
                     bearing = g * p.goal_bearing + (1.0 - g) * prior
                 motion = self.local.follow(now, self.drive.pose, bearing,
-                                           min(self.cfg.control.cruise_mps, intent.v_limit or math.inf),
+                                           min(self.cfg.control.cruise_mps, intent.v_limit or math.inf,
+                                               self.walking_mps),
                                            self.limiter.v, intent.goal_m, self.obstacles)
                 v, w, reason = motion.v, motion.w, motion.reason
                 events += motion.events
@@ -508,3 +538,5 @@ class EdgeLoop:
     def close(self) -> None:
         if self.worker is not None:
             self.worker.close()
+        if self.guide is not None:
+            self.guide.close()

@@ -50,6 +50,10 @@ class ZenohOutbox:
         self.pred = declare_publisher(session, keys.prediction(robot), "latest")
         self.stat = declare_publisher(session, keys.status(robot), "reliable")
         self.evt = declare_publisher(session, keys.event(robot), "event")
+        self._session, self._robot = session, robot
+        # declared on first use: only in guide mode
+        self.guide_pub: zenoh.Publisher | None = None
+        self.announce_pub: zenoh.Publisher | None = None
         self.sent = 0
 
     def prediction(self, msg: M.Prediction) -> None:
@@ -62,8 +66,22 @@ class ZenohOutbox:
     def event(self, msg: M.Event) -> None:
         self.evt.put(msg.pack())
 
+    def guide(self, msg: M.GuideSteps) -> None:
+        pub = self.guide_pub
+        if pub is None:
+            pub = self.guide_pub = declare_publisher(self._session, keys.guide(self._robot), "latest")
+        pub.put(msg.pack())
+
+    def announce(self, msg: M.Announcement) -> None:
+        pub = self.announce_pub
+        if pub is None:
+            pub = self.announce_pub = declare_publisher(self._session, keys.announce(self._robot), "json")
+        pub.put(msg.to_json())
+
     def undeclare(self) -> None:
-        for pub in (self.pred, self.stat, self.evt):
+        for pub in (self.pred, self.stat, self.evt, self.guide_pub, self.announce_pub):
+            if pub is None:
+                continue
             try:
                 pub.undeclare()
             except Exception:  # already gone with the session
@@ -174,7 +192,7 @@ class EdgeNode:
         self.loop = EdgeLoop(self.cfg, self.map, parts.camera, parts.source, parts.drive,
                              self.outbox if tee is None else tee(self.outbox),
                              lockstep=self.lockstep, model_hash=parts.model_hash, recorder=self.recorder,
-                             on_iteration=watchdog.kick, fix_source=parts.fixes)
+                             on_iteration=watchdog.kick, fix_source=parts.fixes, voice=parts.voice)
         parts.camera.connect()
         self._declared.append(s.declare_queryable(keys.cmd(self.robot), self._on_command, complete=True))
         self._declared.append(s.declare_subscriber(keys.cmd(self.robot), self._on_command_put))

@@ -200,6 +200,7 @@ class Perceived:
     scan: Scan
     infer_ms: float
     at: float  # loop clock when it became available (s)
+    objects: tuple = ()  # named obstacles (hallnav.edge.guide.steps.NamedObstacle) where the source names them
 
 
 class PerceptionPipeline:
@@ -219,7 +220,8 @@ class PerceptionPipeline:
         driveable = np.clip(np.asarray(raw.driveable, dtype=float), 0.0, 1.0)
         goal = np.clip(np.asarray(raw.goal, dtype=float), 0.0, 1.0)
         return Perceived(seq, t_capture_ns, hallway, conf, filtered, driveable, p_int, detected, goal,
-                         self.projector.goal_bearing(goal), self.projector.scan(driveable), infer_ms, at)
+                         self.projector.goal_bearing(goal), self.projector.scan(driveable), infer_ms, at,
+                         tuple(getattr(raw, "objects", ())))
 
 
 # --- sources -------------------------------------------------------------------------
@@ -249,6 +251,7 @@ class OracleRaw:
     driveable: np.ndarray
     intersection: float
     goal: np.ndarray
+    objects: tuple = ()   # the simulator's obstacles in view, named (what a detector would report)
 
 
 class SimOraclePerception:
@@ -283,7 +286,8 @@ class SimOraclePerception:
         inter = _label(labels, "intersection")
         goal = _label(labels, "goal")
         goal = np.array([0.5, 0.4], np.float32) if goal is None else np.asarray(goal, np.float32)
-        return OracleRaw(probs, driveable, 0.0 if inter is None else float(inter), goal), 0.0
+        objects = tuple((getattr(frame, "extra", None) or {}).get("objects", ()))
+        return OracleRaw(probs, driveable, 0.0 if inter is None else float(inter), goal, objects), 0.0
 
 
     def _facing(self, frame) -> int | None:

@@ -230,6 +230,16 @@ def _cmd_estop(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_voice(kind: str):
+    def handler(args: argparse.Namespace) -> int:
+        from hallnav.offboard.operator import Operator
+        with Operator(_link(args)) as operator:
+            operator.edge_command(args.robot, kind)
+        print(f"{args.robot}: voice {'muted' if kind == 'mute' else 'unmuted'} (acknowledged by the edge)")
+        return 0
+    return handler
+
+
 def _cmd_hallway(op: str):
     def handler(args: argparse.Namespace) -> int:
         from hallnav.offboard.operator import FLEET_ROBOT, Operator
@@ -370,6 +380,15 @@ def register(groups: dict) -> None:
                           "when the edge acknowledged; the stop latches until 'hallnav reset ROBOT'.\n\n"
                           "example: hallnav estop r1")
     p.set_defaults(func=_cmd_estop)
+
+    for name, what in (("mute", "silence"), ("unmute", "give back")):
+        marked = ", marked muted" if name == "mute" else ""
+        p = _operator_command(root, name, f"{what} a guide robot's voice", f"{what.capitalize()} the voice of a "
+                              "robot in guide mode (edge.guide.enabled), straight to its edge. Its announcements "
+                              f"stay on hallnav/<robot>/guide/announce for a phone or a wearable{marked}. "
+                              "Refused (exit 7) by a robot not in guide mode.\n\n"
+                              f"example: hallnav {name} r1")
+        p.set_defaults(func=_cmd_voice(name))
 
     hallway_help = {
         "close-hallway": ("close a hallway (both directions): routes avoid it",

@@ -17,6 +17,7 @@ that the ``type`` names.
 from __future__ import annotations
 
 import dataclasses
+import math
 import types
 import typing
 from pathlib import Path
@@ -34,6 +35,18 @@ T = TypeVar("T", bound="DataclassInstance")  # the configs are dataclasses
 
 class ConfigError(ValueError):
     """A configuration problem, one line naming the key at fault."""
+
+
+def positive(name: str, value: float) -> None:
+    """A config check: ValueError naming ``name`` unless ``value`` is a finite number > 0."""
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+        raise ValueError(f"{name} must be > 0, got {value!r}")
+
+
+def non_negative(name: str, value: float) -> None:
+    """A config check: ValueError naming ``name`` unless ``value`` is a finite number >= 0."""
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+        raise ValueError(f"{name} must be >= 0, got {value!r}")
 
 
 class Registry:

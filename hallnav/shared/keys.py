@@ -8,6 +8,8 @@ Per robot ``r`` (a name such as ``r1``)::
     hallnav/<r>/edge/cmd             queryable on edge: Command -> Ack
     hallnav/<r>/edge/alive           liveliness token of the edge
     hallnav/<r>/drive/cmd_vel        edge -> base     msgpack CmdVel (real base backend)
+    hallnav/<r>/edge/guide           edge -> any      msgpack GuideSteps, every frame (guide mode)
+    hallnav/<r>/guide/announce       edge -> phone, wearable, dashboard: JSON Announcement, on change
     hallnav/<r>/mission/request      queryable on offboard: MissionRequest -> MissionReply
     hallnav/<r>/telemetry/<kind>     offboard -> dashboards, JSON (pose, mission, safety, health)
     hallnav/fleet/telemetry          offboard -> dashboards, JSON, one line per robot
@@ -69,6 +71,14 @@ def cmd_vel(robot: str) -> str:
     return _robot_key(robot, "drive", "cmd_vel")
 
 
+def guide(robot: str) -> str:
+    return _robot_key(robot, "edge", "guide")
+
+
+def announce(robot: str) -> str:
+    return _robot_key(robot, "guide", "announce")
+
+
 def mission_request(robot: str) -> str:
     return _robot_key(robot, "mission", "request")
 
@@ -94,6 +104,7 @@ ANY_EVENT = f"{ROOT}/*/edge/event"
 ANY_EDGE_ALIVE = f"{ROOT}/*/edge/alive"
 ANY_MISSION_REQUEST = f"{ROOT}/*/mission/request"
 ANY_TELEMETRY = f"{ROOT}/*/telemetry/**"
+ANY_ANNOUNCE = f"{ROOT}/*/guide/announce"
 
 
 def robot_of(key: str) -> str:

@@ -393,7 +393,10 @@ EVENT_KINDS = ("safety_stop", "safety_clear", "estop", "intersection", "turn_sta
                "arrived", "off_route", "fault", "link_lost", "link_restored",
                "mission_started", "paused", "resumed", "canceled", "collision", "blocked", "recovery")
 STEP_TURNS = ("straight", "left", "right", "back", "none")
-COMMAND_KINDS = ("route", "pause", "resume", "cancel", "stop", "estop", "reset", "teleop")
+COMMAND_KINDS = ("route", "pause", "resume", "cancel", "stop", "estop", "reset", "teleop", "mute", "unmute")
+GUIDE_SIDES = ("ahead", "left", "right")
+# Spoken guidance, most urgent first: an announcement's priority is its index here.
+ANNOUNCE_KINDS = ("stop", "obstacle", "turn", "distance", "progress")
 MISSION_OPS = ("goto", "cancel", "pause", "resume", "stop", "estop", "reset",
                "close_hallway", "open_hallway", "status")
 REPLY_CODES = ("ok", "bad_request", "unknown_destination", "no_route", "robot_offline",
@@ -554,5 +557,43 @@ class CmdVel(Message):
     angular: float = checked(Float(-20.0, 20.0))  # rad/s, CCW (left) +
 
 
+@dataclass(frozen=True)
+class GuideSteps(Message):
+    """Whole steps of walkable floor ahead / left / right and the nearest named obstacle (edge →
+    ``edge/guide``, every frame in guide mode; hallnav.edge.guide.steps)."""
+
+    PACK_AS_ARRAY: ClassVar[bool] = True
+    robot: str = checked(Robot())
+    seq: int = checked(Int())
+    t_capture_ns: int = checked(Int())
+    step_m: float = checked(Float(0.05, 5.0))
+    ahead: int = checked(Int(0, 255))
+    left: int = checked(Int(0, 255))
+    right: int = checked(Int(0, 255))
+    obstacle_steps: int | None = checked(Optional(Int(0, 255)), default=None)
+    obstacle_side: str | None = checked(Optional(Str(8, GUIDE_SIDES)), default=None)
+    obstacle: str | None = checked(Optional(Str(32)), default=None)
+    muted: bool = checked(Bool(), default=False)
+
+
+@dataclass(frozen=True)
+class Announcement(Message):
+    """A spoken line (edge → ``guide/announce``, JSON); ``priority``: ``kind``'s index in ANNOUNCE_KINDS."""
+
+    robot: str = checked(Robot())
+    t_ns: int = checked(Int())
+    seq: int = checked(Int())
+    text: str = checked(Str(TEXT_MAX))
+    kind: str = checked(Str(16, ANNOUNCE_KINDS))
+    priority: int = checked(Int(0, len(ANNOUNCE_KINDS) - 1))
+    steps: int | None = checked(Optional(Int(0, 255)), default=None)
+    muted: bool = checked(Bool(), default=False)   # published while muted: the voice stayed silent
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.priority != (rank := ANNOUNCE_KINDS.index(self.kind)):
+            raise DecodeError("Announcement", "priority", f"expected {rank} for {self.kind!r}, got {self.priority}")
+
+
 ALL_MESSAGES: tuple[type[Message], ...] = (Prediction, EdgeStatus, Event, Command, Ack,
-                                           MissionRequest, MissionReply, CmdVel)
+                                           MissionRequest, MissionReply, CmdVel, GuideSteps, Announcement)

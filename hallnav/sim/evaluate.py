@@ -148,7 +148,7 @@ def run_route(cfg: C.EdgeConfig, map_: Map, spec: RouteSpec, source=None, pedest
     outbox = ListOutbox()
     fixes = _fixes(cfg, map_, sim, spec.seed, scene_model, wifi_model)
     loop = EdgeLoop(cfg, map_, parts.camera, parts.source, parts.drive, outbox, lockstep=True,
-                    model_hash=parts.model_hash, fix_source=fixes)
+                    model_hash=parts.model_hash, fix_source=fixes, voice=parts.voice)
     total_m = sum(map_.directed[s.hallway].length for s in spec.steps)
     limit = max_sim_s or (total_m / 0.4 + 40.0)
     from hallnav.shared.messages import Command

@@ -205,6 +205,18 @@ def test_edge_cannot_publish_telemetry_or_serve_missions(sessions):
             entity.undeclare()
 
 
+def test_only_the_edge_speaks_for_a_robot(sessions):
+    # A dashboard login reads a guide robot's announcements; it cannot put words in its mouth.
+    sub, got = collect(sessions["operator"], keys.announce("r7"))
+    try:
+        sessions["dashboard"].put(keys.announce("r7"), b"dashboard-fake")
+        arrived = put_until_received(sessions["edge"], keys.announce("r7"), b"edge-real", got)
+        time.sleep(SETTLE_S)
+        assert b"dashboard-fake" not in arrived + drain(got)
+    finally:
+        sub.undeclare()
+
+
 def test_edge_liveliness_is_visible_to_offboard_and_operator_only(sessions):
     token = sessions["edge"].liveliness().declare_token(keys.edge_alive("r8"))
 
@@ -246,6 +258,8 @@ def test_second_router_on_a_busy_port_fails_with_one_line(router):
     ("edge", keys.status("r6"), "operator", "reliable"),
     ("edge", keys.event("r6"), "offboard", "event"),
     ("offboard", keys.telemetry("r6", "mission"), "dashboard", "json"),
+    ("edge", keys.announce("r6"), "dashboard", "json"),
+    ("edge", keys.guide("r6"), "operator", "latest"),
 ])
 def test_declared_publishers_reach_their_readers(sessions, sender, key, reader, profile):
     """The services publish through declared publishers, which send only to subscribers they
