@@ -6,6 +6,7 @@ Usage:
     hallnav dataset check data/sim
     hallnav dataset show data/sim --index 12 -o frame12.png
     hallnav dataset show data/sim --index 12 --birdseye -o frame12.png
+    hallnav dataset show data/sim-dense --index 12 --model models/default.onnx -o frame12.png   # + model's steps
     hallnav dataset generate-test --n 600 --seed 9001 --out data/test     # new poses, same building
     hallnav dataset wifi --n 20000 --seed 1 --out data/wifi                # RSSI windows (sim/wifi.py)
 
@@ -72,8 +73,11 @@ def register(groups: dict) -> None:
         description=("Draw frame K with its labels: driveable boundary (yellow), goal (magenta dot),\n"
                      "hallway ID and intersection flag (magenta text); --birdseye adds the boundary\n"
                      "projected onto the floor in the robot frame. A frame with dense labels also gets\n"
-                     "its walkable mask (green tint; --classes: every class in its colour) and its\n"
-                     "object boxes with class and distance.\n\n"
+                     "its walkable mask (green tint; --classes: every class in its colour), its\n"
+                     "object boxes with class and distance, and the guide's three step distances\n"
+                     "(ahead, left, right; white) from its walkable mask and depth; --model adds the\n"
+                     "model's (cyan: its driveable boundary through the edge's scan), as does\n"
+                     "--prediction from the recorded boundary.\n\n"
                      "example:\n  hallnav dataset show data/sim --index 12 --birdseye -o frame12.png"))
     p.add_argument("dir", type=Path, help="dataset folder")
     p.add_argument("--index", type=int, default=0, metavar="K", help="frame index (default 0)")
@@ -82,6 +86,8 @@ def register(groups: dict) -> None:
                    help="draw the frame's recorded prediction (edge --record) instead of its labels")
     p.add_argument("--classes", action="store_true",
                    help="tint every class of the class map, not only the walkable floor")
+    p.add_argument("--model", type=Path, default=None,
+                   help="an exported .onnx model: draw its step distances beside the ground truth's")
     p.add_argument("-o", "--output", type=Path, required=True, help="image to write (.png or .jpg)")
     p.set_defaults(func=cmd_show)
 
@@ -168,9 +174,12 @@ def cmd_show(args: argparse.Namespace) -> int:
         ds = read_dataset(args.dir)
         if not 0 <= args.index < len(ds):
             raise CommandError(f"--index {args.index} out of range: {args.dir} has frames 0..{len(ds) - 1}", 2)
-        img = draw_record(ds.load_image(args.index), ds.records[args.index], ds.camera, birdseye=args.birdseye,
-                          prediction=args.prediction, classes=ds.load_classes(args.index, frame_size=True),
-                          objects=ds.objects(args.index), all_classes=args.classes)
+        rgb, record = ds.load_image(args.index), ds.records[args.index]
+        classes = ds.load_classes(args.index, frame_size=True)
+        truth, predicted = _show_steps(args, ds, rgb, record, classes)
+        img = draw_record(rgb, record, ds.camera, birdseye=args.birdseye, prediction=args.prediction,
+                          classes=classes, objects=ds.objects(args.index), all_classes=args.classes,
+                          steps=truth, predicted_steps=predicted)
     except (DatasetError, ValueError) as exc:
         raise CommandError(f"{args.dir}: {exc}" if not isinstance(exc, DatasetError) else str(exc)) from None
     import cv2
@@ -178,6 +187,36 @@ def cmd_show(args: argparse.Namespace) -> int:
     write_image(args.output, cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
     print(f"wrote {args.output}")
     return 0
+
+
+def _show_steps(args: argparse.Namespace, ds, rgb, record: dict, classes) -> tuple:
+    """(ground-truth Steps, predicted Steps) of the frame ``show`` draws; None where it has no class map and
+    depth, or nothing predicts."""
+    from hallnav.edge.guide.truth import boundary_steps, label_steps
+    from hallnav.shared.dataset_dense import walkable_mask
+    from hallnav.sim.figures import prediction_fields
+
+    depth = ds.load_depth(args.index, frame_size=True)
+    if classes is None or depth is None:
+        if args.model is not None:
+            raise CommandError(f"--model: frame {args.index} of {args.dir} has no class map and depth to compare "
+                               f"its steps with (generate it with --dense-labels)", 2)
+        return None, None
+    truth = label_steps(walkable_mask(classes), depth, ds.camera, ds.objects(args.index))
+    drive = None
+    if args.model is not None:
+        from hallnav.edge.inference import ModelError, PerceptionModel
+
+        if args.model.suffix != ".onnx":
+            raise CommandError(f"--model {args.model}: expected an exported .onnx model (hallnav export)", 2)
+        try:
+            model = PerceptionModel.load(str(args.model), expect_map_hash=ds.manifest.get("map_hash"))
+            drive = model.infer(rgb).driveable
+        except (ModelError, OSError) as exc:
+            raise CommandError(f"--model {args.model}: {exc}") from None
+    elif args.prediction and isinstance(record.get("prediction"), dict):
+        drive = prediction_fields(record["prediction"])[0]
+    return truth, (boundary_steps(drive, ds.camera) if drive is not None else None)
 
 
 def cmd_generate_test(args: argparse.Namespace) -> int:

@@ -37,6 +37,7 @@ WHITE = (240, 240, 240)
 CLASS_COLOURS = ((120, 170, 240), GREEN, (175, 160, 40), (150, 140, 170), (235, 60, 60), (245, 150, 30),
                  (40, 170, 245), (190, 90, 220), (250, 250, 250))
 TINT_ALPHA = 0.4
+CYAN = (0, 220, 255)
 
 
 def boundary_pixels(driveable: Sequence[float], width: int = 640, height: int = 360) -> tuple[np.ndarray, np.ndarray]:
@@ -243,14 +244,71 @@ def draw_dense(rgb: np.ndarray, classes: np.ndarray | None = None, objects: Sequ
     return img
 
 
+def _floor_line(camera: Any, a: np.ndarray, b: np.ndarray, n: int = 48) -> np.ndarray:
+    """Pixel points (x16, int32) of the floor segment a..b (robot frame, m) that the camera sees."""
+    t = np.linspace(0.0, 1.0, n)[:, None]
+    pts = a[None] + t * (b - a)[None]
+    u, v = camera.ground_to_pixel(pts[:, 0], pts[:, 1])
+    u, v = np.asarray(u, float), np.asarray(v, float)
+    ok = np.isfinite(u) & np.isfinite(v) & (u >= 0) & (u <= camera.width - 1) & (v >= 0) & (v <= camera.height - 1)
+    return np.round(np.stack([u[ok], v[ok]], axis=1) * 16).astype(np.int32)
+
+
+def _end_bar(img: np.ndarray, camera: Any, end: np.ndarray, half: np.ndarray, colour) -> None:
+    """A bar across a step ray at its end (floor point ``end``), ``half`` either side, drawn in place."""
+    import cv2
+
+    bar = _floor_line(camera, end - half, end + half, 8)
+    if len(bar) >= 2:
+        cv2.polylines(img, [bar], False, DARK, 5, cv2.LINE_AA, shift=4)
+        cv2.polylines(img, [bar], False, colour, 2, cv2.LINE_AA, shift=4)
+
+
+def draw_steps(rgb: np.ndarray, steps: Any, camera: Any, predicted: Any = None, side_deg: float = 45.0,
+               half_width_m: float = 0.3, colour=WHITE, predicted_colour=CYAN) -> np.ndarray:
+    """A copy of ``rgb`` with ``steps`` (a ``guide.steps.Steps``, e.g. the ground truth) drawn on the floor
+    ahead, left and right (module docstring); ``predicted`` adds another ``Steps``'s end bars and counts."""
+    import cv2
+
+    img = np.ascontiguousarray(np.asarray(rgb, np.uint8).copy())
+    cam = np.array([camera.forward_offset_m, 0.0])
+    for k, (side, angle) in enumerate((("ahead", 0.0), ("left", side_deg), ("right", -side_deg))):
+        a = math.radians(angle)
+        along, across = np.array([math.cos(a), math.sin(a)]), np.array([-math.sin(a), math.cos(a)])
+        ray = _floor_line(camera, cam, cam + getattr(steps, f"{side}_m") * along)
+        if len(ray) >= 2:
+            cv2.polylines(img, [ray], False, DARK, 5, cv2.LINE_AA, shift=4)
+            cv2.polylines(img, [ray], False, colour, 2, cv2.LINE_AA, shift=4)
+        _end_bar(img, camera, cam + getattr(steps, f"{side}_m") * along, half_width_m * across, colour)
+        if predicted is not None:
+            _end_bar(img, camera, cam + getattr(predicted, f"{side}_m") * along, half_width_m * across,
+                     predicted_colour)
+        # The count: at the ray's visible end, or low in the image on its side when none of it is seen.
+        anchor = ray[-1] / 16.0 if len(ray) else np.array([(0.5, 0.9, 0.1)[k] * camera.width, camera.height - 30.0])
+        n = steps.side(side)
+        text = f"{n} step" + ("" if n == 1 else "s")
+        tw, th = _text_size(text, 0.5, 1)
+        x = int(np.clip(anchor[0] - tw / 2, 4, img.shape[1] - tw - 4))
+        y = int(np.clip(anchor[1] - 10, th + 4, img.shape[0] - 30))
+        _text(img, text, (x, y), colour, 0.5, 1)
+        if predicted is not None:
+            _text(img, f"model {predicted.side(side)}", (x, y + th + 8), predicted_colour, 0.5, 1)
+    if steps.obstacle is not None:
+        _text(img, f"nearest: {steps.obstacle} {steps.obstacle_side}, {steps.obstacle_steps} steps",
+              (10, img.shape[0] - 12), colour, 0.5, 1)
+    return img
+
+
 def draw_record(rgb: np.ndarray, record: dict, camera: Any, birdseye: bool = False,
                 prediction: bool = False, classes: np.ndarray | None = None, objects: Sequence[dict] | None = None,
-                all_classes: bool = False) -> np.ndarray:
+                all_classes: bool = False, steps: Any = None, predicted_steps: Any = None) -> np.ndarray:
     """One dataset record drawn with its labels (or, with ``prediction``, what the robot predicted).
 
     ``classes`` (the frame's class map, at the image's size) and ``objects``
     (its boxes) add its dense labels (``draw_dense``), under the paper A labels;
-    with ``birdseye`` the top view sits to the right of the image.
+    ``steps`` (the frame's ground-truth ``Steps``) and ``predicted_steps`` add the
+    guide's step distances (``draw_steps``); with ``birdseye`` the top view sits
+    to the right of the image.
     """
     if prediction:
         if not isinstance(record.get("prediction"), dict):
@@ -261,6 +319,8 @@ def draw_record(rgb: np.ndarray, record: dict, camera: Any, birdseye: bool = Fal
                                              record.get("intersection"), None)
     if not prediction and (classes is not None or objects):
         rgb = draw_dense(rgb, classes, objects, all_classes)
+    if steps is not None:
+        rgb = draw_steps(rgb, steps, camera, predicted_steps)
     over = draw_overlay(rgb, drive, goal, hallway, inter, conf)
     index = record.get("index")
     if index is not None:
