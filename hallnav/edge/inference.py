@@ -42,6 +42,10 @@ class RawPrediction:
     driveable: np.ndarray       # (64,) float32 in [0,1], fraction of image height from the bottom
     intersection: float         # sigmoid probability
     goal: np.ndarray            # (2,) float32, x,y normalised to [0,1] of width,height
+    # paper B's guide heads, where the model has them (modelfile.GUIDE_OUTPUTS), else None
+    walkable: np.ndarray | None = None        # (90, 160) probability that the floor there is walkable
+    objects_heat: np.ndarray | None = None    # (K, 45, 80) centre heatmaps per OBJECT_CLASSES
+    objects_box: np.ndarray | None = None     # (4, 45, 80) box size and centre offset, in stride-8 cells
 
 
 def cache_dir() -> Path:
@@ -88,11 +92,12 @@ class PerceptionModel:
                              "resize the camera image to 640x360 first")
         if rgb.dtype != np.uint8:
             raise ModelError(f"frame has dtype {rgb.dtype}, expected uint8 RGB")
-        probs, drive, inter, goal = self._run(np.ascontiguousarray(rgb)[None])
+        probs, drive, inter, goal, *guide = self._run(np.ascontiguousarray(rgb)[None])
+        walk, heat, box = (np.asarray(g[0], np.float32) for g in guide) if len(guide) == 3 else (None, None, None)
         return RawPrediction(hallway_probs=np.asarray(probs[0], np.float32),
                              driveable=np.asarray(drive[0], np.float32),
                              intersection=float(np.asarray(inter).reshape(-1)[0]),
-                             goal=np.asarray(goal[0], np.float32))
+                             goal=np.asarray(goal[0], np.float32), walkable=walk, objects_heat=heat, objects_box=box)
 
     def infer_batch(self, rgb: np.ndarray) -> tuple[np.ndarray, ...]:
         """(N,360,640,3) uint8 → the four output arrays, batched (for evaluation)."""

@@ -29,6 +29,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hallnav.edge.guide.detect import decode, walkable_columns
+from hallnav.edge.guide.steps import NamedObstacle
 from hallnav.shared.camera import CameraModel
 from hallnav.shared.contract import COLUMN_WIDTH_PX, NUM_COLUMNS, NUM_HALLWAY_CLASSES
 
@@ -171,6 +173,14 @@ class Projector:
         xy[:, 1] = rng * np.sin(bearing)
         return Scan(bearing, rng, xy, hit)
 
+    def ground(self, u: float, v: float) -> tuple[float, float] | None:
+        """The robot-frame floor point (x, y) of image pixel (u, v); None above the horizon."""
+        d = self._rays(u, v)
+        if d[2] >= -1e-9:
+            return None
+        t = self.camera.mount_height_m / -d[2]
+        return self.camera.forward_offset_m + t * d[0], t * d[1]
+
     def goal_bearing(self, goal: np.ndarray) -> float:
         """Bearing (rad, + = left) of the goal point given normalised (x, y) in the image."""
         gx, gy = float(goal[0]), float(goal[1])
@@ -201,6 +211,7 @@ class Perceived:
     infer_ms: float
     at: float  # loop clock when it became available (s)
     objects: tuple = ()  # named obstacles (hallnav.edge.guide.steps.NamedObstacle) where the source names them
+    walkable_scan: Scan | None = None  # the floor's end from the walkable segmentation, where the model has it
 
 
 class PerceptionPipeline:
@@ -212,6 +223,7 @@ class PerceptionPipeline:
         self.localisation = LocalisationFilter(confidence, window)
         self.intersection = IntersectionFilter(intersection_threshold, intersection_frames)
         self.projector = Projector(camera, max_range_m)
+        self.detect_threshold = 0.3   # a detector's centre heatmap peak counts from this probability
 
     def process(self, raw, seq: int, t_capture_ns: int, infer_ms: float, at: float) -> Perceived:
         hallway, conf, filtered = self.localisation.update(raw.hallway_probs)
@@ -219,9 +231,23 @@ class PerceptionPipeline:
         detected = self.intersection.update(p_int)
         driveable = np.clip(np.asarray(raw.driveable, dtype=float), 0.0, 1.0)
         goal = np.clip(np.asarray(raw.goal, dtype=float), 0.0, 1.0)
+        objects, walkable_scan = tuple(getattr(raw, "objects", ())), None
+        if getattr(raw, "objects_heat", None) is not None:   # the network's guide heads
+            objects = self.named_obstacles(raw.objects_heat, raw.objects_box)
+        if getattr(raw, "walkable", None) is not None:
+            walkable_scan = self.projector.scan(walkable_columns(raw.walkable))
         return Perceived(seq, t_capture_ns, hallway, conf, filtered, driveable, p_int, detected, goal,
                          self.projector.goal_bearing(goal), self.projector.scan(driveable), infer_ms, at,
-                         tuple(getattr(raw, "objects", ())))
+                         objects, walkable_scan)
+
+    def named_obstacles(self, heat: np.ndarray, box: np.ndarray) -> tuple:
+        """The detector's objects where they stand on the floor (the foot of each box, through the homography)."""
+        out = []
+        for d in decode(heat, box, self.detect_threshold):
+            ground = self.projector.ground(*d.foot)
+            if ground is not None:
+                out.append(NamedObstacle(d.name, *ground))
+        return tuple(out)
 
 
 # --- sources -------------------------------------------------------------------------

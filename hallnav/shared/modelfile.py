@@ -27,6 +27,9 @@ FORMAT = "hallnav-model"
 VERSION = 1
 META_KEY = "hallnav"
 OUTPUTS = ("hallway_probs", "driveable", "intersection", "goal")
+# A model with paper B's guide heads (hallnav train-guide) has three more: walkable probability (N, 90, 160),
+# per OBJECT_CLASSES a centre heatmap (N, K, 45, 80), and box size and centre offset (N, 4, 45, 80).
+GUIDE_OUTPUTS = ("walkable", "objects_heat", "objects_box")
 
 
 class ModelError(ValueError):

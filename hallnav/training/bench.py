@@ -30,6 +30,10 @@ def count_flops(net, size=(640, 360)) -> int:
     import torch
 
     total = 0
+    maps = None
+    if getattr(net, "guide", None) is not None:
+        with torch.inference_mode():
+            maps = net.eval().backbone_b_maps(torch.zeros(1, 3, size[1], size[0]))
 
     def conv_hook(m, inp, out):
         nonlocal total
@@ -48,6 +52,8 @@ def count_flops(net, size=(640, 360)) -> int:
             hooks.append(m.register_forward_hook(lin_hook))
     with torch.inference_mode():
         net.eval()(torch.zeros(1, 3, size[1], size[0]))
+        if maps is not None:   # the guide heads, on backbone B's maps (counted once, above)
+            net.guide(*maps)
     for h in hooks:
         h.remove()
     return total

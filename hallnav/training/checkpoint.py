@@ -69,6 +69,9 @@ def torch_net(ckpt: dict):
     from hallnav.training.model import build_model
 
     net = build_model(ckpt["arch"], pretrained=False)
+    guide = ckpt["meta"].get("guide_heads")
+    if guide:   # paper B's guide heads on backbone B (hallnav train-guide)
+        net.attach_guide(int(guide.get("width", 64)))
     try:
         net.load_state_dict({k: v.float() for k, v in ckpt["state_dict"].items()}, strict=True)
     except RuntimeError as exc:

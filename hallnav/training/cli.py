@@ -184,6 +184,43 @@ def _train_scene(args) -> int:
     return 0
 
 
+def _train_block_head(args) -> int:
+    for name in ("epochs", "threads", "limit"):
+        value = getattr(args, name)
+        if value is not None and value < 1:
+            raise CommandError(f"--{name} must be at least 1, got {value}", 2)
+    with _user_errors():
+        from hallnav.training.block_head import command
+
+        r = command(args.data, args.model, args.epochs, args.threads, args.limit)
+    print(f"block head on backbone A: {r['frames']} held-out frames, block accuracy {r['accuracy']:.1%} (paper B's "
+          f"scene CNN: 94 % on its 35 blocks), hallway {r['hallway_accuracy']:.1%}, within one block "
+          f"{r['within_one_block']:.1%}; error x {r['error_m'][0]:.2f} m, y {r['error_m'][1]:.2f} m "
+          f"({r['error_px'][0]:.0f}, {r['error_px'][1]:.0f} px; paper B: 9.25, 3.65 px), median {r['median_m']:.2f} m; "
+          f"the head {r['head_ms']:.2f} ms a frame on top of backbone A ({r['head_params']:,} parameters)")
+    if args.json:
+        from hallnav.shared import atomic
+
+        atomic.write_json(args.json, r)
+    return 0
+
+
+def _train_guide(args) -> int:
+    for name in ("epochs", "width", "threads"):
+        value = getattr(args, name)
+        if value is not None and value < 1:
+            raise CommandError(f"--{name} must be at least 1, got {value}", 2)
+    with _user_errors():
+        from hallnav.training.guide_train import format_figures, train_command
+
+        r = train_command(args.model, args.data, args.test, args.out, args.epochs, args.width, args.threads,
+                          args.seed)
+    print("\n".join([f"guide heads on {r['frames']} held-out frames ({args.test}):", *format_figures(r),
+                     f"trained in {r['train_s']:.0f} s (+ {r['maps_s']:.0f} s of backbone maps); "
+                     f"model {r['model_hash']} written to {args.out}"]))
+    return 0
+
+
 def register(groups) -> None:
     import argparse
 
@@ -212,6 +249,31 @@ def register(groups) -> None:
     p.add_argument("--limit", type=int, help="use only the first N frames (a quick look)")
     p.add_argument("--threads", type=int, help="torch threads (default: all cores)")
     p.set_defaults(func=_train_scene)
+
+    p = groups["root"].add_parser("train-block-head", help="train a block head on backbone A (positioning by "
+                                  "block, beside paper B's scene CNN)", description=_doc("block_head"), **raw)
+    p.add_argument("--data", required=True, help="dataset whose frames carry block labels")
+    p.add_argument("--model", default="models/default.pt", help="the network whose backbone A it reads")
+    p.add_argument("--epochs", type=int, default=60)
+    p.add_argument("--limit", type=int, help="use only the first N frames (a quick look)")
+    p.add_argument("--threads", type=int, help="torch and ONNX Runtime threads (default: all cores)")
+    p.add_argument("--json", help="write the figures here")
+    p.set_defaults(func=_train_block_head)
+
+    p = groups["root"].add_parser("train-guide", help="train paper B's guide heads (walkable segmentation, "
+                                  "detection) on backbone B", description=_doc("guide_train"), **raw)
+    p.add_argument("--model", default="models/default.pt", help="the network to give the heads (default: "
+                   "models/default.pt); its backbones and paper-A heads stay as they are")
+    p.add_argument("--data", required=True, help="training frames with dense labels "
+                   "(hallnav dataset generate --dense-labels)")
+    p.add_argument("--test", required=True, help="held-out frames with dense labels "
+                   "(hallnav dataset generate-test --dense-labels)")
+    p.add_argument("--out", required=True, help="the model to write (.pt), e.g. models/default.pt")
+    p.add_argument("--epochs", type=int, default=8)
+    p.add_argument("--width", type=int, default=48, help="channels of the heads' stride-8 layers")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, help="torch and ONNX Runtime threads (default: all cores)")
+    p.set_defaults(func=_train_guide)
 
     p = groups["root"].add_parser("eval", help="test errors of a model on a dataset (paper A Table 1)",
                                   description=_doc("evaluate"), **raw)

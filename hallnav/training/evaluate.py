@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hallnav.edge.guide.detect import walkable_columns
 from hallnav.edge.guide.truth import SIDES, boundary_steps, label_steps
 from hallnav.edge.inference import PerceptionModel
 from hallnav.edge.perception import Projector
@@ -42,17 +43,25 @@ from hallnav.training.metrics import counts, format_errors, hallway_confusion, t
 STEPS_TARGET = 0.95  # issue #25: step distances within one step of the depth ground truth on >= 95 % of frames
 
 
-def predict_dataset(model: PerceptionModel, data: Dataset, batch: int = 8,
-                    label: str = "evaluating") -> tuple[np.ndarray, ...]:
-    """All four outputs for every frame of ``data``, in dataset order."""
+def predict_dataset(model: PerceptionModel, data: Dataset, batch: int = 8, label: str = "evaluating",
+                    guide: list | None = None) -> tuple[np.ndarray, ...]:
+    """All four outputs for every frame of ``data``, in dataset order; a model's guide outputs
+    (walkable, heat, box) go to ``guide`` when it is a list."""
     outs: list[list[np.ndarray]] = [[], [], [], []]
+    extra: list[list[np.ndarray]] = [[], [], []]
     with Progress(len(data), label) as bar:
         for s in range(0, len(data), batch):
             idx = range(s, min(s + batch, len(data)))
             frames = np.stack([data.load_image(i) for i in idx])
-            for acc, o in zip(outs, model.infer_batch(frames)):
+            result = model.infer_batch(frames)
+            for acc, o in zip(outs, result):
                 acc.append(np.asarray(o).reshape(len(idx), -1))
+            if guide is not None and len(result) == 7:
+                for acc, o in zip(extra, result[4:]):
+                    acc.append(np.asarray(o, np.float32))
             bar.update(len(idx))
+    if guide is not None and extra[0]:
+        guide.extend(np.concatenate(o) for o in extra)
     probs, drive, inter, goal = (np.concatenate(o) for o in outs)
     return probs, drive, inter.reshape(-1), goal
 
@@ -60,13 +69,28 @@ def predict_dataset(model: PerceptionModel, data: Dataset, batch: int = 8,
 def evaluate(model_path: str | Path, data_dir: str | Path, backend: str = "auto") -> dict:
     data = open_dataset(data_dir)
     model = load_model(model_path, backend=backend, expect_map_hash=data.map_hash)
-    probs, drive, inter, goal = predict_dataset(model, data)
+    guide: list[np.ndarray] = []
+    probs, drive, inter, goal = predict_dataset(model, data, guide=guide)
     errors = task_errors(probs, drive, inter, goal, data.labels)
     return {"model": str(model_path), "model_hash": model.meta.get("model_hash"), "backend": model.backend,
             "data": str(data_dir), "data_seed": data.manifest.get("seed"), "frames": len(data),
             "world_seed": (data.manifest.get("generator") or {}).get("world_seed"),
             "counts": counts(data.labels), "errors": errors,
-            "per_hallway": hallway_confusion(probs, data.labels), "steps": step_errors(data_dir, drive)}
+            "per_hallway": hallway_confusion(probs, data.labels),
+            "steps": step_errors(data_dir, drive, guide[0] if guide else None),
+            "guide": guide_figures(data_dir, guide) if guide else None}
+
+
+def guide_figures(data_dir: str | Path, guide: list[np.ndarray]) -> dict | None:
+    """Walkable IoU, pixel accuracy and AP@0.5 of a model's guide heads on the frames with dense labels."""
+    from hallnav.training.guide_train import figures
+
+    ds = read_dataset(data_dir)
+    rows = np.array([i for i in range(len(ds)) if (ds.dense(i) or {}).get("classes")], int)
+    if not len(rows):
+        return None
+    walk, heat, box = (g[rows] for g in guide)
+    return figures(walk, heat, box, ds, rows)
 
 
 def _side_errors(pred: np.ndarray, true: np.ndarray) -> dict:
@@ -81,8 +105,9 @@ def _side_errors(pred: np.ndarray, true: np.ndarray) -> dict:
     return out
 
 
-def step_errors(data_dir: str | Path, drive: np.ndarray) -> dict | None:
-    """The step-distance errors of the predicted boundaries ``drive`` (dataset order) on the frames with a
+def step_errors(data_dir: str | Path, drive: np.ndarray, walkable: np.ndarray | None = None) -> dict | None:
+    """The step-distance errors of the predicted boundaries ``drive`` (dataset order) -- or, for a model with
+    the guide heads, of its ``walkable`` segmentation, as the edge's guide uses it -- on the frames with a
     class map and depth; None when the dataset has none."""
     ds = read_dataset(data_dir)
     idx = [i for i in range(len(ds)) if (ds.dense(i) or {}).get("classes") and (ds.dense(i) or {}).get("depth")]
@@ -97,7 +122,8 @@ def step_errors(data_dir: str | Path, drive: np.ndarray) -> dict | None:
             t = label_steps(ds.load_walkable(i, frame_size=True), ds.load_depth(i, frame_size=True), camera,
                             ds.objects(i))
             true.append([t.side(s) for s in SIDES])
-            pred.append([boundary_steps(drive[i], camera, projector=projector).side(s) for s in SIDES])
+            boundary = drive[i] if walkable is None else walkable_columns(walkable[i])
+            pred.append([boundary_steps(boundary, camera, projector=projector).side(s) for s in SIDES])
             if ds.records[i].get("driveable") is not None:
                 label.append([boundary_steps(ds.records[i]["driveable"], camera, projector=projector).side(s)
                               for s in SIDES] + true[-1])
@@ -106,6 +132,7 @@ def step_errors(data_dir: str | Path, drive: np.ndarray) -> dict | None:
             bar.update(1)
     true_a, label_a = np.array(true), np.array(label).reshape(-1, 6)
     return {"frames": len(idx), "step_m": t.step_m, "target_within_one": STEPS_TARGET,
+            "source": "driveable boundary" if walkable is None else "walkable segmentation",
             "model": _side_errors(np.array(pred), true_a),
             "label": _side_errors(label_a[:, :3], label_a[:, 3:]) if len(label_a) else None,
             "label_frames": len(label_a), "truth_mean_steps": dict(zip(SIDES, true_a.mean(axis=0).tolist())),
@@ -116,7 +143,7 @@ def format_steps(steps: dict) -> str:
     """The step-distance block of the report (``step_errors``)."""
     target = 100 * steps["target_within_one"]
     lines = [f"step distances ({steps['step_m']:g} m steps, paper B) on {steps['frames']} frames with dense labels, "
-             f"against the walkable mask and depth:",
+             f"the model's {steps.get('source', 'driveable boundary')} against the walkable mask and depth:",
              f"{'':<22}{'ahead':>8}{'left':>8}{'right':>8}{'all 3':>8}   target (#25)"]
 
     def block(name: str, err: dict, mark: bool) -> None:
@@ -138,7 +165,7 @@ def format_steps(steps: dict) -> str:
     named = steps["truth_obstacle_frames"]
     seen = ", ".join(f"{k} {v}" for k, v in sorted(named.items(), key=lambda kv: -kv[1])) or "none"
     lines.append(f"nearest named obstacle in the truth on {sum(named.values())} frames ({seen}); "
-                 f"not scored: the model has no detector head")
+                 "the detector, where the model has one: its AP below")
     return "\n".join(lines)
 
 
@@ -153,6 +180,11 @@ def format_report(result: dict) -> str:
                      f"mistaken for {conf}")
     if result.get("steps"):
         lines += ["", format_steps(result["steps"])]
+    if result.get("guide"):
+        from hallnav.training.guide_train import format_figures
+
+        lines += ["", f"guide heads on {result['guide']['frames']} frames with dense labels:",
+                  *format_figures(result["guide"])]
     return "\n".join(lines)
 
 

@@ -23,7 +23,7 @@ import numpy as np
 
 from hallnav.shared import atomic
 from hallnav.shared.contract import INPUT_SIZE
-from hallnav.shared.modelfile import META_KEY, OUTPUTS
+from hallnav.shared.modelfile import GUIDE_OUTPUTS, META_KEY, OUTPUTS
 
 OPSET = 17
 # What the graph looks like, beyond the weights: the export cache (checkpoint.exported) keeps one file per
@@ -42,12 +42,13 @@ def export_onnx(net, meta: dict, out: str | Path) -> Path:
     wrapper = RuntimeWrapper(net.float().eval()).eval()
     w, h = INPUT_SIZE
     dummy = torch.zeros(1, h, w, 3, dtype=torch.uint8)
+    outputs = OUTPUTS + (GUIDE_OUTPUTS if getattr(net, "guide", None) is not None else ())
     with atomic.target(out) as tmp:
         with torch.no_grad(), warnings.catch_warnings():
             warnings.simplefilter("ignore")   # tracer notes about the static SAME-padding arithmetic
             torch.onnx.export(wrapper, (dummy,), str(tmp), input_names=["rgb"],
-                              output_names=list(OUTPUTS), opset_version=OPSET,
-                              dynamic_axes={n: {0: "batch"} for n in ("rgb", *OUTPUTS)},
+                              output_names=list(outputs), opset_version=OPSET,
+                              dynamic_axes={n: {0: "batch"} for n in ("rgb", *outputs)},
                               do_constant_folding=True, dynamo=False)
         model = onnx.load(str(tmp))
         fold_pads(model)
@@ -120,7 +121,7 @@ def fold_pads(model) -> None:
         used = {i for n in graph.node for i in n.input} | {o.name for o in graph.output}
 
 
-HEADS = ("hallway_head", "driveable_head", "intersection_head", "goal_head")   # HallNet's head modules
+HEADS = ("hallway_head", "driveable_head", "intersection_head", "goal_head", "guide")   # HallNet's head modules
 
 
 def _head_nodes(model) -> list[str]:

@@ -247,13 +247,27 @@ class HallNet(nn.Module):
         # Start the goal near the image centre and the boundary mid-height, not at 0.
         nn.init.constant_(self.goal_head.x[-1].bias, 0.5)
         nn.init.constant_(self.goal_head.y[-1].bias, 0.5)
+        self.guide: nn.Module | None = None   # hallnav.training.guide_heads.GuideHeads, where the model has them
 
     def heads(self) -> dict[str, nn.Module]:
         return {"hallway": self.hallway_head, "driveable": self.driveable_head,
                 "intersection": self.intersection_head, "goal": self.goal_head}
 
+    def attach_guide(self, width: int = 64) -> None:
+        """Give the network paper B's guide heads (walkable segmentation, detection) on backbone B."""
+        from hallnav.training.guide_heads import GuideHeads
+
+        self.guide = GuideHeads(width)
+
     def forward_features(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         return self.backbone_a.forward_features(x), self.backbone_b.forward_features(x)
+
+    def backbone_b_maps(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Backbone B's maps after blocks 4, 10 and its last: strides 8, 16, 32 (the guide heads' input)."""
+        b = self.backbone_b
+        f8 = b.run_blocks(b.stem(x), 0, 5)
+        f16 = b.run_blocks(f8, 5, 11)
+        return f8, f16, b.run_blocks(f16, 11)
 
     def forward_head(self, fa: torch.Tensor, fb: torch.Tensor) -> HeadOutputs:
         return HeadOutputs(self.hallway_head(fa), self.driveable_head(fb),
@@ -276,9 +290,17 @@ class RuntimeWrapper(nn.Module):
 
     def forward(self, rgb: torch.Tensor) -> tuple[torch.Tensor, ...]:
         x = rgb.permute(0, 3, 1, 2).float() / 255.0
-        out = self.net(x)
+        net = self.net
+        if net.guide is None:
+            out = net(x)
+            guide: tuple[torch.Tensor, ...] = ()
+        else:   # backbone B once, for the driveable head and the guide heads (GUIDE_OUTPUTS)
+            f8, f16, f32 = net.backbone_b_maps(x)
+            out = net.forward_head(net.backbone_a.forward_features(x), net.backbone_b.head_features(f32))
+            g = net.guide(f8, f16, f32)
+            guide = (torch.sigmoid(g.walkable[:, 0]), torch.sigmoid(g.heat), g.box)
         return (torch.softmax(out.hallway_logits, dim=1), torch.sigmoid(out.driveable_logits),
-                torch.sigmoid(out.intersection_logit), out.goal)
+                torch.sigmoid(out.intersection_logit), out.goal, *guide)
 
 
 
