@@ -49,10 +49,19 @@ class PyramidPooling(nn.Module):
         self.stages = nn.ModuleList(_conv(cin, reduce, 1) for _ in bins)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        size = x.shape[-2:]
-        pooled = [F.interpolate(stage(F.adaptive_avg_pool2d(x, b)), size=size, mode="bilinear", align_corners=False)
+        size = (int(x.shape[-2]), int(x.shape[-1]))   # constants at trace time: the export has fixed pools
+        pooled = [F.interpolate(stage(_bin_pool(x, b, size)), size=size, mode="bilinear", align_corners=False)
                   for b, stage in zip(self.bins, self.stages)]
         return torch.cat([x, *pooled], dim=1)
+
+
+def _bin_pool(x: torch.Tensor, bins: int, size: tuple[int, int]) -> torch.Tensor:
+    """``bins`` x ``bins`` average pooling: adaptive pooling's bins, as a fixed pool where the map divides
+    evenly (12 x 20 does for 1, 2, 4), which ONNX exports; adaptive pooling otherwise."""
+    h, w = size
+    if h % bins or w % bins:
+        return F.adaptive_avg_pool2d(x, bins)
+    return F.avg_pool2d(x, (h // bins, w // bins))
 
 
 @dataclass
@@ -80,7 +89,7 @@ class GuideHeads(nn.Module):
 
     def forward(self, f8: torch.Tensor, f16: torch.Tensor, f32: torch.Tensor) -> GuideOutputs:
         top = self.bottleneck(self.ppm(f32))
-        top = F.interpolate(top, size=f8.shape[-2:], mode="bilinear", align_corners=False)
+        top = F.interpolate(top, size=(int(f8.shape[-2]), int(f8.shape[-1])), mode="bilinear", align_corners=False)
         x = self.fuse(torch.cat([top, self.lateral(f8)], dim=1))
         walk = F.interpolate(self.walkable(x), size=WALKABLE_SIZE, mode="bilinear", align_corners=False)
         det = self.det(x)

@@ -94,3 +94,17 @@ def test_shipped_model_meets_paper_table1(result, task):
     limit = bound(task, PAPER_TABLE1[task], n)
     assert err <= limit, (f"{task}: {100 * err:.2f}% on {n} fresh frames; paper A {100 * PAPER_TABLE1[task]:.1f}%, "
                           f"bound with tolerance {100 * limit:.2f}%")
+
+
+def test_the_shipped_guide_heads_see_the_floor(tmp_path):
+    """Issue #25's segmentation targets on fresh dense frames: walkable IoU >= 0.95, pixel accuracy >= 98 %."""
+    from hallnav.training.evaluate import evaluate
+
+    data = tmp_path / "dense"
+    gen = subprocess.run([sys.executable, "-m", "hallnav.cli", "dataset", "generate-test", "--map", str(MAP),
+                          "--n", "40", "--seed", str(TEST_SEED), "--world-seed", "0", "--dense-labels",
+                          "--out", str(data)], capture_output=True, text=True, timeout=600)
+    assert gen.returncode == 0, gen.stderr
+    guide = evaluate(SHIPPED, data)["guide"]
+    assert guide is not None, "the shipped model has no guide heads (hallnav train-guide)"
+    assert guide["walkable_iou"] >= 0.95 and guide["pixel_accuracy"] >= 0.98, guide
