@@ -14,7 +14,6 @@ error in metres and paper B's pixels, and its cost per frame (the head only: bac
 
 from __future__ import annotations
 
-import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -41,27 +40,10 @@ class PooledA(nn.Module):
 def pooled_features(net, data_dir: str | Path, records: list[dict], threads: int | None = None,
                     batch: int = 8) -> np.ndarray:
     """Backbone A's pooled features of ``records`` (float32, N x 1280), through ONNX Runtime."""
-    import warnings
-
-    import onnx
-
-    from hallnav.edge.inference import open_session
     from hallnav.shared.dataset import decode_image
-    from hallnav.training.export import OPSET, fold_pads
+    from hallnav.training.export import part_session
 
-    with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "a.onnx"
-        with torch.no_grad(), warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            torch.onnx.export(PooledA(net.float().eval()), (torch.zeros(1, 360, 640, 3, dtype=torch.uint8),),
-                              str(path), input_names=["rgb"], output_names=["fa"], opset_version=OPSET,
-                              dynamic_axes={"rgb": {0: "n"}, "fa": {0: "n"}}, dynamo=False)
-        model = onnx.load(str(path))
-        fold_pads(model)
-        entry = model.metadata_props.add()
-        entry.key, entry.value = "hallnav", '{"model_hash": "backbone-a"}'
-        onnx.save(model, str(path))
-        session, _ = open_session(path, threads)
+    session = part_session(PooledA(net), ("fa",), threads)
     out = np.zeros((len(records), 1280), np.float32)
     with Progress(len(records), "backbone A features", unit="frames") as bar:
         for s in range(0, len(records), batch):

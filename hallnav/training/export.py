@@ -59,6 +59,31 @@ def export_onnx(net, meta: dict, out: str | Path) -> Path:
     return out
 
 
+def part_session(module, outputs: tuple[str, ...], threads: int | None = None):
+    """An ONNX Runtime session of part of the network -- ``module`` takes uint8 (N,360,640,3) RGB and returns
+    ``outputs`` -- exported as the shipped model is (pads folded): how training reads frozen features fast."""
+    import onnx
+    import torch
+
+    from hallnav.edge.inference import open_session
+
+    w, h = INPUT_SIZE
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "part.onnx"
+        with torch.no_grad(), warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            torch.onnx.export(module.float().eval(), (torch.zeros(1, h, w, 3, dtype=torch.uint8),), str(path),
+                              input_names=["rgb"], output_names=list(outputs), opset_version=OPSET,
+                              dynamic_axes={n: {0: "batch"} for n in ("rgb", *outputs)}, dynamo=False)
+        model = onnx.load(str(path))
+        fold_pads(model)
+        entry = model.metadata_props.add()
+        entry.key, entry.value = META_KEY, json.dumps({"model_hash": "part"})
+        onnx.save(model, str(path))
+        session, _ = open_session(path, threads)
+    return session
+
+
 def fold_pads(model) -> None:
     """Fold each SAME Pad into the convolution after it, as that convolution's ``pads``.
 

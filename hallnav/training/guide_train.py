@@ -13,9 +13,7 @@ interpolated precision-recall, as VOC since 2010).
 from __future__ import annotations
 
 import math
-import tempfile
 import time
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -44,28 +42,10 @@ class TrunkMaps(torch.nn.Module):
 
 
 def trunk_session(net, threads: int | None = None):
-    """An ONNX Runtime session of ``TrunkMaps(net)`` (pads folded as in the shipped export)."""
-    import warnings
+    """An ONNX Runtime session of ``TrunkMaps(net)``."""
+    from hallnav.training.export import part_session
 
-    import onnx
-
-    from hallnav.edge.inference import open_session
-    from hallnav.training.export import OPSET, fold_pads
-
-    with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "trunk.onnx"
-        with torch.no_grad(), warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            torch.onnx.export(TrunkMaps(net.float().eval()), (torch.zeros(1, 360, 640, 3, dtype=torch.uint8),),
-                              str(path), input_names=["rgb"], output_names=list(MAPS), opset_version=OPSET,
-                              dynamic_axes={n: {0: "batch"} for n in ("rgb", *MAPS)}, dynamo=False)
-        model = onnx.load(str(path))
-        fold_pads(model)
-        entry = model.metadata_props.add()
-        entry.key, entry.value = "hallnav", '{"model_hash": "trunk"}'
-        onnx.save(model, str(path))
-        session, _ = open_session(path, threads)
-    return session
+    return part_session(TrunkMaps(net), MAPS, threads)
 
 
 def trunk_maps(session, data, rows, batch: int = 8, label: str = "backbone B maps") -> dict[str, np.ndarray]:

@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+from scenes import CLEAN  # tests/sim/scenes.py; the fixtures: conftest.py
 
 from hallnav.cli import main
 from hallnav.shared.contract import OBJECT_CLASSES, SEG_CLASSES
@@ -20,28 +21,9 @@ from hallnav.shared.dataset_dense import (
     walkable_mask,
 )
 from hallnav.shared.dataset_reader import read_dataset
-from hallnav.shared.mapfile import default_map_path, load_map, parse_map
 from hallnav.sim.actors import Crowd, Pedestrian
 from hallnav.sim.collect import generate
 from hallnav.sim.lighting import Lighting
-from hallnav.sim.render import Renderer
-from hallnav.sim.world import World
-
-CORRIDOR = {"map": "corridor", "intersections": [{"id": 1, "xy": [0.0, 0.0]}, {"id": 2, "xy": [12.0, 0.0]}],
-            "hallways": [{"ids": [1, 2], "from": 1, "to": 2, "width": 3.0}]}
-CLEAN = Lighting(noise_sigma=0.0)
-
-
-@pytest.fixture(scope="module")
-def corridor():
-    w = World.from_map(parse_map(CORRIDOR), seed=0)
-    return w, Renderer(w)
-
-
-@pytest.fixture(scope="module")
-def default():
-    w = World.from_map(load_map(default_map_path()), seed=0)
-    return w, Renderer(w)
 
 
 def _person(xy, radius=0.25, height=1.7) -> Pedestrian:

@@ -8,30 +8,15 @@ import math
 
 import numpy as np
 import pytest
+from scenes import CLEAN, CORRIDOR  # tests/sim/scenes.py; the fixtures: conftest.py
 
 from hallnav.shared.camera import CameraModel
 from hallnav.shared.contract import NUM_COLUMNS as N_SLICES
-from hallnav.shared.mapfile import default_map_path, load_map, parse_map
+from hallnav.shared.mapfile import parse_map
 from hallnav.sim.actors import Crowd, Pedestrian
 from hallnav.sim.lighting import Lighting
 from hallnav.sim.render import Renderer, rgb_to_uyvy_1080p
 from hallnav.sim.world import SEM_FLOOR, SEM_PERSON, World
-
-CORRIDOR = {"map": "corridor", "intersections": [{"id": 1, "xy": [0.0, 0.0]}, {"id": 2, "xy": [12.0, 0.0]}],
-            "hallways": [{"ids": [1, 2], "from": 1, "to": 2, "width": 3.0}]}
-CLEAN = Lighting(noise_sigma=0.0)
-
-
-@pytest.fixture(scope="module")
-def corridor():
-    w = World.from_map(parse_map(CORRIDOR), seed=0)
-    return w, Renderer(w)
-
-
-@pytest.fixture(scope="module")
-def default():
-    w = World.from_map(load_map(default_map_path()), seed=0)
-    return w, Renderer(w)
 
 
 def _end_wall_x(w: World) -> float:
