@@ -17,7 +17,7 @@ distances (hallnav/edge/guide/steps.py, the default ``edge.guide`` settings):
 the model's driveable boundary through the edge's virtual scan against the
 ground truth of the frame's walkable mask and depth (hallnav/edge/guide/truth.py),
 as the share of frames within one step and the mean error in steps, next to
-issue #25's target (within one step on >= 95 % of frames; paper B gives no figure). The
+the guide's target (within one step on >= 95 % of frames; paper B gives no figure). The
 frame's own driveable label through the same scan is scored beside it: what a
 perfect 64-column boundary would give. Without dense labels the report is
 paper A's alone.
@@ -40,7 +40,7 @@ from hallnav.training.checkpoint import load_model, read_checkpoint
 from hallnav.training.data import Dataset, open_dataset
 from hallnav.training.metrics import counts, format_errors, hallway_confusion, task_errors
 
-STEPS_TARGET = 0.95  # issue #25: step distances within one step of the depth ground truth on >= 95 % of frames
+STEPS_TARGET = 0.95  # the guide's target: step distances within one step of the depth ground truth on >= 95 % of frames
 
 
 def predict_dataset(model: PerceptionModel, data: Dataset, batch: int = 8, label: str = "evaluating",
@@ -144,7 +144,7 @@ def format_steps(steps: dict) -> str:
     target = 100 * steps["target_within_one"]
     lines = [f"step distances ({steps['step_m']:g} m steps, paper B) on {steps['frames']} frames with dense labels, "
              f"the model's {steps.get('source', 'driveable boundary')} against the walkable mask and depth:",
-             f"{'':<22}{'ahead':>8}{'left':>8}{'right':>8}{'all 3':>8}   target (#25)"]
+             f"{'':<22}{'ahead':>8}{'left':>8}{'right':>8}{'all 3':>8}   target"]
 
     def block(name: str, err: dict, mark: bool) -> None:
         cols = (*SIDES, "all")

@@ -26,7 +26,7 @@ from hallnav.shared.progress import Progress
 from hallnav.training.guide_heads import GuideHeads, GuideOutputs, detection_target, losses, walkable_target
 
 PAPER_B = {"walkable_iou": 0.4204, "pixel_accuracy": 0.80}   # PSPNet on ADE20K's 150 classes (paper B)
-TARGETS = {"walkable_iou": 0.95, "pixel_accuracy": 0.98, "map50": 0.8}   # issue #25, default building
+TARGETS = {"walkable_iou": 0.95, "pixel_accuracy": 0.98, "map50": 0.8}   # the guide's targets, default building
 MAPS = ("f8", "f16", "f32")
 
 

@@ -97,7 +97,7 @@ def test_shipped_model_meets_paper_table1(result, task):
 
 
 def test_the_shipped_guide_heads_see_the_floor(tmp_path):
-    """Issue #25's segmentation targets on fresh dense frames: walkable IoU >= 0.95, pixel accuracy >= 98 %."""
+    """The guide's segmentation targets on fresh dense frames: walkable IoU >= 0.95, pixel accuracy >= 98 %."""
     from hallnav.training.evaluate import evaluate
 
     data = tmp_path / "dense"
