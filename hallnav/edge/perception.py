@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hallnav.edge.guide.detect import decode, walkable_columns
+from hallnav.edge.guide.detect import decode, walkable_points
 from hallnav.edge.guide.steps import NamedObstacle
 from hallnav.shared.camera import CameraModel
 from hallnav.shared.contract import COLUMN_WIDTH_PX, NUM_COLUMNS, NUM_HALLWAY_CLASSES
@@ -211,7 +211,7 @@ class Perceived:
     infer_ms: float
     at: float  # loop clock when it became available (s)
     objects: tuple = ()  # named obstacles (hallnav.edge.guide.steps.NamedObstacle) where the source names them
-    walkable_scan: Scan | None = None  # the floor's end from the walkable segmentation, where the model has it
+    walkable_xy: np.ndarray | None = None  # (W, 2) where the floor ends, from the walkable segmentation, if any
 
 
 class PerceptionPipeline:
@@ -231,14 +231,14 @@ class PerceptionPipeline:
         detected = self.intersection.update(p_int)
         driveable = np.clip(np.asarray(raw.driveable, dtype=float), 0.0, 1.0)
         goal = np.clip(np.asarray(raw.goal, dtype=float), 0.0, 1.0)
-        objects, walkable_scan = tuple(getattr(raw, "objects", ())), None
+        objects, walkable_xy = tuple(getattr(raw, "objects", ())), None
         if getattr(raw, "objects_heat", None) is not None:   # the network's guide heads
             objects = self.named_obstacles(raw.objects_heat, raw.objects_box)
         if getattr(raw, "walkable", None) is not None:
-            walkable_scan = self.projector.scan(walkable_columns(raw.walkable))
+            walkable_xy = walkable_points(raw.walkable, self.projector)
         return Perceived(seq, t_capture_ns, hallway, conf, filtered, driveable, p_int, detected, goal,
                          self.projector.goal_bearing(goal), self.projector.scan(driveable), infer_ms, at,
-                         objects, walkable_scan)
+                         objects, walkable_xy)
 
     def named_obstacles(self, heat: np.ndarray, box: np.ndarray) -> tuple:
         """The detector's objects where they stand on the floor (the foot of each box, through the homography)."""

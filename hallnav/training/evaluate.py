@@ -29,8 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
-from hallnav.edge.guide.detect import walkable_columns
-from hallnav.edge.guide.truth import SIDES, boundary_steps, label_steps
+from hallnav.edge.guide.detect import walkable_points
+from hallnav.edge.guide.truth import SIDES, boundary_steps, floor_steps, label_steps
 from hallnav.edge.inference import PerceptionModel
 from hallnav.edge.perception import Projector
 from hallnav.shared import atomic
@@ -122,8 +122,9 @@ def step_errors(data_dir: str | Path, drive: np.ndarray, walkable: np.ndarray | 
             t = label_steps(ds.load_walkable(i, frame_size=True), ds.load_depth(i, frame_size=True), camera,
                             ds.objects(i))
             true.append([t.side(s) for s in SIDES])
-            boundary = drive[i] if walkable is None else walkable_columns(walkable[i])
-            pred.append([boundary_steps(boundary, camera, projector=projector).side(s) for s in SIDES])
+            guess = boundary_steps(drive[i], camera, projector=projector) if walkable is None else \
+                floor_steps(walkable_points(walkable[i], projector), camera)
+            pred.append([guess.side(s) for s in SIDES])
             if ds.records[i].get("driveable") is not None:
                 label.append([boundary_steps(ds.records[i]["driveable"], camera, projector=projector).side(s)
                               for s in SIDES] + true[-1])

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 import torch
 
-from hallnav.edge.guide.detect import decode, walkable_columns
+from hallnav.edge.guide.detect import decode, walkable_points
 from hallnav.edge.inference import RawPrediction
-from hallnav.edge.perception import PerceptionPipeline
+from hallnav.edge.perception import PerceptionPipeline, Projector
 from hallnav.shared.camera import CameraModel
 from hallnav.training import guide_train as G
 from hallnav.training.guide_heads import GRID, detection_target, focal_loss
@@ -45,13 +45,20 @@ def test_average_precision_orders_by_score():
     assert G.average_precision([], {0: []}) is None
 
 
-def test_walkable_columns_is_the_floor_from_the_bottom_without_a_break():
+def test_the_floor_ends_where_the_walkable_probability_crosses_a_half():
+    projector = Projector(CameraModel())
     walk = np.zeros((90, 160))
-    walk[45:, :80] = 1.0        # left half: the bottom half walkable
-    walk[:, 80:] = 1.0          # right half: all of it ...
-    walk[60:63, 120:] = 0.0     # ... but a bar across its far right, 27 rows up
-    cols = walkable_columns(walk)
-    assert np.allclose(cols[:32], 0.5) and np.allclose(cols[32:48], 1.0) and np.allclose(cols[48:], 27 / 90)
+    walk[45:, :80] = 1.0                      # left half: the bottom half walkable, a sharp edge
+    walk[:, 80:120] = 1.0                     # walkable to the top: the range
+    walk[50:, 120:] = 1.0
+    walk[49, 120:] = 0.75                     # a soft edge: 0.75 then 0.25, the crossing half way
+    walk[48, 120:] = 0.25
+    pts = walkable_points(walk, projector)
+    assert pts.shape == (160, 2)
+    # the crossing between the centres of the last cell above and the first below a half: 45 and 41 cells up
+    for c, v in ((10, 360 - 45 * 4.0), (130, 360 - 41 * 4.0)):
+        assert np.allclose(pts[c], projector.ground((c + 0.5) * 4, v)), c
+    assert np.allclose(np.hypot(pts[80:120, 0], pts[80:120, 1]), projector.max_range_m)
 
 
 def test_focal_loss_is_small_when_the_heatmap_is_right():
@@ -100,7 +107,8 @@ def test_perception_turns_the_guide_outputs_into_floor_and_named_obstacles():
     raw = RawPrediction(np.eye(64, dtype=np.float32)[1], np.full(64, 0.6, np.float32), 0.0,
                         np.array([0.5, 0.4], np.float32), walkable=walk, objects_heat=heat, objects_box=box)
     p = PerceptionPipeline(CameraModel()).process(raw, 1, 0, 1.0, 0.0)
-    assert p.walkable_scan is not None and np.all(p.walkable_scan.range < p.scan.range)   # a third of the height
+    floor = np.hypot(p.walkable_xy[:, 0], p.walkable_xy[:, 1])
+    assert floor.shape == (160,) and floor.max() < p.scan.range.min()   # a third of the height, nearer than 0.6
     names = {o.name: o for o in p.objects}
     assert set(names) == {"person", "chair"}
     assert names["person"].x > 0.5 and abs(names["person"].y) < 0.3          # ahead, near the middle

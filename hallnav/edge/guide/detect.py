@@ -5,9 +5,9 @@ cell a box size and centre offset. A detection is a cell that is the largest of 
 class's map and above ``threshold``; its box is the cell's size around the offset centre. Where it stands:
 the middle of the box's bottom edge, on the floor through the camera's homography.
 
-The walkable mask becomes 64 driveable column fractions (the lowest non-walkable pixel of each column,
-from the bottom), so the same projection that makes the virtual scan from paper A's boundary makes the
-guide's floor points from the segmentation.
+The walkable mask gives the guide its floor: in every column of the mask, where the walkable floor ends,
+found to a fraction of a row and put on the floor through the homography, as the virtual scan puts paper
+A's 64-column boundary.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hallnav.shared.contract import INPUT_HEIGHT, INPUT_WIDTH, NUM_COLUMNS, OBJECT_CLASSES
+from hallnav.shared.contract import INPUT_HEIGHT, INPUT_WIDTH, OBJECT_CLASSES
 
 STRIDE = 8
 
@@ -62,14 +62,30 @@ def decode(heat: np.ndarray, box: np.ndarray, threshold: float = 0.3, top_k: int
     return out
 
 
-def walkable_columns(walkable: np.ndarray, threshold: float = 0.5, columns: int = NUM_COLUMNS) -> np.ndarray:
-    """A walkable probability map (H, W) as ``columns`` fractions of the height, from the bottom, that are
-    walkable without a break -- the driveable boundary's form."""
+def walkable_points(walkable: np.ndarray, projector, threshold: float = 0.5) -> np.ndarray:
+    """Where the walkable floor ends in each column of a walkable probability map (H, W): robot-frame floor
+    points (W, 2), through ``projector`` (a ``perception.Projector``).
+
+    The end is the first cell from the bottom below ``threshold``, placed between it and the cell under it
+    where the probability crosses the threshold (linearly): at 90 rows one row far off is several steps.
+    A column walkable to the top, or ending above the horizon or beyond the range, ends at the range."""
     h, w = walkable.shape
-    free = walkable >= threshold
-    out = np.zeros(columns, np.float32)
-    for c in range(columns):
-        col = free[:, c * w // columns:(c + 1) * w // columns].mean(axis=1) >= 0.5
-        blocked = np.flatnonzero(~col[::-1])
-        out[c] = (blocked[0] if len(blocked) else h) / h
-    return out
+    cam = projector.camera
+    col = walkable[::-1].T                                  # (W, H), from the bottom up
+    below = col < threshold
+    first = np.where(below.any(axis=1), below.argmax(axis=1), h)
+    k = np.clip(first, 1, h - 1)
+    p0, p1 = col[np.arange(w), k - 1], col[np.arange(w), k]
+    frac = np.clip((p0 - threshold) / np.maximum(p0 - p1, 1e-6), 0.0, 1.0)
+    rows = np.where(first == 0, 0.0, np.where(first >= h, float(h), first - 0.5 + frac))   # cells from the bottom
+    u = (np.arange(w) + 0.5) * cam.width / w
+    v = cam.height - rows * cam.height / h
+    d = projector._rays(u, v)
+    down = d[:, 2] < -1e-9
+    t = np.divide(cam.mount_height_m, -d[:, 2], out=np.full(w, np.inf), where=down)
+    x, y = cam.forward_offset_m + t * d[:, 0], t * d[:, 1]
+    ends = down & (first < h)
+    bearing = np.where(ends, np.arctan2(y, x), np.arctan2(d[:, 1], d[:, 0]))   # as Projector.scan's points
+    r = np.where(ends, np.hypot(x, y), np.inf)
+    r = np.minimum(r, projector.max_range_m)
+    return np.stack([r * np.cos(bearing), r * np.sin(bearing)], axis=1)

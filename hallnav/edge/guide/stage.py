@@ -55,8 +55,8 @@ class GuideStage:
         ann = self.announcer
         out = None
         if perceived is not None:
-            floor = perceived.walkable_scan if perceived.walkable_scan is not None else perceived.scan
-            steps = step_distances(floor.xy, obstacle_xy, perceived.objects, step_m=self.cfg.step_m,
+            floor = perceived.walkable_xy if perceived.walkable_xy is not None else perceived.scan.xy
+            steps = step_distances(floor, obstacle_xy, perceived.objects, step_m=self.cfg.step_m,
                                    camera_x_m=self.camera_x_m, half_width_m=self.cfg.half_width_m,
                                    side_deg=self.cfg.side_deg, max_range_m=self.cfg.max_range_m)
             self.last_steps = steps

@@ -77,6 +77,11 @@ def label_steps(walkable: np.ndarray, depth_m: np.ndarray, camera: CameraModel,
     return step_distances(boundary, np.empty((0, 2)), named_obstacles(objects), **_kwargs(cfg, camera))
 
 
+def floor_steps(points: np.ndarray, camera: CameraModel, cfg: GuideConfig | None = None) -> Steps:
+    """The ``Steps`` of robot-frame points where the floor ends (the segmentation's), as the edge has them."""
+    return step_distances(points, np.empty((0, 2)), (), **_kwargs(cfg or GuideConfig(), camera))
+
+
 def boundary_steps(driveable: Sequence[float], camera: CameraModel, cfg: GuideConfig | None = None,
                    projector: Any = None) -> Steps:
     """The ``Steps`` of a 64-column driveable boundary (fractions of the image height), as the edge has them.
