@@ -135,7 +135,7 @@ class EdgeLoop:
                                (None if lockstep else cfg.loop.period_s))
         pc = cfg.perception
         self.pipeline = PerceptionPipeline(cfg.geometry.model(), pc.confidence, pc.window,
-                                           pc.intersection_threshold, pc.intersection_frames)
+                                           pc.intersection_threshold, pc.intersection_frames, guide=cfg.guide.enabled)
         self.safety = Safety(cfg.safety, self.period_s, cfg.drive.max_speed_mps, cfg.offboard_link_policy)
         self.local = LocalController(cfg.planner, cfg.control, cfg.safety)
         self.executor = RouteExecutor(map_, cfg.control, cfg.positioning)

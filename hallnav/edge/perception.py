@@ -219,11 +219,12 @@ class PerceptionPipeline:
 
     def __init__(self, camera: CameraModel, confidence: float = 0.6, window: int = 10,
                  intersection_threshold: float = 0.5, intersection_frames: int = 2,
-                 max_range_m: float = 8.0) -> None:
+                 max_range_m: float = 8.0, guide: bool = False) -> None:
         self.localisation = LocalisationFilter(confidence, window)
         self.intersection = IntersectionFilter(intersection_threshold, intersection_frames)
         self.projector = Projector(camera, max_range_m)
         self.detect_threshold = 0.3   # a detector's centre heatmap peak counts from this probability
+        self.guide = guide            # decode the guide heads' outputs (~1 ms a frame) only for guide mode
 
     def process(self, raw, seq: int, t_capture_ns: int, infer_ms: float, at: float) -> Perceived:
         hallway, conf, filtered = self.localisation.update(raw.hallway_probs)
@@ -232,9 +233,9 @@ class PerceptionPipeline:
         driveable = np.clip(np.asarray(raw.driveable, dtype=float), 0.0, 1.0)
         goal = np.clip(np.asarray(raw.goal, dtype=float), 0.0, 1.0)
         objects, walkable_xy = tuple(getattr(raw, "objects", ())), None
-        if getattr(raw, "objects_heat", None) is not None:   # the network's guide heads
+        if self.guide and getattr(raw, "objects_heat", None) is not None:   # the network's guide heads
             objects = self.named_obstacles(raw.objects_heat, raw.objects_box)
-        if getattr(raw, "walkable", None) is not None:
+        if self.guide and getattr(raw, "walkable", None) is not None:
             walkable_xy = walkable_points(raw.walkable, self.projector)
         return Perceived(seq, t_capture_ns, hallway, conf, filtered, driveable, p_int, detected, goal,
                          self.projector.goal_bearing(goal), self.projector.scan(driveable), infer_ms, at,

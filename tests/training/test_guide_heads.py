@@ -106,7 +106,8 @@ def test_perception_turns_the_guide_outputs_into_floor_and_named_obstacles():
     walk[60:] = 1.0
     raw = RawPrediction(np.eye(64, dtype=np.float32)[1], np.full(64, 0.6, np.float32), 0.0,
                         np.array([0.5, 0.4], np.float32), walkable=walk, objects_heat=heat, objects_box=box)
-    p = PerceptionPipeline(CameraModel()).process(raw, 1, 0, 1.0, 0.0)
+    p = PerceptionPipeline(CameraModel(), guide=True).process(raw, 1, 0, 1.0, 0.0)
+    assert PerceptionPipeline(CameraModel()).process(raw, 1, 0, 1.0, 0.0).walkable_xy is None   # guide mode off
     floor = np.hypot(p.walkable_xy[:, 0], p.walkable_xy[:, 1])
     assert floor.shape == (160,) and floor.max() < p.scan.range.min()   # a third of the height, nearer than 0.6
     names = {o.name: o for o in p.objects}
