@@ -187,6 +187,9 @@ class World:
         q = a + t[:, None] * dv
         dist = np.hypot(p[0] - q[:, 0], p[1] - q[:, 1])
         lat = (dv[:, 0] * rel[:, 1] - dv[:, 1] * rel[:, 0]) / np.maximum(seg_len, 1e-12)
+        # Beyond a segment's end the offset from its line is not the distance to it: a hallway that goes
+        # on straight past its end intersection would otherwise claim the next hallway's floor.
+        lat = np.where((t > 0.0) & (t < 1.0), lat, np.copysign(dist, lat))
         s_all = cum + t * seg_len
         # Per hallway, its nearest segment (the first of equals, as argmin): one pass for all hallways.
         first = np.asarray(starts[:-1])

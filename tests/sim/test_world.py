@@ -103,6 +103,24 @@ def test_locate_hallway_direction_and_undefined_cases(default_world):
     assert far.hallway is None and far.intersection is None and not far.in_intersection
 
 
+def test_a_hallway_that_goes_on_straight_past_its_end_does_not_claim_the_next_one():
+    """Two hallways nearly in one line through an intersection: every pose in one is that one's, however near
+    the other's line it lies (the offset from a hallway's line is not a distance from the hallway)."""
+    ends = [(45.2, 0.7), (45.7, 15.4), (46.4, 30.0)]        # lengths that are not round numbers
+    straight = {"map": "straight", "intersections": [{"id": i + 1, "xy": list(xy)} for i, xy in enumerate(ends)],
+                "hallways": [{"ids": [1, 2], "from": 1, "to": 2, "width": 3.0},
+                             {"ids": [3, 4], "from": 2, "to": 3, "width": 3.0}]}
+    w = World.from_map(parse_map(straight), seed=0)
+    for (a, b), first in (((ends[1], ends[2]), 3), ((ends[1], ends[0]), 2)):
+        (ax, ay), (bx, by) = a, b
+        heading = math.atan2(by - ay, bx - ax)
+        n = (-math.sin(heading), math.cos(heading))
+        for f in np.linspace(0.2, 0.8, 7):             # the middle of the hallway, clear of both squares
+            for lateral in (-0.6, -0.1, 0.0, 0.1, 0.6):
+                pose = (ax + f * (bx - ax) + lateral * n[0], ay + f * (by - ay) + lateral * n[1], heading)
+                assert w.locate(pose).hallway == first, (first, f, lateral)
+
+
 def test_intersection_flag_flips_at_the_marker(corridor):
     w = corridor
     d = w.map.directed[1]
