@@ -168,5 +168,6 @@ edge:
     change_steps: 2                    # a distance is news when it changed by this many steps
     obstacle_steps: 8                  # obstacles nearer than this are announced
     turn_notice_steps: 8               # "turning left in 5 steps" from this near
+    safety_source: true                # the walkable floor's end and named obstacles stop the robot too
 
   offboard_link_policy: stop           # stop | finish_hallway

@@ -34,6 +34,7 @@ from hallnav.edge.config import EdgeConfig
 from hallnav.edge.control import ControlInputs, Intent, ObstacleMemory, RouteExecutor
 from hallnav.edge.drive import Drive, VelocityLimiter
 from hallnav.edge.guide.stage import GuideStage
+from hallnav.edge.guide.steps import obstacle_points
 from hallnav.edge.perception import InferenceWorker, Perceived, PerceptionPipeline
 from hallnav.edge.pursuit import LocalController
 from hallnav.edge.safety import ESTOP, STOP, Safety
@@ -148,6 +149,8 @@ class EdgeLoop:
         self.guide = GuideStage(cfg.guide, cfg.robot, map_, cfg.geometry.forward_offset_m, voice) \
             if cfg.guide.enabled else None
         self.walking_mps = cfg.guide.walking_speed_mps if cfg.guide.enabled else math.inf
+        self.guide_safety = cfg.guide.enabled and cfg.guide.safety_source
+        self.guide_points: np.ndarray | None = None   # safety's second source (guide mode), robot frame
         # Inline: inference on the loop thread (lockstep, benchmark). Otherwise a
         # worker thread, so a hung model is a stale-perception stop, not a hung loop.
         self.inline = lockstep if inline_inference is None else inline_inference
@@ -207,6 +210,9 @@ class EdgeLoop:
                 self.last_prediction_at = perceived.at
                 self.obstacles = self.memory.update(perceived.at, self.drive.pose, perceived.scan.obstacles)
                 self.local.observe(self.drive.pose, self.obstacles, perceived.scan.xy)
+                if self.guide_safety:
+                    self.guide_points = obstacle_points(perceived.walkable_xy, perceived.objects,
+                                                        self.pipeline.projector.max_range_m)
                 timer.add("convert", pframe.convert_ms)
         if got is not None and self.fix_source is not None:
             with timer.stage("positioning"):
@@ -433,8 +439,9 @@ class EdgeLoop:
         # The last gate: every command -- path tracking, recovery turns, intersection turns, teleop --
         # passes the safety rules here, then the velocity limiter in _drive; nothing is computed after.
         free = self.safety.free_ahead(self.obstacles, v, w)
+        walkable = None if self.guide_points is None else self.safety.free_ahead(self.guide_points, v, w)
         decision, safety_events = self.safety.evaluate(now, free, self.limiter.v, self.last_prediction_at,
-                                                       moving=self._moving())
+                                                       moving=self._moving(), walkable_free_m=walkable)
         v, w = decision.apply(v, w)
         self._last_intent = intent
         mode = intent.mode

@@ -10,6 +10,9 @@ safety"):
   ``v²/(2a) + v·latency + margin``; a slow-down zone before it. Only forward
   motion is stopped: turning in place sweeps no new floor for a round robot,
   and is how the robot gets out of a corner.
+* walkable  -- guide mode's second source for the same rule: where the walkable
+  segmentation's floor ends and the detector's named obstacles stand. It adds
+  stops and slow-downs; the driveable boundary stays the primary source.
 * stale     -- no new prediction for ``stale_frames`` frame periods: full stop.
 * estop     -- latched until an explicit ``reset``.
 * link      -- offboard liveliness lost while moving: policy ``stop`` holds the
@@ -51,7 +54,7 @@ class Verdict:
 
 
 # A rule with nothing to say answers the same every frame: one shared (frozen) verdict per rule.
-_CLEAR = {rule: Verdict(rule) for rule in ("estop", "obstacle", "link", "teleop", "stale")}
+_CLEAR = {rule: Verdict(rule) for rule in ("estop", "obstacle", "walkable", "link", "teleop", "stale")}
 
 
 # --- geometry of the protective stop -----------------------------------------
@@ -135,16 +138,22 @@ def free_distances(points: np.ndarray, half_width: float, curvatures, front_m: f
 
 
 def obstacle_rule(free_m: float, v_now: float, cfg: SafetyConfig, v_max: float,
-                  was_stopped: bool = False, hysteresis_m: float = 0.1) -> Verdict:
-    """Protective stop and slow-down zone from the free distance ahead."""
+                  was_stopped: bool = False, hysteresis_m: float = 0.1, rule: str = "obstacle") -> Verdict:
+    """Protective stop and slow-down zone from the free distance ahead.
+
+    ``rule`` names the source: ``obstacle`` for the driveable boundary (with the obstacle memory),
+    ``walkable`` for guide mode's second source, the walkable floor's end and the named obstacles.
+    """
     need = stopping_distance(v_now, cfg) + (hysteresis_m if was_stopped else 0.0)
+    what = "obstacle" if rule == "obstacle" else "walkable floor ends"
     if free_m < need:
-        return Verdict("obstacle", STOP, f"obstacle: free {free_m:.2f} m < stopping distance {need:.2f} m",
+        return Verdict(rule, STOP, f"{what}: free {free_m:.2f} m < stopping distance {need:.2f} m",
                        v_limit=0.0, turn_allowed=True)
     v_allow = max(cfg.creep_mps, max_safe_speed(free_m, cfg, cfg.slow_zone_m))
     if v_allow < v_max:
-        return Verdict("obstacle", SLOW, f"slow: free {free_m:.2f} m", v_limit=v_allow)
-    return _CLEAR["obstacle"]
+        return Verdict(rule, SLOW, f"slow: free {free_m:.2f} m" + ("" if rule == "obstacle" else f" ({what})"),
+                       v_limit=v_allow)
+    return _CLEAR[rule]
 
 
 def stale_rule(now: float, last_prediction_at: float | None, period_s: float, cfg: SafetyConfig) -> Verdict:
@@ -331,12 +340,16 @@ class Safety:
         return []
 
     def evaluate(self, now: float, free_m: float, v_now: float, last_prediction_at: float | None,
-                 moving: bool, perception_needed: bool = True) -> tuple[Decision, list[tuple[str, str]]]:
+                 moving: bool, perception_needed: bool = True,
+                 walkable_free_m: float | None = None) -> tuple[Decision, list[tuple[str, str]]]:
         """Combine every rule for this frame.
 
         ``moving``: the robot is executing motion (a route, teleop) -- the
         stale rule only reports (and events only fire) while something asks
         for motion, so an idle robot does not flood events.
+        ``walkable_free_m``: guide mode's extra source, the free distance to where the walkable floor
+        ends or a named obstacle stands (``free_ahead`` of ``guide.steps.obstacle_points``); it can only
+        add a stop or a slow-down to the driveable boundary's, never lift one.
         """
         verdicts = [
             self.estop.verdict(),
@@ -344,12 +357,15 @@ class Safety:
             self.link.verdict(),
             self.teleop.verdict(now),
         ]
+        if walkable_free_m is not None:
+            verdicts.append(obstacle_rule(walkable_free_m, v_now, self.cfg, self.v_max,
+                                          was_stopped="walkable" in self._stopping, rule="walkable"))
         if perception_needed:
             verdicts.append(stale_rule(now, last_prediction_at, self.period_s, self.cfg))
         events: list[tuple[str, str]] = []
         for vd in verdicts:
             stopping = vd.stopping and vd.rule != "estop"
-            if vd.rule == "obstacle" and not moving:
+            if vd.rule in ("obstacle", "walkable") and not moving:
                 stopping = False  # an idle robot in front of a wall is not an event
             if vd.rule == "stale" and not moving:
                 stopping = False

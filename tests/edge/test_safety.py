@@ -184,3 +184,38 @@ def test_free_distances_for_many_paths_agree_with_each_path_alone():
         assert got == pytest.approx(want, abs=1e-9)
         assert [free_distance(pts, 0.45, c, 0.3, 8.0) for c in curvatures] == got.tolist()
     assert free_distances(np.zeros((0, 2)), 0.45, curvatures, max_range=9.0).tolist() == [9.0] * len(curvatures)
+
+
+def test_guide_mode_s_walkable_floor_is_a_second_source_that_only_adds_stops():
+    """A floor that ends 0.8 m ahead (a drop, a carpet edge the boundary calls driveable) stops the robot in
+    guide mode, named as the walkable rule; a boundary stop is never lifted by a free walkable floor."""
+    from hallnav.edge.guide.detect import walkable_points
+    from hallnav.edge.guide.steps import NamedObstacle, obstacle_points
+    from hallnav.edge.perception import Projector
+    from hallnav.shared.camera import CameraModel
+
+    projector = Projector(CameraModel())
+    walk = np.zeros((90, 160))
+    walk[:, :40] = walk[:, 120:] = 1.0                    # the sides walkable as far as the camera sees
+    up = next(r for r in range(90) if projector.ground(320.0, 360 - (r + 0.5) * 4.0)[0] > 0.8)   # rows up
+    walk[90 - up:, 40:120] = 1.0                          # the middle: the floor ends 0.8 m ahead
+    pts = obstacle_points(walkable_points(walk, projector), (), projector.max_range_m)
+    assert 0 < len(pts) <= 80 and np.hypot(pts[:, 0], pts[:, 1]).max() < 2.0   # no point at the range
+    chair = obstacle_points(None, (NamedObstacle("chair", 3.0, 0.1),), 8.0)
+    assert chair.tolist() == [[3.0, 0.1]]
+
+    s = Safety(CFG, period_s=0.05, v_max=1.0)
+    far = np.array([[8.0, 0.0]])
+    v = 0.45
+    walkable = s.free_ahead(pts, v, 0.0)
+    assert 0.4 < walkable < 0.51 < stopping_distance(v, CFG)       # from the robot's front (0.3 m ahead)
+    d, events = s.evaluate(0.0, s.free_ahead(far, v, 0.0), v, 0.0, moving=True, walkable_free_m=walkable)
+    assert d.state == STOP and d.apply(v, 0.2) == (0.0, 0.2)
+    assert [k for k, _ in events] == ["safety_stop"] and events[0][1].startswith("walkable floor ends: free")
+    d, events = s.evaluate(0.05, s.free_ahead(far, v, 0.0), v, 0.05, moving=True, walkable_free_m=8.0)
+    assert d.state == OK and events == [("safety_clear", "walkable clear")]
+    near = np.array([[0.6, 0.0]])
+    d, _ = s.evaluate(0.1, s.free_ahead(near, v, 0.0), v, 0.1, moving=True, walkable_free_m=8.0)
+    assert d.state == STOP and d.reason.startswith("obstacle:")
+    d, events = s.evaluate(0.15, 8.0, v, 0.15, moving=True)            # guide mode off: the boundary alone
+    assert d.state == OK

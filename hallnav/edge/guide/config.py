@@ -32,6 +32,9 @@ class GuideConfig:
     change_steps: int = 2  # a distance is news when it changed by this many steps
     obstacle_steps: int = 8  # obstacles nearer than this are announced
     turn_notice_steps: int = 8  # "turning left in 5 steps" from this near
+    # The walkable floor's end and the named obstacles stop the robot too (safety's "walkable" rule);
+    # the driveable boundary stays the primary source. False: they are only spoken.
+    safety_source: bool = True
 
     def __post_init__(self) -> None:
         for name in ("walking_speed_mps", "step_m", "half_width_m", "side_deg", "max_range_m", "words_per_min",

@@ -16,8 +16,9 @@ from hallnav.edge.guide import announce as A
 from hallnav.edge.guide.steps import NamedObstacle, Steps, step_distances, to_steps
 from hallnav.shared import messages as M
 
-STOP_WORDS = (("obstacle", "something is in the way"), ("perception", "the camera cannot see"),
-              ("offboard", "waiting for the operator"), ("e-stop", "emergency stop"), ("teleop", ""))
+STOP_WORDS = (("obstacle", "something is in the way"), ("walkable", "the floor ends ahead"),
+              ("perception", "the camera cannot see"), ("offboard", "waiting for the operator"),
+              ("e-stop", "emergency stop"), ("teleop", ""))
 
 
 def stop_reason(reason: str) -> str:

@@ -76,6 +76,17 @@ def _rotate(points: np.ndarray, angle: float) -> np.ndarray:
     return out
 
 
+def obstacle_points(walkable_xy: np.ndarray | None, objects, max_range_m: float) -> np.ndarray:
+    """Guide mode's second obstacle source for safety (robot frame, (N, 2)): where the walkable floor ends
+    short of the range (a column walkable as far as the camera sees ends nowhere) and where each named
+    obstacle stands. Without a walkable segmentation, the objects alone."""
+    pts = [np.array([[ob.x, ob.y] for ob in objects], float).reshape(-1, 2)]
+    if walkable_xy is not None and len(walkable_xy):
+        xy = np.asarray(walkable_xy, float).reshape(-1, 2)
+        pts.append(xy[np.hypot(xy[:, 0], xy[:, 1]) < max_range_m - 1e-6])
+    return np.concatenate(pts)
+
+
 def step_distances(boundary_xy: np.ndarray, obstacle_xy: np.ndarray, objects, *, step_m: float = 0.4,
                    camera_x_m: float = 0.2, half_width_m: float = 0.3, side_deg: float = 45.0,
                    ahead_deg: float = 20.0, max_range_m: float = 8.0, seen_tol_m: float = 0.5) -> Steps:
