@@ -3,7 +3,7 @@
 A square window (``planner.costmap_size_m`` at ``resolution_m``) follows the
 robot, axis-aligned in the odometry frame, and is rebuilt every frame from
 the obstacle points the loop holds (this frame's virtual scan plus the
-obstacle memory, hallnav.edge.control.ObstacleMemory) -- Nav2's obstacle and
+obstacle memory, hallnav.edge.memory.ObstacleMemory) -- Nav2's obstacle and
 inflation layers, for a camera:
 
 * lethal: within ``lethal_m`` (the safety corridor's half width) of an

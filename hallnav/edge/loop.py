@@ -31,10 +31,11 @@ from typing import Protocol
 import numpy as np
 
 from hallnav.edge.config import EdgeConfig
-from hallnav.edge.control import ControlInputs, Intent, ObstacleMemory, RouteExecutor
+from hallnav.edge.control import ControlInputs, Intent, RouteExecutor
 from hallnav.edge.drive import Drive, VelocityLimiter
 from hallnav.edge.guide.stage import GuideStage
 from hallnav.edge.guide.steps import obstacle_points
+from hallnav.edge.memory import ObstacleMemory
 from hallnav.edge.perception import InferenceWorker, Perceived, PerceptionPipeline
 from hallnav.edge.pursuit import LocalController
 from hallnav.edge.safety import ESTOP, STOP, Safety
@@ -336,9 +337,10 @@ class EdgeLoop:
             if problem:
                 return False, problem, []
             events = []
+            entry = ex.entry_into(cmd.steps[0].hallway) if ex.active else None
             if ex.active:
                 events.append(("canceled", f"mission {ex.mission} replaced by {cmd.mission}"))
-            events += ex.start(cmd.mission, cmd.steps, self.drive.odometry_m)
+            events += ex.start(cmd.mission, cmd.steps, self.drive.odometry_m, *(entry or ()))
             sf.teleop.clear()
             if sf.link.holding:
                 sf.link.resume()   # a route sent after the link came back is the offboard's decision to go on

@@ -218,6 +218,28 @@ def test_a_route_that_starts_the_other_way_turns_round_first(m):
     assert Script(ex2).tick(1).action == "follow"
 
 
+def test_a_replan_that_turns_back_starts_from_where_the_robot_is(m):
+    """Blocked 4 m into hallway 1 (12 m), the replan goes back the other way to 2 at 0.75 (9 m along 2, 1 m
+    behind the robot): after turning round it stops 1 m on, not 9 m on, nor at the hallway's far end."""
+    ex = RouteExecutor(m, ControlConfig(turn_by_odometry=True))
+    ex.start("m1", route((1, "left"), (3, "none", None)), 0.0, entry_s_m=0.5, entry_sigma_m=0.3)
+    s = Script(ex)
+    while s.odom < 3.5:
+        s.tick(1)
+    assert ex.entry_into(1) == pytest.approx((4.0, ex.pose().sigma_m), abs=0.1)
+    assert ex.entry_into(3) is None                     # another hallway: where in it, the estimate cannot say
+    s_back, sigma = ex.entry_into(2)
+    assert s_back == pytest.approx(8.0, abs=0.1) and sigma < 1.0
+    ex.start("m2", route((2, "none", 0.75)), s.odom, s_back, sigma)
+    at = s.odom
+    assert s.tick(1).action == "turn" and ex.phase == "turn_back"
+    while ex.phase == "turn_back":
+        s.tick(None)
+    while "arrived" not in s.kinds() and s.odom - at < 12.0:
+        s.tick(2)
+    assert "arrived" in s.kinds() and s.odom - at == pytest.approx(1.0, abs=0.15)
+
+
 def test_a_u_turn_at_a_dead_end_turns_where_the_end_was_seen(tmp_path):
     """No drive on to a dead end's centre (its end wall); the turn then counts as that far into the way back."""
     text = ("map: stub\nintersections:\n  - {id: 1, xy: [0, 0]}\n  - {id: 2, xy: [12, 0]}\n"
@@ -324,7 +346,7 @@ def test_off_route_waits_until_the_robot_has_driven_since_the_localisation_agree
 def test_obstacle_memory_bridges_a_dropped_detection_then_forgets_it():
     """A person the network loses for a few frames is still there; gone for good, they are forgotten."""
     from hallnav.edge.config import PerceptionConfig
-    from hallnav.edge.control import ObstacleMemory
+    from hallnav.edge.memory import ObstacleMemory
     from hallnav.shared.camera import CameraModel
 
     dt = 0.15
@@ -351,7 +373,7 @@ def test_obstacle_memory_bridges_a_dropped_detection_then_forgets_it():
 
 def test_obstacle_memory_keeps_what_the_bottom_rows_lose():
     """The network misses a chair's near part for seconds; within near_unseen_m its "free" does not count."""
-    from hallnav.edge.control import ObstacleMemory
+    from hallnav.edge.memory import ObstacleMemory
     from hallnav.shared.camera import CameraModel
 
     chair = np.array([[0.55, -0.1]])                        # in the image, 0.25 m ahead of the robot's front
