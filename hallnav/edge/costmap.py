@@ -128,10 +128,18 @@ class RollingCostmap:
 
     # -- for the planner ------------------------------------------------------------------
 
-    def free_goal(self, candidates_xy: np.ndarray) -> tuple[int, int] | None:
-        """The first candidate point (odometry) that lies inside the window on a non-lethal cell."""
+    def free_goal(self, candidates_xy: np.ndarray, reachable_from: tuple[int, int] | None = None
+                  ) -> tuple[int, int] | None:
+        """The first candidate point (odometry) that lies inside the window on a non-lethal cell and, with
+        ``reachable_from`` (a non-lethal cell), in the free space connected to it: a free pocket behind a
+        person or beside a wall is no goal (A* would find no way there and the robot would wait for
+        nothing while another candidate is open)."""
+        label = None
+        if reachable_from is not None:
+            _, labels = cv2.connectedComponents((~self.lethal).view(np.uint8), connectivity=8)
+            label = labels[reachable_from]
         for p in np.asarray(candidates_xy, dtype=float).reshape(-1, 2):
             cell = self.to_cell(p)
-            if self.inside(cell) and not self.lethal[cell]:
+            if self.inside(cell) and not self.lethal[cell] and (label is None or labels[cell] == label):
                 return cell
         return None

@@ -186,12 +186,12 @@ class LocalController:
         n = np.array([-u[1], u[0]])
         offsets = _goal_offsets(reach)
         goals = (x, y) + offsets[:, :1] * u + offsets[:, 1:] * n
-        goal = cm.free_goal(goals)
         start = cm.to_cell((x, y))
         path = None
-        if goal is not None and cm.inside(start):
+        if cm.inside(start):
             begin = self._escape(start) if cm.lethal[start] else start
-            if begin is not None:
+            goal = None if begin is None else cm.free_goal(goals, reachable_from=begin)
+            if begin is not None and goal is not None:
                 found = gridplan.astar(cm.cost, begin, goal, self.cfg.alpha, self.cfg.heuristic)
                 if found is not None:
                     cells = found.cells if begin == start else np.vstack([[start], found.cells])

@@ -332,10 +332,19 @@ def _blocker_odometry(map_: Map, spec: RouteSpec) -> tuple[int, float]:
 
 
 def _place_blocker(sim, wait_s: float = 6.0) -> None:
-    """Someone steps into the path 3.5 m ahead, stands ``wait_s``, then walks on the way the robot goes."""
+    """Someone steps into the path 3.5 m ahead, stands ``wait_s``, then walks on the way the robot goes.
+
+    Where 3.5 m ahead is an intersection square, the person stands nearer, in the hallway (down to 2 m):
+    in a square they would have no hallway to walk on along, and would block it for good."""
     x, y, th = sim.body.pose
+    for distance in np.arange(3.5, 1.99, -0.25):
+        spot = (x + distance * math.cos(th), y + distance * math.sin(th), th)
+        if sim.world.locate(spot).hallway is not None:
+            break
+    else:
+        return
     try:
-        ped = sim.crowd.spawn_in_front_of(sim.body.pose, distance=3.5, lateral=0.0, walking=False)
+        ped = sim.crowd.spawn_in_front_of(sim.body.pose, distance=float(distance), lateral=0.0, walking=False)
     except Exception:  # a spot in a wall: no blocker this route
         return
     info = sim.world.locate((float(ped.xy[0]), float(ped.xy[1]), th))

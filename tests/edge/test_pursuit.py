@@ -65,6 +65,26 @@ def test_costmap_follows_the_robot_and_keeps_what_it_saw():
                                      for c in range(cm.n // 2 - 1, cm.n // 2 + 2)]
 
 
+def test_the_local_goal_is_one_the_robot_can_reach():
+    """A ring of chairs 3 m ahead leaves a free pocket inside it, straight on: no way leads into it. The
+    goal is the first candidate the robot can reach (beside the ring), and the robot drives; a goal in
+    the pocket would leave it waiting for a way that never opens."""
+    a = np.linspace(0, 2 * math.pi, 48, endpoint=False)
+    ring = np.stack([3.0 + np.cos(a), np.sin(a)], 1)
+    obstacles = np.concatenate([walls(2.5), ring])
+    cm = RollingCostmap(PLANNER, lethal_m=SAFETY.corridor_half_width_m)
+    cm.update(POSE, obstacles, fan())
+    candidates = np.array([[3.0, 0.0], [3.0, 0.3], [2.0, 1.2]])
+    pocket, beside = cm.to_cell((3.0, 0.0)), cm.to_cell((2.0, 1.2))
+    assert not cm.lethal[pocket] and not cm.lethal[beside]
+    assert cm.free_goal(candidates) == pocket                                   # free, but walled in
+    assert cm.free_goal(candidates, reachable_from=cm.to_cell((0.0, 0.0))) == beside
+    lc = controller()
+    lc.observe(POSE, obstacles, fan())
+    m = lc.follow(0.0, POSE, 0.0, 0.8, 0.8)
+    assert m.state == TRACKING and m.path is not None and abs(m.path[-1][1]) > 1.0
+
+
 def test_heads_for_the_goal_in_a_clear_hallway():
     lc = controller()
     lc.observe(POSE, walls(), fan())
