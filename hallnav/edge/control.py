@@ -427,6 +427,15 @@ class RouteExecutor:
             turn = "back"
         return turn, max(0.0, to_end)
 
+    def turn_short(self, odometry_m: float, why: str) -> list[tuple[str, str]]:
+        """In the approach to an intersection centre with no way on: turn from here (the turn ends on the
+        localisation; the square is where it is), not wait for the last metre. No events outside it."""
+        if self.phase != APPROACH:
+            return []
+        left = self._approach_m - (odometry_m - self._approach_from)
+        self._approach_m = odometry_m - self._approach_from
+        return [("recovery", f"turning {left:.1f} m short of the intersection centre: {why}")]
+
     def arrive_short(self, odometry_m: float, why: str) -> list[tuple[str, str]]:
         """End the route this short of its stop point (within the stop tolerance, the way blocked)."""
         step, left = self.steps[-1], self.short_of_stop(odometry_m) or 0.0

@@ -431,6 +431,12 @@ class EdgeLoop:
                     events += self.executor.arrive_short(self.drive.odometry_m, "no path to the stop point")
                     v, w, reason = 0.0, 0.0, ""
                     self.local.reset()
+                elif motion.state in ("looking", "blocked"):   # waited in vain on the way to an intersection
+                    turn = self.executor.turn_short(self.drive.odometry_m, "no path there")
+                    if turn:
+                        events += turn
+                        v, w, reason = 0.0, 0.0, ""
+                        self.local.reset()
                 self.timer.add("plan", motion.plan_ms)
             else:
                 v, w = (0.0, intent.w) if intent.action == "turn" else (0.0, 0.0)

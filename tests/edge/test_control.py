@@ -88,6 +88,24 @@ def test_executor_runs_follow_approach_turn_follow_arrive(m):
     assert s.kinds()[-2:] == ["intersection", "arrived"] and not ex.active
 
 
+def test_an_approach_with_no_way_on_turns_where_it_is(m):
+    """Someone stands in the intersection the robot drives into: after the wait, it turns from where it is
+    rather than wait for the last metre to the centre; outside an approach nothing happens."""
+    ex = RouteExecutor(m, ControlConfig(turn_by_odometry=False))
+    ex.start("m1", route((1, "left"), (3, "none", None)), odometry_m=0.0)
+    s = Script(ex)
+    for _ in range(30):
+        s.tick(1)
+    assert ex.turn_short(s.odom, "no path there") == []           # following: not an approach
+    s.tick(1, intersection=True)
+    s.tick(1, intersection=True, drives=False)
+    assert ex.phase == "approach"
+    (kind, detail), = ex.turn_short(s.odom, "no path there")
+    assert kind == "recovery" and detail.startswith("turning 1.")
+    turning = s.tick(1, intersection=True, drives=False)
+    assert ex.phase == "turn" and turning.action == "turn" and turning.w > 0 and "turn_start" in s.kinds()
+
+
 def drive_into_hallway_3(ex: RouteExecutor, *steps) -> Script:
     """Start the route ``1 -left-> 3 ...``, follow hallway 1 and turn left until hallway 3 is entered."""
     ex.start("m", route((1, "left"), *steps), 0.0)
