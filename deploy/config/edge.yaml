@@ -90,6 +90,7 @@ edge:
     alpha: 0.9                         # paper B Eq. 9 (1: standard A*; 0: passability only)
     heuristic: octile                  # octile | paper (Eq. 12 as printed; inadmissible)
     goal_distance_m: 3.0               # the local goal, along the goal point's bearing
+    min_progress_m: 0.5                # none free there: the reachable floor nearest it, if this much nearer
     escape_m: 0.5
     min_lookahead_m: 0.6               # pure pursuit's carrot: speed x lookahead_time_s within these
     max_lookahead_m: 1.5

@@ -329,6 +329,7 @@ class PlannerConfig:
     alpha: float = 0.9  # paper B Eq. 9: g' = 1 + alpha (g - 1); 1: standard A*, 0: passability only
     heuristic: str = "octile"  # octile (admissible) | paper (Eq. 12 as printed: Manhattan + 1.414 diagonal)
     goal_distance_m: float = 3.0  # the local goal: this far along the executor's bearing
+    min_progress_m: float = 0.5  # no candidate free: the reachable cell nearest it, if this much nearer
     escape_m: float = 0.5  # a robot inside lethal space plans from the nearest free cell this near
     min_lookahead_m: float = 0.6  # pure pursuit's carrot: speed x lookahead_time_s, within these
     max_lookahead_m: float = 1.5
@@ -340,9 +341,9 @@ class PlannerConfig:
     blocked_report_s: float = 20.0  # no path this long: report the hallway blocked (a "blocked" event)
 
     def __post_init__(self) -> None:
-        for name in ("costmap_size_m", "resolution_m", "inflation_m", "goal_distance_m", "min_lookahead_m",
-                     "max_lookahead_m", "lookahead_time_s", "rotate_to_heading_deg", "min_turn_radius_m",
-                     "blocked_report_s"):
+        for name in ("costmap_size_m", "resolution_m", "inflation_m", "goal_distance_m", "min_progress_m",
+                     "min_lookahead_m", "max_lookahead_m", "lookahead_time_s", "rotate_to_heading_deg",
+                     "min_turn_radius_m", "blocked_report_s"):
             _positive(name, getattr(self, name))
         for name in ("lethal_margin_m", "inflation_cost", "path_bias", "escape_m", "wait_s", "look_deg"):
             _non_negative(name, getattr(self, name))

@@ -138,8 +138,29 @@ class RollingCostmap:
         if reachable_from is not None:
             _, labels = cv2.connectedComponents((~self.lethal).view(np.uint8), connectivity=8)
             label = labels[reachable_from]
-        for p in np.asarray(candidates_xy, dtype=float).reshape(-1, 2):
+        candidates = np.asarray(candidates_xy, dtype=float).reshape(-1, 2)
+        for p in candidates:
             cell = self.to_cell(p)
             if self.inside(cell) and not self.lethal[cell] and (label is None or labels[cell] == label):
                 return cell
-        return None
+        if reachable_from is None or not len(candidates):
+            return None
+        # None of them: the reachable cell nearest the first (the goal wanted), no nearer the robot along the
+        # way than the nearest candidate, if it gets the robot min_progress_m nearer the goal -- round the side
+        # of a table group wider than the candidates' fan; not up to a row of chairs across the hallway.
+        start = self.to_xy(np.array([reachable_from]))[0]
+        way = candidates[0] - start
+        norm = float(np.hypot(*way))
+        if norm < 1e-9:
+            return None
+        way /= norm
+        rows, cols = np.nonzero(labels == label)
+        xy = self.to_xy(np.column_stack([rows, cols]))
+        ahead = (xy - start) @ way >= float(np.min((candidates - start) @ way))
+        if not ahead.any():
+            return None
+        d2 = np.where(ahead, np.sum((xy - candidates[0]) ** 2, axis=1), np.inf)
+        k = int(np.argmin(d2))
+        if norm - math.sqrt(float(d2[k])) < self.cfg.min_progress_m:
+            return None
+        return int(rows[k]), int(cols[k])

@@ -85,6 +85,21 @@ def test_the_local_goal_is_one_the_robot_can_reach():
     assert m.state == TRACKING and m.path is not None and abs(m.path[-1][1]) > 1.0
 
 
+def test_a_group_wider_than_the_goal_candidates_is_passed_beside_it_and_a_row_across_is_waited_for():
+    """Tables 2.8 m wide in a 6 m hallway cover every goal candidate: the goal becomes the reachable floor
+    nearest the one wanted, beside them. A row of chairs from wall to wall is no such case: the robot waits."""
+    xs, ys = np.arange(1.0, 3.55, 0.05), np.arange(-1.4, 1.45, 0.05)
+    block = np.array([(x, y) for x in xs for y in ys if x in (xs[0], xs[-1]) or abs(y) > 1.37])
+    lc = controller()
+    lc.observe(POSE, np.concatenate([walls(3.0), block]), fan(hfov_deg=170.0))   # the floor beside them seen
+    m = lc.follow(0.0, POSE, 0.0, 0.8, 0.8)
+    assert m.state in (TRACKING, ROTATING) and np.abs(m.path[:, 1]).max() > 1.8 and m.path[-1][0] > 2.0
+    across = controller()
+    across.observe(POSE, np.concatenate([walls(1.5), np.stack([np.full_like(ys, 1.2), ys * 1.1], 1)]),
+                   fan(hfov_deg=170.0))
+    assert across.follow(0.0, POSE, 0.0, 0.8, 0.0).state == WAITING
+
+
 def test_heads_for_the_goal_in_a_clear_hallway():
     lc = controller()
     lc.observe(POSE, walls(), fan())
