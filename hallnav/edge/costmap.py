@@ -32,6 +32,8 @@ import numpy as np
 
 from hallnav.edge.config import PlannerConfig
 
+FALLBACK_COS = math.cos(math.radians(45.0))   # the fallback goal: this near the wanted goal's direction
+
 
 class RollingCostmap:
     """The window, its layers and the conversions between odometry metres and cells."""
@@ -146,8 +148,9 @@ class RollingCostmap:
         if reachable_from is None or not len(candidates):
             return None
         # None of them: the reachable cell nearest the first (the goal wanted), no nearer the robot along the
-        # way than the nearest candidate, if it gets the robot min_progress_m nearer the goal -- round the side
-        # of a table group wider than the candidates' fan; not up to a row of chairs across the hallway.
+        # way than the nearest candidate and within 45 deg of it, if it gets the robot min_progress_m nearer
+        # the goal -- round the side of a table group wider than the candidates' fan; not up to a row of
+        # chairs across the hallway, and not off sideways, where the goal point follows the turning camera.
         start = self.to_xy(np.array([reachable_from]))[0]
         way = candidates[0] - start
         norm = float(np.hypot(*way))
@@ -156,7 +159,9 @@ class RollingCostmap:
         way /= norm
         rows, cols = np.nonzero(labels == label)
         xy = self.to_xy(np.column_stack([rows, cols]))
-        ahead = (xy - start) @ way >= float(np.min((candidates - start) @ way))
+        along = (xy - start) @ way
+        ahead = (along >= float(np.min((candidates - start) @ way))) & \
+            (along >= FALLBACK_COS * np.hypot(xy[:, 0] - start[0], xy[:, 1] - start[1]))
         if not ahead.any():
             return None
         d2 = np.where(ahead, np.sum((xy - candidates[0]) ** 2, axis=1), np.inf)
