@@ -102,16 +102,18 @@ def test_wrong_versions_include_true_and_one_point_zero():
         M.MissionRequest.decode(b'{"v": true, "robot": "r1", "op": "status"}')
 
 
-@pytest.mark.timeout(480)
+@pytest.mark.timeout(660)
 def test_bench_fuzz_ci_size_passes_every_check(tmp_path):
     out = tmp_path / "fuzz.json"
     # Memory: the bench's own bound is 10 MB a process after warm-up. On a loaded CI machine the allocator's
     # high-water marks alone have moved the offboard by up to 7.4 MB in a 100k run, so CI holds 20 MB here
     # (a leak of even 200 bytes a payload is 20 MB); the 1M run in docs/benchmarks.md is held to 10 MB.
-    proc = subprocess.run(hallnav_argv("bench", "fuzz", "--payloads", "100000", "--max-seconds", "300",
+    # Time: what is checked is that nothing breaks, not the rate; at load 6 on 2 cores the sender managed
+    # 248 payloads/s, so 100,000 get 540 s (a quiet machine needs about a third of that).
+    proc = subprocess.run(hallnav_argv("bench", "fuzz", "--payloads", "100000", "--max-seconds", "540",
                                        "--max-growth-mb", "20",
                                        "--json", str(out), "--logs", str(tmp_path / "fuzz")),
-                          capture_output=True, text=True, timeout=460)
+                          capture_output=True, text=True, timeout=630)
     assert out.is_file(), (proc.returncode, proc.stdout[-2000:], proc.stderr[-2000:])
     report = json.loads(out.read_text())
     failed = [f"{c['name']}: {c['detail']}" for c in report["checks"] if not c["ok"]]
