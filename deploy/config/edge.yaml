@@ -97,6 +97,7 @@ edge:
     lookahead_time_s: 1.2
     rotate_to_heading_deg: 60.0        # a path starting further off: turn in place first
     min_turn_radius_m: 0.9             # slower on tighter arcs
+    slow_near_m: 0.5                   # ...and with an obstacle nearer the body than this (0: off)
     wait_s: 4.0                        # no path: wait for a passer-by this long...
     look_deg: 40.0                     # ...then turn in place this far either side to look
     blocked_report_s: 20.0             # ...and report the hallway blocked after this long

@@ -336,6 +336,7 @@ class PlannerConfig:
     lookahead_time_s: float = 1.2
     rotate_to_heading_deg: float = 60.0  # the path starts further off than this: turn in place first
     min_turn_radius_m: float = 0.9  # regulated: on a tighter arc the speed scales down with the radius
+    slow_near_m: float = 0.5  # regulated: an obstacle nearer the body than this, the speed scales with the gap
     wait_s: float = 4.0  # no path: wait this long for a passer-by before the first recovery
     look_deg: float = 40.0  # recovery: turn in place this far either side of the hallway (0: none)
     blocked_report_s: float = 20.0  # no path this long: report the hallway blocked (a "blocked" event)
@@ -345,7 +346,8 @@ class PlannerConfig:
                      "min_lookahead_m", "max_lookahead_m", "lookahead_time_s", "rotate_to_heading_deg",
                      "min_turn_radius_m", "blocked_report_s"):
             _positive(name, getattr(self, name))
-        for name in ("lethal_margin_m", "inflation_cost", "path_bias", "escape_m", "wait_s", "look_deg"):
+        for name in ("lethal_margin_m", "inflation_cost", "path_bias", "escape_m", "wait_s", "look_deg",
+                     "slow_near_m"):
             _non_negative(name, getattr(self, name))
         if self.unknown_cost is not None:
             _non_negative("unknown_cost", self.unknown_cost)

@@ -84,6 +84,7 @@ class RouteExecutor:
         self.cfg = cfg
         self.position = AlongFilter(map_, positioning or PositioningConfig())
         self._entered = False  # the filter is in the current step's hallway
+        self._turned_into: tuple[int, float] | None = None  # the hallway last driven into, odometry at its start
         self._entry_sigma = self.TURN_SIGMA_M
         self._last_odom: float | None = None
         self.steps: list[Step] = []
@@ -137,6 +138,9 @@ class RouteExecutor:
         if problem:
             raise ValueError(problem)
         self.steps = [Step(s.hallway, s.turn, s.stop_at) for s in steps]
+        turned = self._turned_into
+        if turned is not None and self.steps[0].hallway == self.map.directed[turned[0]].reverse_id:
+            self._turned_into = None   # it turns back in that hallway: the odometry no longer measures along it
         self.mission = mission
         self.index = 0
         self.paused = False
@@ -322,18 +326,23 @@ class RouteExecutor:
         if inp.wifi_xy is not None:
             f.wifi(inp.wifi_xy)
 
-    def entry_into(self, hallway: int) -> tuple[float, float] | None:
+    def entry_into(self, hallway: int, odometry_m: float | None = None) -> tuple[float, float] | None:
         """(s, sigma) of the robot along ``hallway`` by the running route's estimate, where that is ``hallway``
-        or its reverse (None otherwise): a route that replaces this one -- a replan round a blocked hallway, which
-        often starts by turning back -- starts from where the robot is, not from the hallway's start."""
+        or its reverse, or by the odometry since the robot last drove into ``hallway`` from an intersection
+        (None otherwise): a route that replaces this one -- a replan round a blocked hallway, which often starts
+        by turning back, or one from where the localisation, late after a straight pass, put the robot --
+        starts from where the robot is, not from the hallway's start."""
         pose = self.pose()
-        if pose is None:
-            return None
-        d = self.map.directed[pose.hallway]
-        if hallway == pose.hallway:
-            return pose.along_m, pose.sigma_m
-        if hallway == d.reverse_id:
-            return max(0.0, d.length - pose.along_m), pose.sigma_m
+        if pose is not None:
+            d = self.map.directed[pose.hallway]
+            if hallway == pose.hallway:
+                return pose.along_m, pose.sigma_m
+            if hallway == d.reverse_id:
+                return max(0.0, d.length - pose.along_m), pose.sigma_m
+        if self._turned_into is not None and self._turned_into[0] == hallway and odometry_m is not None:
+            along = odometry_m - self._turned_into[1]
+            if 0.0 <= along <= self.map.directed[hallway].length:
+                return along, self.TURN_SIGMA_M
         return None
 
     def pose(self) -> AlongPose | None:
@@ -357,6 +366,7 @@ class RouteExecutor:
         self.index += 1
         self._first_leg = False
         self._enter_step(inp.odometry_m - ahead_m)
+        self._turned_into = (self.steps[self.index].hallway, inp.odometry_m - ahead_m)
         self._hold_yaw = hold_yaw
 
     def _turn_target(self) -> float:

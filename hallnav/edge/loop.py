@@ -337,7 +337,7 @@ class EdgeLoop:
             if problem:
                 return False, problem, []
             events = []
-            entry = ex.entry_into(cmd.steps[0].hallway) if ex.active else None
+            entry = ex.entry_into(cmd.steps[0].hallway, self.drive.odometry_m) if ex.active else None
             if ex.active:
                 events.append(("canceled", f"mission {ex.mission} replaced by {cmd.mission}"))
             events += ex.start(cmd.mission, cmd.steps, self.drive.odometry_m, *(entry or ()))

@@ -10,8 +10,9 @@ Each frame, while the route executor asks to follow a hallway:
    robot's cell to it on the costmap (hallnav.edge.costmap); a robot whose
    centre is inside inflated space plans from the nearest free cell;
 3. regulated pure pursuit along the path (Nav2's controller): a carrot
-   ``lookahead`` ahead, the arc through it, slower on tight arcs, a turn in
-   place first when the path starts more than ``rotate_to_heading_deg`` off.
+   ``lookahead`` ahead, the arc through it, slower on tight arcs and near
+   obstacles (``slow_near_m``), a turn in place first when the path starts
+   more than ``rotate_to_heading_deg`` off.
 
 No path: the robot stops and waits for the way to clear (paper A: a person
 in the way walks on), replanning every frame; after ``wait_s`` it turns in
@@ -104,6 +105,7 @@ class LocalController:
         self._path_since: float | None = None  # a path again, since (within a no-path episode)
         self._path_from = (0.0, 0.0)
         self._clear_sign, self._clear_from = 0.0, 0.0  # turning in place until an arc is free: which way, from
+        self._turn_sign = 0.0  # turning in place toward the path: which way (kept until it tracks again)
         self._look_from: float | None = None
         self._look_sign = 1.0
         self._announced: set[str] = set()
@@ -119,7 +121,7 @@ class LocalController:
     def reset(self) -> None:
         """Not following any more (a turn, a stop, teleop): the wait and the recoveries start again."""
         self._no_path_since, self._look_from, self._path_since = None, None, None
-        self._clear_sign = 0.0
+        self._clear_sign = self._turn_sign = 0.0
         self._announced.clear()
         self.costmap.remember_path(None)
 
@@ -137,6 +139,15 @@ class LocalController:
         state = WAITING
         if path is not None:
             v, w, state, error = self._track(_rotate(self._shortcut(path), pose), v_des, v_now)
+            if state == ROTATING:
+                # Once turning toward the path, on the same way until it tracks: a path that flips from one side
+                # of an obstacle to the other as the turn brings each into view would hold it turning to and fro.
+                self._turn_sign = self._turn_sign or math.copysign(1.0, w)
+                w = self._turn_sign * abs(w)
+            else:
+                self._turn_sign = 0.0
+            if v > 0.0 and obstacles is not None:
+                v, w = self._near(obstacles, v, w)
             if v > 0.0 and obstacles is not None and self._refused(obstacles, v, w, v_now):
                 # Turn in place toward the path's side until an arc is free (an obstacle close ahead leaves the
                 # corridor only once the robot faces past it); up to CLEAR_TURN_DEG, then it has no path.
@@ -157,6 +168,20 @@ class LocalController:
         self.costmap.remember_path(path)
         self.last = Motion(v, w, state, "", [], path, plan_ms)
         return self.last
+
+    def _near(self, obstacles: np.ndarray, v: float, w: float) -> tuple[float, float]:
+        """Regulated by proximity (Nav2's cost-regulated scaling): with an obstacle nearer the body than
+        ``slow_near_m`` beside or ahead of its centre, the speed scales down with the gap, along the same arc.
+        Someone walking up beside the robot can step into the floor under the camera, which it cannot see."""
+        near = self.cfg.slow_near_m
+        ahead = obstacles[obstacles[:, 0] > 0.0] if near > 0.0 and len(obstacles) else obstacles[:0]
+        if not len(ahead):
+            return v, w
+        gap = float(np.sqrt(np.min(ahead[:, 0] ** 2 + ahead[:, 1] ** 2))) - self.safety.robot_width_m / 2
+        if gap >= near:
+            return v, w
+        slow = max(v * max(gap, 0.0) / near, min(v, self.safety.creep_mps))
+        return slow, w * slow / v
 
     def _refused(self, obstacles: np.ndarray, v: float, w: float, v_now: float) -> bool:
         """Whether the protective stop (hallnav.edge.safety's obstacle rule) would stop this arc."""

@@ -258,6 +258,29 @@ def test_a_replan_that_turns_back_starts_from_where_the_robot_is(m):
     assert "arrived" in s.kinds() and s.odom - at == pytest.approx(1.0, abs=0.15)
 
 
+def test_a_replan_after_a_late_localisation_keeps_the_distance_driven_into_the_hallway(m):
+    """Turned into 3, the localisation still says 1 for a while: the mission service replans from 1, then
+    from 3 once it says 3. The second route starts where the robot is in 3 -- the odometry since it drove in
+    -- not at 3's start; a route that turns back in 3 does not."""
+    ex = RouteExecutor(m, ControlConfig(turn_by_odometry=True))
+    ex.start("m1", route((1, "left"), (3, "none", 0.9)), 0.0, entry_s_m=0.5, entry_sigma_m=0.3)
+    s = Script(ex)
+    while s.odom < 3.0:
+        s.tick(1)
+    while ex.index == 0:
+        s.tick(None, intersection=True)
+    entered = s.odom
+    while s.odom - entered < 2.0:
+        s.tick(3)
+    assert ex.entry_into(1, s.odom) is None             # the localisation's late hallway: no estimate in it
+    ex.start("m2", route((1, "left"), (3, "none", 0.9)), s.odom)
+    s.tick(3)
+    along, sigma = ex.entry_into(3, s.odom)
+    assert along == pytest.approx(s.odom - entered, abs=0.1) and sigma == ex.TURN_SIGMA_M
+    ex.start("m3", route((4, "none", 0.5)), s.odom)     # turning back in 3: the odometry says nothing of 3 now
+    assert ex.entry_into(3, s.odom) is None
+
+
 def test_a_u_turn_at_a_dead_end_turns_where_the_end_was_seen(tmp_path):
     """No drive on to a dead end's centre (its end wall); the turn then counts as that far into the way back."""
     text = ("map: stub\nintersections:\n  - {id: 1, xy: [0, 0]}\n  - {id: 2, xy: [12, 0]}\n"

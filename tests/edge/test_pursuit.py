@@ -137,6 +137,28 @@ def test_tight_arcs_are_driven_slower():
     assert bend.state == TRACKING and bend.v < straight.v and bend.w > 0.0
 
 
+def test_someone_close_beside_the_front_slows_the_robot_along_the_same_arc():
+    """Regulated by proximity: a person beside the front, 0.2 m from the body: the speed scales with
+    the gap (0.2 / slow_near_m); one behind the robot's centre, or beyond slow_near_m, does not slow it."""
+    hallway = walls(2.0)
+    for where, slowed in [((0.2, 0.75), True), ((-0.3, 0.75), False), ((0.2, 1.2), False)]:
+        person = disc(*where)
+        obstacles = np.concatenate([hallway, person])
+        for near in (PLANNER.slow_near_m, 0.0):
+            lc = controller(slow_near_m=near)
+            lc.observe(POSE, obstacles, fan())
+            m = lc.follow(0.0, POSE, math.radians(-10), 0.8, 0.8, obstacles=obstacles)
+            free = controller(slow_near_m=0.0)
+            free.observe(POSE, obstacles, fan())
+            ref = free.follow(0.0, POSE, math.radians(-10), 0.8, 0.8, obstacles=obstacles)
+            assert m.state == ref.state == TRACKING
+            gap = np.min(np.hypot(person[:, 0], person[:, 1])) - SAFETY.robot_width_m / 2
+            if slowed and near > 0.0:
+                assert m.v == pytest.approx(ref.v * gap / near) and m.w / m.v == pytest.approx(ref.w / ref.v)
+            else:
+                assert (m.v, m.w) == pytest.approx((ref.v, ref.w))
+
+
 def test_no_path_waits_then_looks_then_reports_blocked_once():
     lc = controller(wait_s=2.0, blocked_report_s=6.0, look_deg=30.0)
     ys = np.arange(-1.5, 1.5, 0.05)
@@ -200,3 +222,15 @@ def test_an_arc_the_protective_stop_would_refuse_becomes_a_turn_toward_the_path(
     assert m.state == ROTATING and m.v == 0.0 and m.w < 0.0
     free = lc.follow(0.0, POSE, 0.0, 0.8, 0.0, obstacles=walls(2.0))      # nothing close: it just drives
     assert free.state == TRACKING and free.v > 0.0
+
+
+def test_a_turn_in_place_toward_the_path_keeps_its_way_until_it_tracks():
+    """Turning left toward a path behind, the path flips to the right side (as one side of a table group and
+    then the other come into view): it goes on turning left, not to and fro. Tracking again ends the turn."""
+    lc = controller()
+    lc.observe(POSE, walls(), fan(hfov_deg=359.0))
+    first = lc.follow(0.0, POSE, math.radians(150), 0.8, 0.0)
+    flipped = lc.follow(0.15, POSE, math.radians(-150), 0.8, 0.0)
+    assert first.state == flipped.state == ROTATING and first.w > 0.0 and flipped.w > 0.0
+    assert lc.follow(0.3, POSE, 0.0, 0.8, 0.0).state == TRACKING
+    assert lc.follow(0.45, POSE, math.radians(-150), 0.8, 0.0).w < 0.0
