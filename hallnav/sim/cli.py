@@ -163,8 +163,8 @@ def _register_edge(groups) -> None:
     e.add_argument("--building-seed", type=int, default=1000, metavar="S",
                    help="the first generated campus's seed (default 1000); the others follow: S+1, S+2, ...")
     e.add_argument("--blocked-share", type=float, default=0.0, metavar="F",
-                   help="in this share of routes block one hallway of the route wall to wall (default 0); "
-                        "a route that reports it and goes round it, or finds no way left, counts as handled")
+                   help="in this share of routes block one hallway of the route wall to wall, one with a way "
+                        "round it (default 0); the robot must report it and go round")
     e.add_argument("--odometry-drift", type=float, metavar="K",
                    help="wheel odometry error in multiples of a typical small base's (default: sim.odometry_drift, "
                         "0 = exact; 1 = ~1 %% scale, slip and heading walk)")

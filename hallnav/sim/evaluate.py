@@ -25,8 +25,11 @@ reports both errors' RMS, and a ``stop_at`` route its stop error. With
 A route passes when the robot reports ``arrived`` with the simulator's ground
 truth in the destination hallway (or, for an end-of-hallway stop, in that
 hallway's end intersection) and nothing was hit. Every "intrusion" -- a
-pedestrian inside the robot's corridor less than 3 m ahead -- is checked:
-handled if the robot stopped, or passed keeping >= 0.1 m of gap.
+pedestrian inside the robot's corridor less than 3 m ahead of its front -- is
+checked: handled if the robot stopped, or passed keeping >= 0.1 m of gap. An
+episode ends when the pedestrian is over 3 m away or behind the robot. One who
+comes up beside the body from behind, out of the camera's view, opens one only
+once ahead of the front. (A contact is a collision, whoever walked into whom.)
 """
 
 from __future__ import annotations
@@ -113,6 +116,32 @@ def route_steps(map_: Map, start: int, dest: int, stop_at: float | None, closed=
 
     plan = plan_route(map_, start, str(dest), closed)
     return list(plan.steps[:-1]) + [RouteStep(dest, "none", stop_at)]
+
+
+def block_some(map_: Map, specs: list[RouteSpec], seed: int, share: float) -> None:
+    """In ``share`` of the routes, one hallway of the route (not where it starts or stops) is to be blocked
+    wall to wall: one that leaves a way round from where the robot turns back in it (a hallway with none can
+    only be reported) -- the drawn one, else the next of the route that has one. Drawn apart from the
+    routes: the same seed gives the same routes."""
+    draw = np.random.default_rng([seed, 0xB10C])
+    for spec in specs:
+        inner = [st.hallway for st in spec.steps[1:-1]]
+        if inner and draw.random() < share:
+            k = int(draw.integers(len(inner)))
+            spec.blocked = next((inner[(k + i) % len(inner)] for i in range(len(inner))
+                                 if _way_round(map_, spec, inner[(k + i) % len(inner)])), None)
+
+
+def _way_round(map_: Map, spec: RouteSpec, hallway: int) -> bool:
+    """Whether the mission service finds a route to ``spec``'s destination with ``hallway`` blocked, from where
+    the robot turns back in it (as the evaluation replans on a ``blocked`` report)."""
+    from hallnav.shared.route import PlanError
+
+    try:
+        route_steps(map_, map_.directed[hallway].reverse_id, spec.dest, spec.stop_at, {hallway})
+    except PlanError:
+        return False
+    return True
 
 
 def random_route(map_: Map, rng: np.random.Generator, max_steps: int = 4, min_steps: int = 2) -> RouteSpec:
@@ -363,18 +392,19 @@ def _track_intrusions(sim, body_r: float, half: float, v: float, episodes: dict,
         lateral = -dx * s + dy * c
         gap = math.hypot(dx, dy) - body_r - ped.radius
         key = id(ped)
-        if 0.0 < ahead < INTRUSION_AHEAD_M + body_r and abs(lateral) < half + ped.radius:
+        if abs(lateral) < half + ped.radius and 0.0 < ahead < INTRUSION_AHEAD_M + body_r:
             inside_now.add(key)
-            ep = episodes.setdefault(key, {"min_gap": math.inf, "stopped": False})
+            if ahead > body_r:   # ahead of the front: in the path
+                episodes.setdefault(key, {"min_gap": math.inf, "stopped": False})
         ep = episodes.get(key)
         if ep is not None:
             ep["min_gap"] = min(ep["min_gap"], gap)
             ep["stopped"] = ep["stopped"] or abs(v) < 0.05
     for key in list(episodes):
-        ep = episodes[key]
         if key not in inside_now:
             ped = next((p for p in sim.crowd.pedestrians if id(p) == key), None)
-            if ped is None or math.hypot(float(ped.xy[0]) - x, float(ped.xy[1]) - y) > 3.0:
+            if ped is None or math.hypot(float(ped.xy[0]) - x, float(ped.xy[1]) - y) > 3.0 or \
+                    (float(ped.xy[0]) - x) * c + (float(ped.xy[1]) - y) * s < -body_r:   # gone, or passed
                 done.append(_close_episode(key, episodes.pop(key)))
 
 
@@ -504,12 +534,8 @@ def eval_routes(cfg: C.EdgeConfig, map_: Map, n: int, seed: int, max_steps: int 
 
     rng = np.random.default_rng(seed)
     specs = [random_route(map_, rng, max_steps, min_steps) for _ in range(n)]
-    if blocked_share > 0.0:  # drawn apart from the routes: the same seed gives the same routes
-        draw = np.random.default_rng([seed, 0xB10C])
-        for spec in specs:
-            inner = [st.hallway for st in spec.steps[1:-1]]  # not where it starts, not where it stops
-            if inner and draw.random() < blocked_share:
-                spec.blocked = int(inner[int(draw.integers(len(inner)))])
+    if blocked_share > 0.0:
+        block_some(map_, specs, seed, blocked_share)
     if only:
         check_route_numbers(only, n)
         specs = [specs[k - 1] for k in only]

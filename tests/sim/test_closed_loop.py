@@ -150,6 +150,62 @@ def _oracle_loop(default_map, start=(1, 0.3), **cfg_over):
     return cfg, sim, EdgeLoop(cfg, default_map, parts.camera, parts.source, parts.drive, outbox, lockstep=True), outbox
 
 
+def test_an_intrusion_is_a_walker_ahead_of_the_front_not_one_overtaking_alongside():
+    """The judge opens an episode for a pedestrian in the corridor ahead of the body's front, and ends it once
+    the robot has passed them; one who comes up beside it from behind (out of the camera's view) counts only
+    once it is ahead of the front."""
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from hallnav.sim.actors import random_pedestrian
+    from hallnav.sim.evaluate import _track_intrusions
+
+    rng = np.random.default_rng(0)
+    beside = random_pedestrian(rng, (0.2, -0.57), 0.0)
+    ahead = random_pedestrian(rng, (1.5, 0.1), 3.14)
+    away = random_pedestrian(rng, (1.5, 2.0), 0.0)
+    sim = SimpleNamespace(body=SimpleNamespace(pose=(0.0, 0.0, 0.0)),
+                          crowd=SimpleNamespace(pedestrians=[beside, ahead, away]))
+    episodes: dict = {}
+    done: list = []
+    _track_intrusions(sim, 0.3, 0.45, 0.8, episodes, done)
+    assert set(episodes) == {id(ahead)} and not done
+    beside.xy = np.array([0.9, -0.3])   # it walks on, into the path ahead
+    _track_intrusions(sim, 0.3, 0.45, 0.8, episodes, done)
+    assert set(episodes) == {id(ahead), id(beside)}
+    assert episodes[id(beside)]["min_gap"] < 0.5 and not episodes[id(beside)]["stopped"]
+    ahead.xy = np.array([-0.5, 0.6])   # passed: behind the robot now, the episode is over (and was handled)
+    _track_intrusions(sim, 0.3, 0.45, 0.8, episodes, done)
+    assert set(episodes) == {id(beside)} and [(i.pedestrian, i.handled) for i in done] == [(id(ahead), True)]
+
+
+def test_the_scenario_blocks_only_hallways_that_leave_a_way_round(tmp_path):
+    """``--blocked-share``: a blocked hallway is one of the route's inner ones with a way round it from where the
+    robot turns back; a route whose inner hallways have none is not blocked (it could only be reported)."""
+    import numpy as np
+
+    from hallnav.shared.mapgen import generate_yaml
+    from hallnav.sim.evaluate import _way_round, block_some, random_route
+
+    path = tmp_path / "campus.yaml"
+    path.write_text(generate_yaml(8202))
+    campus = load_map(path)
+    rng = np.random.default_rng(8202)
+    specs = [random_route(campus, rng, 4, 2) for _ in range(20)]
+    block_some(campus, specs, 8202, 1.0)
+    kinds = set()
+    for spec in specs:
+        inner = [st.hallway for st in spec.steps[1:-1]]
+        if spec.blocked is not None:
+            assert spec.blocked in inner and _way_round(campus, spec, spec.blocked)
+            kinds.add("blocked")
+        elif inner:
+            assert not any(_way_round(campus, spec, h) for h in inner)
+            kinds.add("none with a way round")
+    assert kinds == {"blocked", "none with a way round"}   # this campus has both kinds of route
+
+
 def test_a_hallway_blocked_wall_to_wall_is_reported_not_waited_out(default_map):
     """Tables across the whole width: no path, a wait, a look either side, then one ``blocked`` event."""
     import math
