@@ -17,15 +17,28 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
-import reprlib
+import operator
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from itertools import repeat
 from typing import TYPE_CHECKING, Any, ClassVar
 
 import msgpack
 
-from hallnav.shared import keys
+from hallnav.shared.checks import (  # noqa: F401 -- re-exported: the messages' own checks
+    INT64_MAX,
+    Bool,
+    Bytes,
+    Check,
+    Float,
+    Int,
+    ListOf,
+    Optional,
+    Pair,
+    Robot,
+    Str,
+)
+from hallnav.shared.checks import got as _got
 from hallnav.shared.contract import NUM_COLUMNS
 
 if TYPE_CHECKING:
@@ -33,11 +46,8 @@ if TYPE_CHECKING:
 
 SCHEMA_VERSION = 1
 MAX_PAYLOAD = 64 * 1024  # no hallnav message is near this; bigger is hostile or broken
-INT64_MAX = 2**63 - 1
 TEXT_MAX = 300   # every free-text field (details, reasons): what a message accepts, every consumer can hold
 MAX_DEPTH = 6    # the deepest hallnav message is a Command: map -> steps list -> step map
-_REPR = reprlib.Repr()   # bounded repr for error texts (keywords need Python 3.12; set them here)
-_REPR.maxlevel, _REPR.maxstring, _REPR.maxother, _REPR.maxlist, _REPR.maxdict = 2, 30, 30, 4, 4
 
 
 class DecodeError(ValueError):
@@ -50,16 +60,7 @@ class DecodeError(ValueError):
         super().__init__(f"{message_type}.{field_name}: {problem}" if field_name else f"{message_type}: {problem}")
 
 
-# --- field checks -----------------------------------------------------------
-# A check takes the raw value and returns the normalised one, or raises
-# ValueError with a "expected …, got …" text; the message class adds the name.
-
-Check = Callable[[Any], Any]
-
-
-def _got(value: Any) -> str:
-    text = _REPR.repr(value)   # bounded: a hostile value may be deep or huge
-    return text if len(text) <= 40 else text[:37] + "..."
+# --- helpers (the field checks are in hallnav.shared.checks) -----------------
 
 
 def clip(text: str, limit: int = TEXT_MAX) -> str:
@@ -80,105 +81,13 @@ def _depth(value: Any) -> int:
         if depth > MAX_DEPTH:
             return depth
         children = [*item, *item.values()] if isinstance(item, dict) else item   # keys too: a tuple key nests
-        stack.extend((child, depth + 1) for child in children if isinstance(child, _CONTAINERS))
+        if any(map(isinstance, children, repeat(_CONTAINERS))):   # in C: most items hold scalars only
+            stack.extend((child, depth + 1) for child in children if isinstance(child, _CONTAINERS))
     return deepest
 
 
 _CONTAINERS = (list, tuple, dict)
-
-
-def Int(lo: int = 0, hi: int = INT64_MAX) -> Check:
-    def check(value: Any) -> int:
-        if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
-            raise ValueError(f"expected an integer in {lo}..{hi}, got {_got(value)}")
-        return value
-    return check
-
-
-def Float(lo: float = -math.inf, hi: float = math.inf) -> Check:
-    def check(value: Any) -> float:
-        number = math.nan
-        if isinstance(value, (int, float)) and not isinstance(value, bool):
-            try:
-                number = float(value)   # an int past 1e308 overflows: not a number this field can hold
-            except OverflowError:
-                pass
-        if not math.isfinite(number) or not lo <= number <= hi:
-            rng = f" in {lo:g}..{hi:g}" if math.isfinite(lo) or math.isfinite(hi) else ""
-            raise ValueError(f"expected a number{rng}, got {_got(value)}")
-        return number
-    return check
-
-
-def Str(max_len: int = 200, choices: tuple[str, ...] | None = None) -> Check:
-    def check(value: Any) -> str:
-        if not isinstance(value, str):
-            raise ValueError(f"expected a string, got {_got(value)}")
-        if choices is not None and value not in choices:
-            raise ValueError(f"expected one of {'|'.join(choices)}, got {_got(value)}")
-        if len(value) > max_len:
-            raise ValueError(f"expected at most {max_len} characters, got {len(value)}")
-        return value
-    return check
-
-
-def Robot() -> Check:
-    def check(value: Any) -> str:
-        try:
-            return keys.check_robot(value)
-        except ValueError as exc:
-            raise ValueError(str(exc)) from None
-    return check
-
-
-def Bool() -> Check:
-    def check(value: Any) -> bool:
-        if not isinstance(value, bool):
-            raise ValueError(f"expected true or false, got {_got(value)}")
-        return value
-    return check
-
-
-def Bytes(length: int) -> Check:
-    def check(value: Any) -> bytes:
-        # The JSON form writes bytes as a list of 0..255.
-        if isinstance(value, list) and all(isinstance(b, int) and not isinstance(b, bool) and 0 <= b <= 255
-                                           for b in value):
-            value = bytes(value)
-        if not isinstance(value, (bytes, bytearray)) or len(value) != length:
-            raise ValueError(f"expected {length} bytes, got {_got(value)}")
-        return bytes(value)
-    return check
-
-
-def Optional(inner: Check) -> Check:
-    def check(value: Any) -> Any:
-        return None if value is None else inner(value)
-    return check
-
-
-def Pair(inner: Check) -> Check:
-    def check(value: Any) -> tuple:
-        if not isinstance(value, (list, tuple)) or len(value) != 2:
-            raise ValueError(f"expected a pair [x, y], got {_got(value)}")
-        return (inner(value[0]), inner(value[1]))
-    return check
-
-
-def ListOf(inner: Check, max_len: int) -> Check:
-    def check(value: Any) -> tuple:
-        if not isinstance(value, (list, tuple)):
-            raise ValueError(f"expected a list, got {_got(value)}")
-        if len(value) > max_len:
-            raise ValueError(f"expected at most {max_len} items, got {len(value)}")
-        out = []
-        for i, item in enumerate(value):
-            try:
-                out.append(inner(item))
-            except ValueError as exc:
-                raise ValueError(f"item {i}: {exc}") from None
-        return tuple(out)
-    return check
+_call = getattr(operator, "call", lambda check, value: check(value))   # operator.call is 3.11+
 
 
 def Nested(cls: type[Message]) -> Check:
@@ -239,6 +148,7 @@ class Message:
     PACK_AS_ARRAY: ClassVar[bool] = False
     HAS_ROBOT: ClassVar[bool] = True
     _FIELDS: ClassVar[tuple[tuple[str, Check, Callable[[], Any] | None], ...] | None] = None   # see _fields
+    _COLUMNS: ClassVar[tuple[tuple[str, ...], tuple[Check, ...]] | None] = None   # see _columns
     if TYPE_CHECKING:
         # What @dataclass gives every subclass; it lets the type checker take a Message for a dataclass.
         __dataclass_fields__: ClassVar[dict[str, dataclasses.Field[Any]]]
@@ -264,6 +174,15 @@ class Message:
             if cls.HAS_ROBOT and any(name == "v" for name, _, _ in cached):
                 raise TypeError(f"{cls.__name__}: a field named v would shadow the schema version")
             cls._FIELDS = cached
+        return cached
+
+    @classmethod
+    def _columns(cls) -> tuple[tuple[str, ...], tuple[Check, ...]]:
+        """The fields' names and checks, each in field order (once per class, as ``_fields``)."""
+        cached = cls.__dict__.get("_COLUMNS")
+        if cached is None:
+            fields = cls._fields()
+            cached = cls._COLUMNS = (tuple(name for name, _, _ in fields), tuple(check for _, check, _ in fields))
         return cached
 
     # dict form -----------------------------------------------------------
@@ -316,9 +235,13 @@ class Message:
         without setting every field twice: decoding makes one of these per message)."""
         if cls.__post_init__ is not Message.__post_init__:   # a class with checks of its own: the long way
             return cls(**{field_name: value for (field_name, _, _), value in zip(cls._fields(), values)})
+        names, checks = cls._columns()
         message = object.__new__(cls)
-        message.__dict__.update(zip([field_name for field_name, _, _ in cls._fields()], values))
-        message.__post_init__()
+        try:
+            message.__dict__.update(zip(names, map(_call, checks, values)))
+        except (ValueError, TypeError, OverflowError):   # again one by one, for the error that names the field
+            message.__dict__.update(zip(names, values))
+            message.__post_init__()
         return message
 
     # msgpack ---------------------------------------------------------------

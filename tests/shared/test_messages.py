@@ -151,3 +151,63 @@ def test_ten_thousand_malformed_payloads_raise_only_decode_error():
 def test_constructing_a_bad_message_fails_before_sending():
     with pytest.raises(DecodeError, match="Event.kind"):
         m.Event(robot="r1", t_ns=0, kind="exploded")
+
+
+def _reference(kind: str, value, lo=None, hi=None, length=None, choices=None):
+    """What each check accepts, written out plainly (the checks take a fast path first: it must agree)."""
+    import math
+
+    if kind == "int":
+        return isinstance(value, int) and not isinstance(value, bool) and lo <= value <= hi
+    if kind == "float":
+        if not isinstance(value, (int, float)) or isinstance(value, bool):
+            return False
+        try:
+            number = float(value)
+        except OverflowError:   # an int past 1e308
+            return False
+        return math.isfinite(number) and lo <= number <= hi
+    if kind == "str":
+        return isinstance(value, str) and len(value) <= length and (choices is None or value in choices)
+    return isinstance(value, (bytes, bytearray)) and len(value) == length
+
+
+def _accepts(check, value) -> bool:
+    try:
+        check(value)
+        return True
+    except ValueError:
+        return False
+
+
+def test_the_checks_fast_paths_accept_exactly_what_the_long_way_does():
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    values = st.one_of(st.booleans(), st.integers(-2**70, 2**70), st.integers(2**1023, 2**1030),
+                       st.floats(allow_nan=True, allow_infinity=True), st.sampled_from([1.7e308, -1.7e308, 2**63]),
+                       st.text(max_size=12), st.binary(max_size=6), st.none(),
+                       st.lists(st.integers(0, 300), max_size=6))
+
+    @settings(max_examples=400, deadline=None)
+    @given(values, st.sampled_from([(0, 63), (-5, 5), (0, m.INT64_MAX)]),
+           st.sampled_from([(0.0, 1.0), (-10.0, 10.0), (-float("inf"), float("inf")), (0.0, float("inf"))]))
+    def agree(value, ints, floats):
+        assert _accepts(m.Int(*ints), value) == _reference("int", value, *ints)
+        assert _accepts(m.Float(*floats), value) == _reference("float", value, *floats)
+        assert _accepts(m.Str(5), value) == _reference("str", value, length=5)
+        assert _accepts(m.Str(16, ("ok", "stop")), value) == _reference("str", value, length=16, choices=("ok", "stop"))
+        if not isinstance(value, list):   # a list of 0..255 is the JSON form of bytes: accepted on purpose
+            assert _accepts(m.Bytes(3), value) == _reference("bytes", value, length=3)
+        if _accepts(m.Float(*floats), value):
+            assert type(m.Float(*floats)(value)) is float
+
+    agree()
+
+
+def test_a_robot_name_once_checked_is_still_checked_by_value():
+    robot = m.Robot()
+    assert robot("r1") == "r1" and robot("r1") == "r1"   # the second time from the names already checked
+    for bad in ("fleet", "r 1", "", 7, None):
+        with pytest.raises(ValueError):
+            robot(bad)
