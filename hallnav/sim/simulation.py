@@ -11,6 +11,7 @@ closed-loop run is reproducible for a given seed, whatever the wall clock does.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +23,12 @@ from hallnav.sim.body import BodyConfig, OdometryError, RobotBody, StepResult
 from hallnav.sim.lighting import Lighting
 from hallnav.sim.render import Frame, Renderer
 from hallnav.sim.world import PoseInfo, World, WorldError
+
+# How far a walker keeps from the robot's body: where it is, and where this step's command takes it.
+# The walkers move first in a step, so one that only kept clear of where the robot was would let it
+# close the gap by a step's travel (0.12 m at 0.8 m/s and 0.15 s) -- most of all one walking beside
+# it or coming up from behind, out of the camera's view, whom only the walker can avoid.
+WALKER_CLEARANCE_M = 0.1
 
 
 class Simulation:
@@ -68,7 +75,10 @@ class Simulation:
 
     def step(self, v_cmd: float, w_cmd: float, dt: float) -> StepResult:
         """Advance crowd and body by ``dt`` seconds under the command (v m/s, w rad/s)."""
-        avoid = [((self.body.pose[0], self.body.pose[1]), self.body.config.radius_m + 0.1)]
+        x, y, th = self.body.pose
+        heading = th + 0.5 * w_cmd * dt
+        keep = self.body.config.radius_m + WALKER_CLEARANCE_M
+        avoid = [((x, y), keep), ((x + v_cmd * dt * math.cos(heading), y + v_cmd * dt * math.sin(heading)), keep)]
         self.crowd.step(dt, avoid=avoid)
         result = self.body.step(v_cmd, w_cmd, dt, self.crowd.obstacles())
         self.time += dt

@@ -8,9 +8,11 @@ import math
 
 import numpy as np
 import pytest
+from scenes import CORRIDOR  # tests/sim/scenes.py
 
-from hallnav.shared.mapfile import default_map_path, load_map
+from hallnav.shared.mapfile import default_map_path, load_map, parse_map
 from hallnav.sim.actors import Crowd
+from hallnav.sim.simulation import WALKER_CLEARANCE_M, Simulation
 from hallnav.sim.world import World
 
 
@@ -39,6 +41,24 @@ def test_crowd_walks_on_walkways_and_keeps_clear_of_the_robot(world):
     assert np.median(travelled) > 15.0  # 30 s of walking at 0.7..1.5 m/s, with some waiting
     for ob in crowd.static:
         assert world.is_free(ob.xy, ob.radius * 0.5)
+
+
+def test_a_walker_beside_the_robot_keeps_clear_of_where_it_is_going():
+    """Walkers move first in a step. Level with the robot, out of its camera's view, a walker that kept
+    clear only of where it was would let it close the gap by a step's travel as it veers toward her."""
+    sim = Simulation(parse_map(CORRIDOR), seed=0, pedestrians=0, furniture=0, start=(1, 0.2))
+    th = sim.body.pose[2]
+    ped = sim.crowd.spawn_in_front_of(sim.body.pose, 0.05, lateral=-0.75, walking=True, radius=0.2)
+    info = sim.world.locate((ped.xy[0], ped.xy[1], th))   # walking the robot's way, at its speed
+    ped.hallway, ped.s, ped.lateral, ped.heading, ped.speed = info.hallway, info.s, info.lateral, th, 0.8
+    gaps = []
+    for _ in range(20):
+        before = ped.xy.copy()
+        sim.step(0.8, -0.15, 0.15)
+        if not np.array_equal(before, ped.xy):   # a step she walked: where both ended, she kept clear
+            gaps.append(math.hypot(*(ped.xy - sim.body.pose[:2])) - sim.body.config.radius_m - ped.radius)
+    assert len(gaps) >= 10 and ped.blocked   # she walked beside it, then gave way
+    assert min(gaps) >= WALKER_CLEARANCE_M - 1e-3
 
 
 def test_spawn_in_front_and_bad_arguments(world):
