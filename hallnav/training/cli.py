@@ -221,6 +221,37 @@ def _train_guide(args) -> int:
     return 0
 
 
+def _train_pspnet(args) -> int:
+    for name in ("epochs", "width", "threads", "limit"):
+        value = getattr(args, name)
+        if value is not None and value < 1:
+            raise CommandError(f"--{name} must be at least 1, got {value}", 2)
+    with _user_errors():
+        from hallnav.training.pspnet_small import compare_command, format_result
+
+        r = compare_command(args.model, args.data, args.test, args.epochs, args.width, args.threads, args.seed,
+                            args.limit, args.out)
+    print("\n".join(format_result(r)))
+    if args.json:
+        from hallnav.shared import atomic
+
+        atomic.write_json(args.json, r)
+    return 0
+
+
+def _dense_args(p, model_help: str, epochs: int, width: int, width_help: str) -> None:
+    """The arguments of the commands that train on frames with dense labels, held out on others."""
+    p.add_argument("--model", default="models/default.pt", help=model_help)
+    p.add_argument("--data", required=True, help="training frames with dense labels "
+                   "(hallnav dataset generate --dense-labels)")
+    p.add_argument("--test", required=True, help="held-out frames with dense labels "
+                   "(hallnav dataset generate-test --dense-labels)")
+    p.add_argument("--epochs", type=int, default=epochs)
+    p.add_argument("--width", type=int, default=width, help=width_help)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, help="torch and ONNX Runtime threads (default: all cores)")
+
+
 def register(groups) -> None:
     import argparse
 
@@ -262,18 +293,19 @@ def register(groups) -> None:
 
     p = groups["root"].add_parser("train-guide", help="train paper B's guide heads (walkable segmentation, "
                                   "detection) on backbone B", description=_doc("guide_train"), **raw)
-    p.add_argument("--model", default="models/default.pt", help="the network to give the heads (default: "
-                   "models/default.pt); its backbones and paper-A heads stay as they are")
-    p.add_argument("--data", required=True, help="training frames with dense labels "
-                   "(hallnav dataset generate --dense-labels)")
-    p.add_argument("--test", required=True, help="held-out frames with dense labels "
-                   "(hallnav dataset generate-test --dense-labels)")
+    _dense_args(p, "the network to give the heads (default: models/default.pt); its backbones and paper-A heads "
+                "stay as they are", epochs=8, width=48, width_help="channels of the heads' stride-8 layers")
     p.add_argument("--out", required=True, help="the model to write (.pt), e.g. models/default.pt")
-    p.add_argument("--epochs", type=int, default=8)
-    p.add_argument("--width", type=int, default=48, help="channels of the heads' stride-8 layers")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--threads", type=int, help="torch and ONNX Runtime threads (default: all cores)")
     p.set_defaults(func=_train_guide)
+
+    p = groups["root"].add_parser("train-pspnet", help="train paper B's PSPNet as a separate small network and "
+                                  "compare it with the walkable head", description=_doc("pspnet_small"), **raw)
+    _dense_args(p, "the network whose walkable head it is compared with (default: models/default.pt)", epochs=6,
+                width=16, width_help="channels of the stride-4 stage (twice that at 1/8)")
+    p.add_argument("--limit", type=int, help="train on the first N frames only")
+    p.add_argument("--out", help="also write the trained network here (.pt)")
+    p.add_argument("--json", help="write the figures here")
+    p.set_defaults(func=_train_pspnet)
 
     p = groups["root"].add_parser("eval", help="test errors of a model on a dataset (paper A Table 1)",
                                   description=_doc("evaluate"), **raw)

@@ -164,13 +164,9 @@ def average_precision(detections: list[tuple[int, float, tuple]], truths: dict[i
     return float(np.sum((r[1:] - r[:-1]) * precision))
 
 
-def figures(walk: np.ndarray, heat: np.ndarray, box: np.ndarray, data, rows, min_pixels: int = 50) -> dict[str, Any]:
-    """Walkable IoU and pixel accuracy over the frames, AP@0.5 per class (objects of ``min_pixels`` or more
-    visible pixels; smaller ones neither count nor are counted against)."""
+def walkable_figures(walk: np.ndarray, data, rows) -> dict[str, float]:
+    """Walkable IoU and pixel accuracy of probabilities ``walk`` (N, 90, 160) at the frames' own size."""
     inter = union = correct = pixels = 0
-    dets: dict[str, list] = {c: [] for c in OBJECT_CLASSES}
-    truths: dict[str, dict[int, list]] = {c: {} for c in OBJECT_CLASSES}
-    ignore: dict[str, dict[int, list]] = {c: {} for c in OBJECT_CLASSES}
     for k, i in enumerate(rows):
         m = data.load_walkable(int(i), frame_size=True)
         p = F.interpolate(torch.from_numpy(walk[k][None, None]), size=m.shape, mode="bilinear",
@@ -179,6 +175,16 @@ def figures(walk: np.ndarray, heat: np.ndarray, box: np.ndarray, data, rows, min
         union += int(np.sum(p | m))
         correct += int(np.sum(p == m))
         pixels += m.size
+    return {"walkable_iou": inter / max(union, 1), "pixel_accuracy": correct / max(pixels, 1)}
+
+
+def figures(walk: np.ndarray, heat: np.ndarray, box: np.ndarray, data, rows, min_pixels: int = 50) -> dict[str, Any]:
+    """Walkable IoU and pixel accuracy over the frames, AP@0.5 per class (objects of ``min_pixels`` or more
+    visible pixels; smaller ones neither count nor are counted against)."""
+    dets: dict[str, list] = {c: [] for c in OBJECT_CLASSES}
+    truths: dict[str, dict[int, list]] = {c: {} for c in OBJECT_CLASSES}
+    ignore: dict[str, dict[int, list]] = {c: {} for c in OBJECT_CLASSES}
+    for k, i in enumerate(rows):
         for ob in data.objects(int(i)):
             if ob["class"] in truths:
                 (truths if ob.get("pixels", min_pixels) >= min_pixels else ignore)[ob["class"]].setdefault(
@@ -187,7 +193,7 @@ def figures(walk: np.ndarray, heat: np.ndarray, box: np.ndarray, data, rows, min
             if not any(box_iou(d.box, t) >= 0.5 for t in ignore[d.name].get(k, [])):
                 dets[d.name].append((k, d.score, d.box))
     ap = {c: average_precision(dets[c], truths[c]) for c in OBJECT_CLASSES}
-    return {"frames": len(rows), "walkable_iou": inter / max(union, 1), "pixel_accuracy": correct / max(pixels, 1),
+    return {"frames": len(rows), **walkable_figures(walk, data, rows),
             "ap50": {c: (round(v, 4) if v is not None else None) for c, v in ap.items()},
             "objects": {c: sum(len(v) for v in truths[c].values()) for c in OBJECT_CLASSES},
             "paper_b": PAPER_B, "targets": TARGETS}
