@@ -182,8 +182,10 @@ def _register_edge(groups) -> None:
         description="Run the edge loop on 1080p UYVY frames (converted to 640x360 RGB) with the shipped "
                     "network, publishing predictions over a real Zenoh loopback link to a subscriber in "
                     "another session. Prints per-stage times (capture/convert, inference, filters+projection, "
-                    "control, publish), the UYVY conversion, and capture-to-subscriber latency, against the "
-                    "targets: non-inference <= 5 ms, UYVY <= 3 ms, latency p50 <= inference + 5 ms.")
+                    "control, publish), the UYVY conversion, capture-to-subscriber latency and paper B's A* "
+                    "on the loop's costmaps (against a pure-Python A*), against the targets: non-inference "
+                    "<= 8 ms with local planning, UYVY <= 3 ms, latency p50 <= inference + 5 ms, A* p50 <= 3 ms "
+                    "and p95 <= 6 ms.")
     add_config_options(b)
     b.add_argument("--frames", type=int, default=100, help="measured frames (default 100, after 10 warm-up)")
     b.add_argument("--convert", choices=("decimate", "area"), default="decimate",
