@@ -214,6 +214,14 @@ def timed(fn, *args) -> tuple[Any, float]:
     return out, time.monotonic() - t0
 
 
+def same_map(ckpt: dict, *datasets) -> None:
+    """Raise unless every dataset was made on the model's map (its building's frames)."""
+    for d in datasets:
+        if d.manifest.get("map_hash") != ckpt["meta"].get("map_hash"):
+            raise ValueError(f"{d.root}: made on map {d.manifest.get('map_hash')}, the model's is "
+                             f"{ckpt['meta'].get('map_hash')}")
+
+
 def train_command(model: str, data: str, test: str, out: str, epochs: int = 8, width: int = 48,
                   threads: int | None = None, seed: int = 0) -> dict[str, Any]:
     """``hallnav train-guide``: the guide heads trained on ``data``, held out on ``test``, written with the
@@ -227,10 +235,7 @@ def train_command(model: str, data: str, test: str, out: str, epochs: int = 8, w
     ckpt = read_checkpoint(model)
     net = torch_net(ckpt)
     train_data, test_data = read_dataset(data), read_dataset(test)
-    for d in (train_data, test_data):
-        if d.manifest.get("map_hash") != ckpt["meta"].get("map_hash"):
-            raise ValueError(f"{d.root}: made on map {d.manifest.get('map_hash')}, the model's is "
-                             f"{ckpt['meta'].get('map_hash')}")
+    same_map(ckpt, train_data, test_data)
     session = trunk_session(net, threads)
     rows, test_rows = np.arange(len(train_data.records)), np.arange(len(test_data.records))
     (maps, maps_s), test_maps = timed(trunk_maps, session, train_data, rows), trunk_maps(session, test_data,

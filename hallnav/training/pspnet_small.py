@@ -137,7 +137,7 @@ def compare_command(model: str, data: str, test: str, epochs: int = 6, width: in
     from hallnav.shared.dataset_reader import read_dataset
     from hallnav.training.bench import count_flops
     from hallnav.training.checkpoint import read_checkpoint, torch_net
-    from hallnav.training.guide_train import predict_heads, trunk_maps, trunk_session, walkable_figures
+    from hallnav.training.guide_train import predict_heads, same_map, trunk_maps, trunk_session, walkable_figures
 
     if threads:
         torch.set_num_threads(threads)
@@ -146,6 +146,7 @@ def compare_command(model: str, data: str, test: str, epochs: int = 6, width: in
     if net.guide is None:
         raise ValueError(f"{model}: no guide heads to compare with (hallnav train-guide gives them)")
     train_data, test_data = read_dataset(data), read_dataset(test)
+    same_map(ckpt, train_data, test_data)
     rows = np.arange(len(train_data.records) if limit is None else min(limit, len(train_data.records)))
     test_rows = np.arange(len(test_data.records))
     frames, walk = load(train_data, rows, "training frames")

@@ -52,3 +52,13 @@ def test_the_command_needs_a_model_with_guide_heads(tmp_path):
     save_model(HallNet(pretrained=False), {"arch": "hallnet-lite0"}, tmp_path / "m.pt")
     with pytest.raises(ValueError, match="no guide heads"):
         P.compare_command(str(tmp_path / "m.pt"), str(tmp_path), str(tmp_path))
+
+
+def test_frames_of_another_building_are_refused():
+    from hallnav.training.guide_train import same_map
+
+    ours = SimpleNamespace(root="ours", manifest={"map_hash": "abc"})
+    theirs = SimpleNamespace(root="theirs", manifest={"map_hash": "def"})
+    same_map({"meta": {"map_hash": "abc"}}, ours, ours)
+    with pytest.raises(ValueError, match="theirs: made on map def, the model's is abc"):
+        same_map({"meta": {"map_hash": "abc"}}, ours, theirs)
