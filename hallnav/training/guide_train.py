@@ -196,7 +196,29 @@ def figures(walk: np.ndarray, heat: np.ndarray, box: np.ndarray, data, rows, min
     return {"frames": len(rows), **walkable_figures(walk, data, rows),
             "ap50": {c: (round(v, 4) if v is not None else None) for c, v in ap.items()},
             "objects": {c: sum(len(v) for v in truths[c].values()) for c in OBJECT_CLASSES},
+            "recall_by_size": {c: recall_by_size(dets[c], truths[c]) for c in OBJECT_CLASSES if truths[c]},
             "paper_b": PAPER_B, "targets": TARGETS}
+
+
+SIZE_BINS = (0.0, 40.0, 80.0, 160.0, math.inf)   # a box's size: the square root of its area, pixels
+
+
+def recall_by_size(detections: list[tuple[int, float, tuple]], truths: dict[int, list[tuple]],
+                   iou: float = 0.5) -> list[dict[str, Any]]:
+    """Per ``SIZE_BINS`` bin: how many true boxes, and the share that some detection of the class meets at
+    ``iou`` (where the detector misses: small, far objects cover a few cells of its stride-8 map)."""
+    found: list[tuple[float, bool]] = []
+    for frame, boxes in truths.items():
+        mine = [d[2] for d in detections if d[0] == frame]
+        for t in boxes:
+            found.append((math.sqrt(max(0.0, (t[2] - t[0]) * (t[3] - t[1]))),
+                          any(box_iou(b, t) >= iou for b in mine)))
+    out = []
+    for lo, hi in zip(SIZE_BINS[:-1], SIZE_BINS[1:]):
+        hits = [hit for size, hit in found if lo <= size < hi]
+        out.append({"px": [lo, hi if math.isfinite(hi) else None], "n": len(hits),
+                    "recall": round(sum(hits) / len(hits), 3) if hits else None})
+    return out
 
 
 def format_figures(f: dict[str, Any]) -> list[str]:
@@ -205,7 +227,10 @@ def format_figures(f: dict[str, Any]) -> list[str]:
             f"{PAPER_B['walkable_iou']:.4f} mean IoU on ADE20K's 150 classes)",
             f"pixel accuracy {f['pixel_accuracy']:.4f} (target >= {TARGETS['pixel_accuracy']}; paper B "
             f"{PAPER_B['pixel_accuracy']:.2f})",
-            f"detection AP@0.5 (objects): {ap} (target >= {TARGETS['map50']} for person, chair, table)"]
+            f"detection AP@0.5 (objects): {ap} (target >= {TARGETS['map50']} for person, chair, table)",
+            "recall@0.5 by box size (sqrt of its area) under 40 / 40-80 / 80-160 / 160+ px: " + "; ".join(
+                f"{c} " + " / ".join("-" if b["recall"] is None else f"{b['recall']:.2f}" for b in bins)
+                for c, bins in f.get("recall_by_size", {}).items())]
 
 
 def timed(fn, *args) -> tuple[Any, float]:

@@ -45,6 +45,14 @@ def test_average_precision_orders_by_score():
     assert G.average_precision([], {0: []}) is None
 
 
+def test_recall_by_size_counts_each_true_box_in_its_size_bin_once():
+    truth = {0: [(0, 0, 20, 20), (50, 50, 60, 60)], 1: [(0, 0, 100, 100)], 2: [(0, 0, 300, 300)]}
+    found = [(0, 0.9, (0, 0, 20, 20)), (0, 0.8, (1, 1, 20, 20)), (1, 0.8, (0, 0, 100, 90)), (2, 0.5, (0, 0, 30, 30))]
+    bins = G.recall_by_size(found, truth)
+    assert [b["n"] for b in bins] == [2, 0, 1, 1]
+    assert [b["recall"] for b in bins] == [0.5, None, 1.0, 0.0]   # a box far too small is no hit
+
+
 def test_the_floor_ends_where_the_walkable_probability_crosses_a_half():
     projector = Projector(CameraModel())
     walk = np.zeros((90, 160))
