@@ -167,11 +167,16 @@ def _bench_step(args) -> int:
     return 0
 
 
-def _train_scene(args) -> int:
-    for name in ("epochs", "batch", "limit", "threads"):
+def _at_least_one(args, *names: str) -> None:
+    """Refuse a count option (epochs, threads, ...) given below 1, naming it."""
+    for name in names:
         value = getattr(args, name)
         if value is not None and value < 1:
             raise CommandError(f"--{name} must be at least 1, got {value}", 2)
+
+
+def _train_scene(args) -> int:
+    _at_least_one(args, "epochs", "batch", "limit", "threads")
     with _user_errors():
         from hallnav.training.scene_cnn import train_command
 
@@ -185,10 +190,7 @@ def _train_scene(args) -> int:
 
 
 def _train_block_head(args) -> int:
-    for name in ("epochs", "threads", "limit"):
-        value = getattr(args, name)
-        if value is not None and value < 1:
-            raise CommandError(f"--{name} must be at least 1, got {value}", 2)
+    _at_least_one(args, "epochs", "threads", "limit")
     with _user_errors():
         from hallnav.training.block_head import command
 
@@ -206,10 +208,7 @@ def _train_block_head(args) -> int:
 
 
 def _train_guide(args) -> int:
-    for name in ("epochs", "width", "threads"):
-        value = getattr(args, name)
-        if value is not None and value < 1:
-            raise CommandError(f"--{name} must be at least 1, got {value}", 2)
+    _at_least_one(args, "epochs", "width", "threads")
     with _user_errors():
         from hallnav.training.guide_train import format_figures, train_command
 
@@ -222,10 +221,7 @@ def _train_guide(args) -> int:
 
 
 def _train_pspnet(args) -> int:
-    for name in ("epochs", "width", "threads", "limit"):
-        value = getattr(args, name)
-        if value is not None and value < 1:
-            raise CommandError(f"--{name} must be at least 1, got {value}", 2)
+    _at_least_one(args, "epochs", "width", "threads", "limit")
     with _user_errors():
         from hallnav.training.pspnet_small import compare_command, format_result
 

@@ -62,3 +62,15 @@ def test_frames_of_another_building_are_refused():
     same_map({"meta": {"map_hash": "abc"}}, ours, ours)
     with pytest.raises(ValueError, match="theirs: made on map def, the model's is abc"):
         same_map({"meta": {"map_hash": "abc"}}, ours, theirs)
+
+
+@pytest.mark.parametrize("command, option", [("train-pspnet", "--epochs"), ("train-pspnet", "--limit"),
+                                             ("train-guide", "--width"), ("train-scene", "--batch"),
+                                             ("train-block-head", "--threads")])
+def test_a_count_below_one_is_refused_by_name(capsys, command, option):
+    from hallnav.cli import main
+
+    args = {"train-pspnet": ["--data", "d", "--test", "t"], "train-guide": ["--data", "d", "--test", "t", "--out", "o"],
+            "train-scene": ["--data", "d", "--out", "o"], "train-block-head": ["--data", "d"]}[command]
+    assert main([command, *args, option, "0"]) == 2
+    assert f"{option} must be at least 1, got 0" in capsys.readouterr().err
